@@ -63,6 +63,9 @@ class JobOptions:
         Trajectory every K steps (default: the scene's output.trajectory_interval_steps; 0 off).
     force : bool
         Run a time step past the integrator's stability limit.
+    device_index : int, optional
+        The GPU to run on (OpenMM's ``DeviceIndex`` on CUDA and OpenCL; ignored, with a note in
+        the provenance's ``reasons``, on CPU and Reference and by the serial engine).
     """
 
     engine: str = "openmm"
@@ -73,6 +76,7 @@ class JobOptions:
     progress: str = "bar"
     trajectory_interval: int | None = None
     force: bool = False
+    device_index: int | None = None
 
 
 @dataclasses.dataclass
@@ -96,6 +100,11 @@ def _check_options(opts):
         raise UserError(f"--progress {opts.progress!r}: use one of {', '.join(PROGRESS_MODES)}")
     if opts.duration is not None and not opts.duration > 0:
         raise UserError(f"--duration {opts.duration!r} ms: give a positive duration, e.g. 50ms")
+    if opts.device_index is not None and (isinstance(opts.device_index, bool) or
+                                          not isinstance(opts.device_index, int) or
+                                          opts.device_index < 0):
+        raise UserError(f"--device {opts.device_index!r}: give a device index >= 0 (0 is the first "
+                        "GPU that CUDA or OpenCL sees)")
 
 
 def _make_engine(system, scheme, dt, opts):
@@ -104,7 +113,7 @@ def _make_engine(system, scheme, dt, opts):
         return SerialEngine(system, scheme, dt, allow_unstable=opts.force)
     from .engine.runner import OpenMMEngine
     return OpenMMEngine(system, scheme, dt, platform=opts.platform, precision=opts.precision,
-                        allow_unstable=opts.force)
+                        allow_unstable=opts.force, device_index=opts.device_index)
 
 
 def _fingerprint(scene_toml, opts, duration):
@@ -436,13 +445,17 @@ def _add_run_options(p):
                    help="write a trajectory frame every K steps (default: the scene's setting)")
     p.add_argument("--force", action="store_true",
                    help="run a time step past the integrator's stability limit")
+    p.add_argument("--device", type=int, default=None, metavar="INDEX",
+                   help="GPU index on CUDA or OpenCL (OpenMM's DeviceIndex; default: the "
+                        "platform's choice)")
 
 
 def _options(args):
     return JobOptions(engine=args.engine, platform=args.platform, precision=args.precision,
                       duration=None if args.duration is None else parse_duration(args.duration),
                       resume=args.resume, progress=args.progress,
-                      trajectory_interval=args.trajectory, force=args.force)
+                      trajectory_interval=args.trajectory, force=args.force,
+                      device_index=args.device)
 
 
 def _print_summary(summary, quiet):

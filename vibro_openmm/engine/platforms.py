@@ -6,7 +6,8 @@ such as PoCL, is skipped: the CPU platform is faster there), else CPU. Precision
 ``mixed``, ``double``) is a property of CUDA and OpenCL only; the Reference platform is always
 double and the CPU platform computes its own forces in mixed precision. The default precision is
 ``double``: DESIGN.md section 6 shows that float32 positions resolve contact overlaps poorly, and
-on an H100 double costs about 25% over mixed.
+on an H100 double costs about 25% over mixed. A device (one GPU of several) is pinned with the
+``DeviceIndex`` context property of CUDA and OpenCL (:func:`device_properties`).
 """
 
 from functools import lru_cache
@@ -107,3 +108,33 @@ def choose_platform(name=None, precision=None):
         used = precision or DEFAULT_PRECISION
         properties["Precision"] = used
     return openmm.Platform.getPlatformByName(canonical), properties, used
+
+
+#: Platforms whose contexts take a ``DeviceIndex`` property.
+DEVICE_PLATFORMS = ("CUDA", "OpenCL")
+
+
+def device_properties(platform_name, device_index):
+    """Context properties that pin a device on ``platform_name``, and a note when there is none.
+
+    Parameters
+    ----------
+    platform_name : str
+        A canonical name of :data:`PLATFORMS`.
+    device_index : int or None
+        Index of the device among those the platform sees (with ``CUDA_VISIBLE_DEVICES`` set,
+        among the visible ones); None: the platform's own choice.
+
+    Returns
+    -------
+    properties : dict
+        ``{"DeviceIndex": "N"}`` on CUDA and OpenCL, else empty.
+    note : str or None
+        Why the index was ignored (CPU and Reference have no device to choose).
+    """
+    if device_index is None:
+        return {}, None
+    if platform_name in DEVICE_PLATFORMS:
+        return {"DeviceIndex": str(int(device_index))}, None
+    return {}, (f"device index {int(device_index)} ignored: the {platform_name} platform has no "
+                "device to choose (DeviceIndex applies to CUDA and OpenCL)")

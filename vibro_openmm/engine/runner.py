@@ -35,7 +35,7 @@ from ..timestep import resolve_time_step
 from .builder import build_system
 from .integrators import INTEGRATORS, dof_layout, make_integrator
 from .native import make_native_integrator, native_unavailable
-from .platforms import choose_platform
+from .platforms import choose_platform, device_properties
 
 #: Largest overlap allowed, as a fraction of the smaller radius of the pair (the Hertz laws assume
 #: small overlaps; the plugin's default cutoff finds boundary contacts to 5% plus a 5% margin).
@@ -70,6 +70,9 @@ class OpenMMEngine:
         ``native``: the plugin's DEMAdamsIntegrator (:mod:`.native`) where the scheme and platform
         have a native kernel, else the CustomIntegrator (said in :attr:`reasons`); ``custom``: the
         CustomIntegrator of :mod:`.integrators`.
+    device_index : int, optional
+        The device to run on, among those CUDA or OpenCL sees (the ``DeviceIndex`` context
+        property); ignored on CPU and Reference, which :attr:`reasons` then says.
 
     Attributes
     ----------
@@ -80,7 +83,7 @@ class OpenMMEngine:
     """
 
     def __init__(self, system, integrator="abm4_pece", dt=None, platform=None, precision=None,
-                 fused=None, allow_unstable=False, integrator_impl="native"):
+                 fused=None, allow_unstable=False, integrator_impl="native", device_index=None):
         if integrator not in INTEGRATORS:
             raise UserError(f"integrator = {integrator!r} is not known; use one of {INTEGRATORS}")
         if integrator_impl not in ("native", "custom"):
@@ -108,10 +111,23 @@ class OpenMMEngine:
             self.integrator = make_integrator(system, integrator, self.dt,
                                               dof_layout(system, built.rotation), sample, angles)
         self.platform_name, self.precision = plat.getName(), used
-        self.context = openmm.Context(built.system, self.integrator, plat, properties)
+        pinned, device_note = device_properties(self.platform_name, device_index)
+        try:
+            self.context = openmm.Context(built.system, self.integrator, plat,
+                                          {**properties, **pinned})
+        except openmm.OpenMMException as err:
+            if pinned and "DeviceIndex" in str(err):
+                raise UserError(f"device index {device_index}: the {self.platform_name} platform "
+                                f"has no such device ({err}); give an index below the number of "
+                                "devices it sees (nvidia-smi -L lists them)") from None
+            raise
         self.reasons = built.reasons + [f"platform {self.platform_name}, {used} precision",
                                         "native integrator" if self.native else
                                         f"CustomIntegrator: {why_not}"]
+        if pinned:
+            self.reasons.append(f"device index {device_index}")
+        elif device_note:
+            self.reasons.append(device_note)
         self._set_initial_state()
         self._pending = []
         self._check(initial=True)

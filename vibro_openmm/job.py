@@ -244,8 +244,11 @@ def _field_grid(section):
     return FieldAverager(x, y, spacing)
 
 
-def prepare_job(scene, out_dir, opts):
+def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     """Check everything and build the section; touches nothing on disk.
+
+    ``checkpoint_name`` is the file a resumed run needs in ``out_dir`` (a batched run's members
+    hold ``batch.json`` instead, :mod:`vibro_openmm.batch`).
 
     Returns
     -------
@@ -264,12 +267,12 @@ def prepare_job(scene, out_dir, opts):
         raise UserError(f"--duration {duration} ms is shorter than one time step "
                         f"({section.dt:.4g} ms)")
     out_dir = Path(out_dir)
-    checkpoint = out_dir / CHECKPOINT
+    checkpoint = out_dir / checkpoint_name
     fingerprint = _fingerprint(scene.to_toml(), opts, duration)
     if opts.resume:
         if not checkpoint.is_file():
-            raise UserError(f"--resume: no {CHECKPOINT} in {str(out_dir)!r}; run without --resume "
-                            "to start")
+            raise UserError(f"--resume: no {checkpoint_name} in {str(out_dir)!r}; run without "
+                            "--resume to start")
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise UserError(f"--out {str(out_dir)!r} is not empty; choose a new directory, or "
                         "--resume to continue the run there")
@@ -282,7 +285,6 @@ def prepare_job(scene, out_dir, opts):
 
 def run_job(scene, out_dir, opts=None):
     """Run the main job on a checked scene into ``out_dir``; return a :class:`JobSummary`."""
-    from . import report, results as results_io
     opts = opts or JobOptions()
     job = prepare_job(scene, out_dir, opts)
     section, scheme, dt, total = job["section"], job["scheme"], job["dt"], job["total_steps"]
@@ -308,11 +310,8 @@ def run_job(scene, out_dir, opts=None):
     else:
         system, settle_record = _settle(section, opts, scheme, dt)
         engine = _make_engine(system, scheme, dt, opts)
-        n = system.n_media
-        seg_table = SegmentTable.from_segments(section.segments)
-        stats = SegmentStatistics(seg_table, system.mass[:n], system.radius[:n], t_start=0.0,
-                                  series_dt=max(1.0, total * dt / 50.0))
-        fields, done, all_events, wall_before, traj_frames = _field_grid(section), 0, [], 0.0, 0
+        stats, fields = job_statistics(section, system, total, dt)
+        done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
         out_dir.mkdir(parents=True, exist_ok=True)
         _atomic_text(out_dir / "scene.toml", scene.to_toml())
 
@@ -365,29 +364,83 @@ def run_job(scene, out_dir, opts=None):
         save()
 
     wall = wall_before + _time.perf_counter() - wall_start
+    provenance = engine_provenance(engine, opts, scheme, dt, done, wall, settle_record)
+    return write_job_outputs(scene, out_dir, system, stats, fields,
+                             concatenate_events(all_events) if keep_log else None, provenance)
+
+
+def job_statistics(section, system, total_steps, dt):
+    """Fresh statistics of a section's vibration run: segment statistics and field averager.
+
+    Parameters
+    ----------
+    section : Section
+    system : DEMSystem
+        The system that vibrates (settled), in the section's own frame.
+    total_steps : int
+    dt : float
+        Time step, ms (with ``total_steps`` it sets the time-series bins, ms).
+
+    Returns
+    -------
+    (SegmentStatistics, FieldAverager)
+    """
+    n = system.n_media
+    stats = SegmentStatistics(SegmentTable.from_segments(section.segments), system.mass[:n],
+                              system.radius[:n], t_start=0.0,
+                              series_dt=max(1.0, total_steps * dt / 50.0))
+    return stats, _field_grid(section)
+
+
+def engine_provenance(engine, opts, scheme, dt, steps, wall, settle_record=None):
+    """Provenance of a run (results.h5): platform, precision, integrator, dt (ms), simulated and
+    wall time (ms, s), engine, steps, the builder's reasons and the settle record."""
+    provenance = {"platform": getattr(engine, "platform_name", "serial"),
+                  "precision": getattr(engine, "precision", "double"), "integrator": scheme,
+                  "dt": dt, "simulated_time": engine.time, "wall_time": wall,
+                  "engine": opts.engine, "steps": steps,
+                  "reasons": "; ".join(getattr(engine, "reasons", []))}
+    if settle_record:
+        provenance.update(settle_record)
+    return provenance
+
+
+def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance):
+    """Technology, results.h5, plots and summary.md of a finished run; its :class:`JobSummary`.
+
+    Parameters
+    ----------
+    scene : Scene
+    out_dir : Path
+    system : DEMSystem
+        The section's system (media masses and radii).
+    stats : SegmentStatistics
+    fields : FieldAverager
+    events : ndarray of EVENT_DTYPE or None
+        The event log (None: not kept).
+    provenance : dict
+        From :func:`engine_provenance` (simulated_time, wall_time and steps are read back).
+    """
+    from . import report, results as results_io
+    out_dir = Path(out_dir)
+    n = system.n_media
     tech_table = {k: v for k, v in scene.data["technology"].items() if v is not None}
     inputs = models.inputs_from_table(tech_table, _part_material(scene),
                                       scene.material(scene.data["media"]["material"]),
                                       float(np.mean(system.radius[:n])) if n else 1.0)
     seg = stats.segment_table()
     tech = models.evaluate(seg, stats.duration, inputs)
-    provenance = {"platform": getattr(engine, "platform_name", "serial"),
-                  "precision": getattr(engine, "precision", "double"), "integrator": scheme,
-                  "dt": dt, "simulated_time": engine.time, "wall_time": wall,
-                  "engine": opts.engine, "steps": done,
-                  "reasons": "; ".join(getattr(engine, "reasons", []))}
-    if settle_record:
-        provenance.update(settle_record)
     res = results_io.from_statistics(stats, scene.to_toml(), provenance, technology=tech,
                                      technology_inputs=inputs,
                                      fields=fields.result() if fields.n_snapshots else None,
-                                     events=concatenate_events(all_events) if keep_log else None)
+                                     events=events)
     results_path = out_dir / RESULTS
     results_io.write_results(results_path, res)
     plots = report.make_report([results_path], out_dir)
     headline = headline_numbers(res, tech)
-    return JobSummary(out_dir, results_path, plots, engine.time, wall, done,
-                      int(np.sum(seg["count"])), headline)
+    return JobSummary(out_dir, results_path, plots, provenance["simulated_time"],
+                      provenance["wall_time"], provenance["steps"], int(np.sum(seg["count"])),
+                      headline)
 
 
 def headline_numbers(res, tech):

@@ -10,154 +10,13 @@ import numpy as np
 import openmm
 import pytest
 
-from vibro_openmm.contact import ContactModel, PairTable, kuwabara_kono_a, pair_forces
+from vibro_openmm.contact import kuwabara_kono_a
 from vibro_openmm.events import EVENT_FIELDS
-from vibro_openmm.plugin import (DEMContactForce, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS,
-                                 drain_events)
+from vibro_openmm.plugin import DEMContactForce, drain_events
 
-DENSITY = 7.8e-3
-ROTATING_BODY = 1
-
-LAW_PARAMETERS = {  # per law: damping constant of each type pair and k_n
-    "hertz": dict(damping=0.0, k_n=0.0),
-    "hertz_kuwabara_kono": dict(damping=0.02, k_n=0.0),
-    "hertz_tsuji": dict(damping=1.5, k_n=0.0),
-    "linear": dict(damping=0.4, k_n=2.0e4),
-}
-
-
-def make_table(normal, tangential="coulomb", rolling="none", n_types=2):
-    """A PairTable of n_types materials with distinct values in every type pair."""
-    rng = np.random.default_rng(7)
-
-    def sym(low, high):
-        a = rng.uniform(low, high, (n_types, n_types))
-        return np.triu(a) + np.triu(a, 1).T
-
-    law = LAW_PARAMETERS[normal]
-    return PairTable(model=ContactModel(normal, tangential, rolling),
-                     e_star=sym(0.8e5, 1.2e5), damping=law["damping"] * sym(0.7, 1.3),
-                     k_n=law["k_n"] * sym(0.7, 1.3), mu=sym(0.2, 0.5), gamma_t=sym(150.0, 300.0),
-                     mu_r=sym(0.01, 0.05))
-
-
-def random_scene(nx, ny, seed, boundaries=True, n_types=2):
-    """Media on a jittered grid (overlapping neighbours), a floor (body 0) and a tilted, rotating
-    wall (body 1) of boundary pseudo-particles; random velocities and spins.
-
-    Returns a dict of arrays over all particles (media first) and the wall's angle.
-    """
-    rng = np.random.default_rng(seed)
-    gx, gy = np.meshgrid(np.arange(nx) * 1.9, np.arange(ny) * 1.9)
-    pos = np.column_stack([gx.ravel(), gy.ravel()]) + rng.uniform(-0.1, 0.1, (nx * ny, 2))
-    n = len(pos)
-    radius = rng.uniform(0.9, 1.1, n)
-    types = rng.integers(0, n_types, n)
-    body = np.full(n, -1)
-    segment = np.full(n, -1)
-    normal = np.zeros((n, 2))
-    angle = 0.3
-    if boundaries:
-        rb = 49.0
-        floor_x = np.arange(-1.0, nx * 1.9, 2.0)
-        floor = np.column_stack([floor_x, np.full(len(floor_x), -0.95)])
-        wall_y = np.arange(0.0, ny * 1.9, 2.0)
-        wall = np.column_stack([np.full(len(wall_y), -0.97), wall_y])
-        # The wall's world normal is (1, 0) at angle 0.3: body-frame normal Rot(-0.3) (1, 0).
-        wall_normal = np.tile([np.cos(-angle), np.sin(-angle)], (len(wall_y), 1))
-        m = len(floor) + len(wall)
-        pos = np.vstack([pos, floor, wall])
-        radius = np.concatenate([radius, np.full(m, rb)])
-        types = np.concatenate([types, rng.integers(0, n_types, m)])
-        body = np.concatenate([body, np.zeros(len(floor), int), np.full(len(wall), ROTATING_BODY)])
-        segment = np.concatenate([segment, np.arange(m) + 100])
-        normal = np.vstack([normal, np.tile([0.0, 1.0], (len(floor), 1)), wall_normal])
-    total = len(pos)
-    is_boundary = body >= 0
-    vel = rng.uniform(-1.0, 1.0, (total, 2))
-    omega = rng.uniform(-1.0, 1.0, total)
-    # Boundary particles of one body share its angular velocity.
-    for b in (0, ROTATING_BODY):
-        omega[body == b] = rng.uniform(-0.2, 0.2)
-    mass = np.where(is_boundary, 1.0, 4.0 / 3.0 * np.pi * radius ** 3 * DENSITY)
-    return dict(pos=pos, vel=vel, omega=omega, radius=radius, type=types, body=body, segment=segment,
-                normal=normal, is_boundary=is_boundary, mass=mass, angle=angle, n_media=n)
-
-
-def world_normals(scene):
-    """n_j(t) = Rot(theta_body) n_j^body; only the wall rotates."""
-    normal = scene["normal"].copy()
-    rows = scene["body"] == ROTATING_BODY
-    c, s = np.cos(scene["angle"]), np.sin(scene["angle"])
-    x, y = normal[rows, 0], normal[rows, 1]
-    normal[rows] = np.column_stack([c * x - s * y, s * x + c * y])
-    return normal
-
-
-def reference(scene, table, media_elastic=True):
-    """Brute-force NumPy forces (N+M, 2), torques and elastic energy, and the touching pairs."""
-    b = scene["is_boundary"]
-    nrm = world_normals(scene)
-    rad = scene["radius"]
-    cpos = scene["pos"] - np.where(b[:, None], rad[:, None] * nrm, 0.0)
-    perp = np.column_stack([-nrm[:, 1], nrm[:, 0]])
-    cvel = scene["vel"] - np.where(b[:, None], rad[:, None] * scene["omega"][:, None] * perp, 0.0)
-    i, j = np.triu_indices(len(rad), 1)
-    keep = ~(b[i] & b[j])
-    i, j = i[keep], j[keep]
-    d = cpos[i] - cpos[j]
-    touch = np.einsum("ij,ij->i", d, d) < (rad[i] + rad[j]) ** 2
-    i, j = i[touch], j[touch]
-    inv_m = np.where(b, 0.0, 1.0 / scene["mass"])
-    dv = cvel[i] - cvel[j]
-    p = pair_forces(table, cpos[i, 0] - cpos[j, 0], cpos[i, 1] - cpos[j, 1], dv[:, 0], dv[:, 1],
-                    scene["omega"][i], scene["omega"][j], rad[i], rad[j], inv_m[i], inv_m[j],
-                    scene["type"][i], scene["type"][j])
-    fx, fy = p.fx, p.fy
-    energy = p.energy
-    if not media_elastic:
-        # The plugin's split mode: remove the elastic normal term of media-media pairs.
-        media = ~b[j]
-        k1 = 4.0 / 3.0 * table.e_star[scene["type"][i], scene["type"][j]] * \
-            np.sqrt(rad[i] * rad[j] / (rad[i] + rad[j]))
-        nx, ny = (cpos[i, 0] - cpos[j, 0]), (cpos[i, 1] - cpos[j, 1])
-        dist = np.hypot(nx, ny)
-        elastic = np.where(media, k1 * p.delta ** 1.5, 0.0)
-        fx, fy = fx - elastic * nx / dist, fy - elastic * ny / dist
-        energy = np.where(media, 0.0, energy)
-    forces = np.zeros((len(rad), 2))
-    torques = np.zeros(len(rad))
-    np.add.at(forces, i, np.column_stack([fx, fy]))
-    np.add.at(forces, j, -np.column_stack([fx, fy]))
-    np.add.at(torques, i, p.torque_i)
-    np.add.at(torques, j, p.torque_j)
-    return forces, torques, float(energy.sum()), (i, j, p)
-
-
-def contact_cutoff(scene, pairs):
-    """A cutoff (between stored positions) just above the widest touching pair."""
-    i, j, _ = pairs
-    d = np.linalg.norm(scene["pos"][i] - scene["pos"][j], axis=1)
-    return max(float(d.max()) * 1.01, 2.0 * scene["radius"][:scene["n_media"]].max())
-
-
-def make_force(scene, table, cutoff, include_elastic=True):
-    force = DEMContactForce(table.n_types)
-    force.setNormalLaw(NORMAL_LAWS[table.model.normal])
-    force.setTangentialLaw(TANGENTIAL_LAWS[table.model.tangential])
-    force.setRollingLaw(ROLLING_LAWS[table.model.rolling])
-    force.setIncludeElastic(include_elastic)
-    force.setCutoffDistance(cutoff)
-    for a in range(table.n_types):
-        for c in range(a, table.n_types):
-            force.setPairParameters(a, c, table.e_star[a, c], table.damping[a, c], table.k_n[a, c],
-                                    table.mu[a, c], table.gamma_t[a, c], table.mu_r[a, c])
-    for k in range(len(scene["radius"])):
-        role = DEMContactForce.Boundary if scene["is_boundary"][k] else DEMContactForce.Medium
-        force.addParticle(scene["radius"][k], int(scene["type"][k]), role, int(scene["body"][k]),
-                          int(scene["segment"][k]), *scene["normal"][k])
-    force.setBodyRotates(ROTATING_BODY, True)
-    return force
+from plugin_cases import (DENSITY, LAW_PARAMETERS, ROTATING_BODY, contact_cutoff, evaluate,
+                          make_force, make_table, numpy_forces, random_scene, relative_error,
+                          set_state)
 
 
 def make_context(scene, force, platform, extra_forces=(), properties=None):
@@ -173,27 +32,6 @@ def make_context(scene, force, platform, extra_forces=(), properties=None):
     return context
 
 
-def set_state(context, scene):
-    zeros = np.zeros((len(scene["radius"]), 1))
-    context.setPositions(np.hstack([scene["pos"], zeros]))
-    context.setVelocities(np.column_stack([scene["vel"], scene["omega"]]))
-    name = DEMContactForce.bodyAngleParameter(ROTATING_BODY)
-    if name in context.getParameters():
-        context.setParameter(name, scene["angle"])
-
-
-def evaluate(context):
-    state = context.getState(getForces=True, getEnergy=True)
-    f = np.asarray(state.getForces(asNumpy=True)._value)
-    return f[:, :2], f[:, 2], state.getPotentialEnergy()._value
-
-
-def relative_error(actual, expected):
-    """Largest deviation over the largest expected magnitude (absolute where all are zero)."""
-    scale = np.max(np.abs(expected))
-    return np.max(np.abs(actual - expected)) / (scale if scale > 0 else 1.0)
-
-
 TOLERANCE = {"Reference": 1e-10, "CPU": 1e-5}
 
 
@@ -201,9 +39,10 @@ TOLERANCE = {"Reference": 1e-10, "CPU": 1e-5}
 @pytest.mark.parametrize("tangential", ["none", "coulomb"])
 @pytest.mark.parametrize("normal", sorted(LAW_PARAMETERS))
 def test_forces_match_numpy(normal, tangential, platform):
-    scene = random_scene(24, 12, seed=sorted(LAW_PARAMETERS).index(normal) + 10 * len(tangential))
+    scene = random_scene(24, 12, seed=sorted(LAW_PARAMETERS).index(normal) + 10 * len(tangential),
+                         shuffle=False)
     table = make_table(normal, tangential, rolling="constant" if tangential == "coulomb" else "none")
-    forces, torques, energy, pairs = reference(scene, table)
+    forces, torques, energy, pairs = numpy_forces(scene, table)
     assert np.count_nonzero(scene["is_boundary"][pairs[1]]) >= 10  # boundary contacts are exercised
     if normal != "hertz":  # the clamp F_n >= 0 is exercised
         assert np.count_nonzero(pairs[2].fn == 0.0) > 0
@@ -217,10 +56,10 @@ def test_forces_match_numpy(normal, tangential, platform):
 
 @pytest.mark.parametrize("platform", ["Reference", "CPU"])
 def test_large_configuration(platform):
-    scene = random_scene(50, 40, seed=3)  # 2,000 media and 48 boundary pseudo-particles
+    scene = random_scene(50, 40, seed=3, shuffle=False)  # 2,000 media and 48 boundary pseudo-particles
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant", n_types=3)
     scene["type"] = scene["type"] % 3
-    forces, torques, energy, pairs = reference(scene, table)
+    forces, torques, energy, pairs = numpy_forces(scene, table)
     context = make_context(scene, make_force(scene, table, contact_cutoff(scene, pairs)), platform)
     f, m, e = evaluate(context)
     assert relative_error(f, forces) < TOLERANCE[platform]
@@ -228,9 +67,9 @@ def test_large_configuration(platform):
 
 
 def test_cpu_threads_deterministic():
-    scene = random_scene(30, 30, seed=5)
+    scene = random_scene(30, 30, seed=5, shuffle=False)
     table = make_table("hertz_tsuji")
-    _, _, _, pairs = reference(scene, table)
+    _, _, _, pairs = numpy_forces(scene, table)
     cutoff = contact_cutoff(scene, pairs)
     results = []
     for threads in ("1", "2", "2", "3"):
@@ -243,9 +82,9 @@ def test_cpu_threads_deterministic():
 
 @pytest.mark.parametrize("platform", ["Reference", "CPU"])
 def test_newton_and_angular_momentum(platform):
-    scene = random_scene(25, 20, seed=11, boundaries=False)
+    scene = random_scene(25, 20, seed=11, boundaries=False, shuffle=False)
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
-    _, _, _, pairs = reference(scene, table)
+    _, _, _, pairs = numpy_forces(scene, table)
     context = make_context(scene, make_force(scene, table, contact_cutoff(scene, pairs)), platform)
     f, m, _ = evaluate(context)
     scale = np.abs(f).sum()
@@ -258,10 +97,10 @@ def test_newton_and_angular_momentum(platform):
 def test_split_mode_with_custom_nonbonded():
     """Split mode plus a CustomNonbondedForce with the Hertz energy equals the fused force, and the
     plugin alone equals the NumPy law minus the elastic term of media pairs (clamp on the sum)."""
-    scene = random_scene(20, 15, seed=21)
+    scene = random_scene(20, 15, seed=21, shuffle=False)
     table = make_table("hertz_kuwabara_kono", "coulomb")
-    fused_f, fused_m, fused_e, pairs = reference(scene, table)
-    split_f, split_m, split_e, _ = reference(scene, table, media_elastic=False)
+    fused_f, fused_m, fused_e, pairs = numpy_forces(scene, table)
+    split_f, split_m, split_e, _ = numpy_forces(scene, table, media_elastic=False)
     cutoff = contact_cutoff(scene, pairs)
     n = scene["n_media"]
     cnb = openmm.CustomNonbondedForce(
@@ -289,9 +128,9 @@ def test_split_mode_with_custom_nonbonded():
 
 
 def test_update_parameters_in_context():
-    scene = random_scene(15, 10, seed=31)
+    scene = random_scene(15, 10, seed=31, shuffle=False)
     table = make_table("linear", "coulomb", "constant")
-    _, _, _, pairs = reference(scene, table)
+    _, _, _, pairs = numpy_forces(scene, table)
     force = make_force(scene, table, contact_cutoff(scene, pairs))
     context = make_context(scene, force, "Reference")
     before = evaluate(context)
@@ -305,7 +144,7 @@ def test_update_parameters_in_context():
     scene["radius"][3] *= 1.1
     radius, t, role, body, seg, nx, ny = force.getParticleParameters(3)
     force.setParticleParameters(3, scene["radius"][3], t, role, body, seg, nx, ny)
-    forces, torques, energy, pairs = reference(scene, table)
+    forces, torques, energy, pairs = numpy_forces(scene, table)
     force.setCutoffDistance(contact_cutoff(scene, pairs))  # the larger ball reaches farther
     force.updateParametersInContext(context)
     f, m, e = evaluate(context)
@@ -320,10 +159,10 @@ def test_update_parameters_in_context():
 
 
 def test_serialization_round_trip():
-    scene = random_scene(10, 8, seed=41)
+    scene = random_scene(10, 8, seed=41, shuffle=False)
     table = make_table("hertz_tsuji", "coulomb", "constant", n_types=3)
     scene["type"] = scene["type"] % 3
-    _, _, _, pairs = reference(scene, table)
+    _, _, _, pairs = numpy_forces(scene, table)
     force = make_force(scene, table, contact_cutoff(scene, pairs), include_elastic=False)
     force.setForceGroup(3)
     context = make_context(scene, force, "Reference")
@@ -396,7 +235,7 @@ def run_impact(table, context_factory, steps=300, dt=1e-4, checkpoint_at=None):
     inertia = 0.4 * scene["mass"][0] * scene["radius"][0] ** 2
     for step in range(steps):
         t = step * dt
-        f, m, _, pairs = reference(scene, table)
+        f, m, _, pairs = numpy_forces(scene, table)
         set_state(context, scene)
         context.setParameter(DEMContactForce.sampleTimeParameter(), t)
         evaluate(context)
@@ -413,7 +252,7 @@ def run_impact(table, context_factory, steps=300, dt=1e-4, checkpoint_at=None):
         scene["vel"][0] += 0.5 * dt * f[0] * inv_m
         scene["omega"][0] += 0.5 * dt * m[0] / inertia
         scene["pos"][0] += dt * scene["vel"][0]
-        f, m, _, _ = reference(scene, table)
+        f, m, _, _ = numpy_forces(scene, table)
         scene["vel"][0] += 0.5 * dt * f[0] * inv_m
         scene["omega"][0] += 0.5 * dt * m[0] / inertia
         events.append(drain_events(force, context))
@@ -525,7 +364,7 @@ def test_build_contact_force_from_dem_system():
     scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega, radius=radius,
                  type=system.type, body=body, segment=system.segment, normal=normal,
                  is_boundary=system.is_boundary, mass=mass, angle=motions[1].angle(t), n_media=19)
-    forces, torques, energy, (i, j, _) = reference(scene, table)
+    forces, torques, energy, (i, j, _) = numpy_forces(scene, table)
     assert set(body[j]) == {-1, 0, 1}  # media, floor and wall contacts
     force = build_contact_force(system)
     assert force.getRotatingBodies() == [1]
@@ -586,7 +425,7 @@ def test_default_cutoff_with_coinciding_boundary_spheres():
     scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega, radius=system.radius,
                  type=system.type, body=body, segment=system.segment, normal=system.normal_body, mass=system.mass,
                  is_boundary=system.is_boundary, angle=0.0, n_media=2)
-    _, _, _, (i, j, _) = reference(scene, system.table)
+    _, _, _, (i, j, _) = numpy_forces(scene, system.table)
     assert len(i) == 2 * m  # each ball touches every sphere
     context = make_context(scene, build_contact_force(system), "Reference")
     f, m_z, _ = evaluate(context)

@@ -16,12 +16,13 @@ import numpy as np
 import openmm
 import pytest
 
-from vibro_openmm.contact import ContactModel, PairTable, pair_forces
+from vibro_openmm.contact import pair_forces
 from vibro_openmm.events import EVENT_FIELDS
-from vibro_openmm.plugin import (DEMContactForce, KERNEL_LIBRARIES, LOAD_FAILURES, NORMAL_LAWS,
-                                 ROLLING_LAWS, TANGENTIAL_LAWS, drain_events)
+from vibro_openmm.plugin import DEMContactForce, KERNEL_LIBRARIES, LOAD_FAILURES, drain_events
 
-from test_plugin import evaluate, relative_error  # the same force readout and error measure
+from plugin_cases import (DENSITY, contact_cutoff, evaluate, make_force,
+                          make_table, numpy_forces, random_scene, relative_error, set_state,
+                          sphere_centres)
 
 PLATFORM_NAMES = [openmm.Platform.getPlatform(k).getName()
                   for k in range(openmm.Platform.getNumPlatforms())]
@@ -30,142 +31,14 @@ GPU = os.environ.get("VIBRO_GPU_PLATFORM", "OpenCL")
 pytestmark = pytest.mark.skipif(GPU not in PLATFORM_NAMES,
                                 reason=f"no {GPU} platform (OpenCL: install pocl-opencl-icd)")
 
-DENSITY = 7.8e-3
-ROTATING = 1
 #: Mixed precision: positions with their correction, geometry and laws in double (docs/gpu.md).
 MIXED = {"Precision": "mixed"}
 DOUBLE = {"Precision": "double"}
-LAWS = {  # damping constant and k_n per normal law
-    "hertz": (0.0, 0.0),
-    "hertz_kuwabara_kono": (0.02, 0.0),
-    "hertz_tsuji": (1.5, 0.0),
-    "linear": (0.4, 2.0e4),
-}
-
 
 def test_gpu_kernels_are_loaded():
     """The build made libVibroOpenMM<platform> and vibro_openmm loaded it."""
     assert any(f"libVibroOpenMM{GPU}." in path for path in KERNEL_LIBRARIES), \
         (KERNEL_LIBRARIES, LOAD_FAILURES)
-
-
-def make_table(normal, tangential="coulomb", rolling="none", n_types=2, seed=7):
-    """A symmetric PairTable of n_types types, distinct values in every type pair."""
-    rng = np.random.default_rng(seed)
-
-    def sym(low, high):
-        a = rng.uniform(low, high, (n_types, n_types))
-        return np.triu(a) + np.triu(a, 1).T
-
-    damping, k_n = LAWS[normal]
-    return PairTable(model=ContactModel(normal, tangential, rolling), e_star=sym(0.8e5, 1.2e5),
-                     damping=damping * sym(0.7, 1.3), k_n=k_n * sym(0.7, 1.3), mu=sym(0.2, 0.5),
-                     gamma_t=sym(150.0, 300.0), mu_r=sym(0.01, 0.05))
-
-
-def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2):
-    """Overlapping media on a jittered grid, a floor (body 0) and a tilted wall (body 1, rotating).
-
-    equal: one radius and one type for all media, so that OpenMM may reorder them.
-    Returns a dict of arrays over all particles, media first (in a shuffled order).
-    """
-    rng = np.random.default_rng(seed)
-    gx, gy = np.meshgrid(np.arange(nx) * 1.9, np.arange(ny) * 1.9)
-    pos = np.column_stack([gx.ravel(), gy.ravel()]) + rng.uniform(-0.1, 0.1, (nx * ny, 2))
-    pos = pos[rng.permutation(len(pos))]
-    n = len(pos)
-    radius = np.ones(n) if equal else rng.uniform(0.9, 1.1, n)
-    types = np.zeros(n, int) if equal else rng.integers(0, n_types, n)
-    body, segment, normal = np.full(n, -1), np.full(n, -1), np.zeros((n, 2))
-    angle = 0.3
-    if boundaries:
-        floor_x = np.arange(-1.0, nx * 1.9, 2.0)
-        wall_y = np.arange(0.0, ny * 1.9, 2.0)
-        points = np.vstack([np.column_stack([floor_x, np.full(len(floor_x), -0.95)]),
-                            np.column_stack([np.full(len(wall_y), -0.97), wall_y])])
-        m = len(points)
-        pos = np.vstack([pos, points])
-        radius = np.concatenate([radius, np.full(m, 49.0)])
-        types = np.concatenate([types, rng.integers(0, n_types, m)])
-        body = np.concatenate([body, np.zeros(len(floor_x), int), np.full(len(wall_y), ROTATING)])
-        segment = np.concatenate([segment, np.arange(m) + 100])
-        # the wall's world normal is (1, 0) at the angle 0.3
-        normal = np.vstack([normal, np.tile([0.0, 1.0], (len(floor_x), 1)),
-                            np.tile([np.cos(-angle), np.sin(-angle)], (len(wall_y), 1))])
-    total = len(pos)
-    is_boundary = body >= 0
-    vel = rng.uniform(-1.0, 1.0, (total, 2))
-    omega = rng.uniform(-1.0, 1.0, total)
-    for b in (0, ROTATING):
-        omega[body == b] = rng.uniform(-0.2, 0.2)
-    mass = np.where(is_boundary, 1.0, 4.0 / 3.0 * np.pi * radius ** 3 * DENSITY)
-    return dict(pos=pos, vel=vel, omega=omega, radius=radius, type=types, body=body,
-                segment=segment, normal=normal, is_boundary=is_boundary, mass=mass, angle=angle,
-                n_media=n)
-
-
-def centres(scene):
-    """Sphere centres and centre velocities (model.md 2a); media unchanged."""
-    b, rad = scene["is_boundary"], scene["radius"]
-    nrm = scene["normal"].copy()
-    rows = scene["body"] == ROTATING
-    c, s = np.cos(scene["angle"]), np.sin(scene["angle"])
-    nrm[rows] = np.column_stack([c * nrm[rows, 0] - s * nrm[rows, 1],
-                                 s * nrm[rows, 0] + c * nrm[rows, 1]])
-    perp = np.column_stack([-nrm[:, 1], nrm[:, 0]])
-    cpos = scene["pos"] - np.where(b[:, None], rad[:, None] * nrm, 0.0)
-    cvel = scene["vel"] - np.where(b[:, None], rad[:, None] * scene["omega"][:, None] * perp, 0.0)
-    return cpos, cvel
-
-
-def numpy_forces(scene, table):
-    """Brute-force forces (N+M, 2), torques, elastic energy and the pairs in contact."""
-    b, rad = scene["is_boundary"], scene["radius"]
-    cpos, cvel = centres(scene)
-    i, j = np.triu_indices(len(rad), 1)
-    keep = ~(b[i] & b[j])
-    i, j = i[keep], j[keep]
-    d = cpos[i] - cpos[j]
-    touch = np.einsum("ij,ij->i", d, d) < (rad[i] + rad[j]) ** 2
-    i, j = i[touch], j[touch]
-    inv_m = np.where(b, 0.0, 1.0 / scene["mass"])
-    dv = cvel[i] - cvel[j]
-    p = pair_forces(table, cpos[i, 0] - cpos[j, 0], cpos[i, 1] - cpos[j, 1], dv[:, 0], dv[:, 1],
-                    scene["omega"][i], scene["omega"][j], rad[i], rad[j], inv_m[i], inv_m[j],
-                    scene["type"][i], scene["type"][j])
-    forces, torques = np.zeros((len(rad), 2)), np.zeros(len(rad))
-    np.add.at(forces, i, np.column_stack([p.fx, p.fy]))
-    np.add.at(forces, j, -np.column_stack([p.fx, p.fy]))
-    np.add.at(torques, i, p.torque_i)
-    np.add.at(torques, j, p.torque_j)
-    return forces, torques, float(p.energy.sum()), (i, j, p)
-
-
-def cutoff_of(scene, pairs):
-    """A cutoff between stored positions just above the widest touching pair."""
-    i, j, _ = pairs
-    d = np.linalg.norm(scene["pos"][i] - scene["pos"][j], axis=1)
-    return max(float(d.max()) * 1.01, 2.0 * scene["radius"][:scene["n_media"]].max())
-
-
-def make_force(scene, table, cutoff, include_elastic=True):
-    force = DEMContactForce(table.n_types)
-    force.setNormalLaw(NORMAL_LAWS[table.model.normal])
-    force.setTangentialLaw(TANGENTIAL_LAWS[table.model.tangential])
-    force.setRollingLaw(ROLLING_LAWS[table.model.rolling])
-    force.setIncludeElastic(include_elastic)
-    force.setCutoffDistance(cutoff)
-    for a in range(table.n_types):
-        for c in range(a, table.n_types):
-            force.setPairParameters(a, c, table.e_star[a, c], table.damping[a, c],
-                                    table.k_n[a, c], table.mu[a, c], table.gamma_t[a, c],
-                                    table.mu_r[a, c])
-    for k in range(len(scene["radius"])):
-        role = DEMContactForce.Boundary if scene["is_boundary"][k] else DEMContactForce.Medium
-        force.addParticle(float(scene["radius"][k]), int(scene["type"][k]), role,
-                          int(scene["body"][k]), int(scene["segment"][k]), *scene["normal"][k])
-    force.setBodyRotates(ROTATING, True)
-    return force
 
 
 def elastic_force(scene, table, cutoff):
@@ -203,13 +76,6 @@ def make_context(scene, forces, properties, integrator=None):
     return context
 
 
-def set_state(context, scene):
-    zeros = np.zeros((len(scene["radius"]), 1))
-    context.setPositions(np.hstack([scene["pos"], zeros]))
-    context.setVelocities(np.column_stack([scene["vel"], scene["omega"]]))
-    context.setParameter(DEMContactForce.bodyAngleParameter(ROTATING), scene["angle"])
-
-
 @pytest.mark.parametrize("normal, tangential, rolling", [
     ("hertz", "none", "none"), ("hertz", "coulomb", "constant"),
     ("hertz_kuwabara_kono", "coulomb", "none"), ("hertz_kuwabara_kono", "none", "constant"),
@@ -221,7 +87,7 @@ def test_forces_torques_energy_match_numpy(normal, tangential, rolling, fused):
     scene = random_scene(16, 14, seed=3)
     forces, torques, energy, pairs = numpy_forces(scene, table)
     assert len(pairs[0]) > 300 and np.count_nonzero(scene["is_boundary"][pairs[1]]) > 10
-    cutoff = cutoff_of(scene, pairs)
+    cutoff = contact_cutoff(scene, pairs)
     extra = [] if fused else [elastic_force(scene, table, cutoff)]
     context = make_context(scene, [make_force(scene, table, cutoff, fused)] + extra, MIXED)
     f, t, e = evaluate(context)
@@ -235,7 +101,7 @@ def test_reordered_atoms_keep_their_data():
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant", n_types=1)
     scene = random_scene(20, 16, seed=11, equal=True, n_types=1)
     forces, torques, _, pairs = numpy_forces(scene, table)
-    force = make_force(scene, table, cutoff_of(scene, pairs))
+    force = make_force(scene, table, contact_cutoff(scene, pairs))
     context = make_context(scene, [force], MIXED)
     f, t, _ = evaluate(context)
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
@@ -266,7 +132,7 @@ def test_newton_third_law_and_angular_momentum():
     table = make_table("hertz_tsuji", "coulomb", "constant")
     scene = random_scene(18, 15, seed=21, boundaries=False)
     _, _, _, pairs = numpy_forces(scene, table)
-    context = make_context(scene, [make_force(scene, table, cutoff_of(scene, pairs))], DOUBLE)
+    context = make_context(scene, [make_force(scene, table, contact_cutoff(scene, pairs))], DOUBLE)
     f, t, _ = evaluate(context)
     scale = np.abs(f).max()
     assert np.abs(f.sum(axis=0)).max() < 1e-9 * scale * len(f)
@@ -279,7 +145,7 @@ def test_update_parameters_in_context():
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
     scene = random_scene(12, 10, seed=4)
     _, _, _, pairs = numpy_forces(scene, table)
-    force = make_force(scene, table, cutoff_of(scene, pairs))
+    force = make_force(scene, table, contact_cutoff(scene, pairs))
     context = make_context(scene, [force], MIXED)
     evaluate(context)
     table.mu[:] *= 0.5
@@ -327,7 +193,7 @@ def numpy_events(scene, table, states, times):
     events, open_contact, last = [], None, None
     for (pos, vel, omega), time in zip(states, times):
         s = dict(scene, pos=pos, vel=vel, omega=omega)
-        cpos, cvel = centres(s)
+        cpos, cvel = sphere_centres(s)
         d = cpos[0] - cpos[1]
         dv = cvel[0] - cvel[1]
         p = pair_forces(table, [d[0]], [d[1]], [dv[0]], [dv[1]], [omega[0]], [omega[1]],
@@ -514,7 +380,7 @@ def test_split_mode_force_groups():
     table = make_table("hertz", "coulomb", "none")
     scene = random_scene(8, 6, seed=2)
     forces, torques, _, pairs = numpy_forces(scene, table)
-    cutoff = cutoff_of(scene, pairs)
+    cutoff = contact_cutoff(scene, pairs)
     cnb = elastic_force(scene, table, 2.3)
     with pytest.raises(openmm.OpenMMException, match="force group"):
         make_context(scene, [make_force(scene, table, cutoff, False), cnb], MIXED)

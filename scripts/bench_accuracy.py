@@ -212,9 +212,7 @@ def plot(records, path):
         ax.set_title(f"{case}: colour = integrator, line style = engine; along a line dt/t_c "
                      "falls (t_c/10 ... t_c/200)", fontsize=8)
         ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    benchlib.save_figure(fig, path)
 
 
 def main(argv=None):

@@ -104,9 +104,7 @@ def plot(records, path):
     ax.set_title(f"model economy, {records[0]['n_particles']} media, {records[0]['integrator']}; "
                  + "; ".join(sorted({r["device"] for r in records})), fontsize=8)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    benchlib.save_figure(fig, path)
 
 
 def main(argv=None):

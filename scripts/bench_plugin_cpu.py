@@ -17,16 +17,18 @@ import argparse
 import json
 import os
 import platform as host
+import sys
 import time
 
 import numpy as np
 import openmm
 
-from vibro_openmm.plugin import DEMContactForce
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchlib import STEEL_E_STAR as E_STAR, contact_force  # noqa: E402
+
 
 RADIUS = 1.5
 DENSITY = 7.8e-3
-E_STAR = 1.154e5  # steel on steel, MPa
 OVERLAP = 1.0e-3  # of R
 
 
@@ -35,7 +37,6 @@ def settled_bed(n_media, n_boundary, seed=1):
     rng = np.random.default_rng(seed)
     spacing = 2.0 * RADIUS * (1.0 - 0.5 * OVERLAP)
     cols = int(np.ceil(np.sqrt(n_media)))
-    rows = int(np.ceil(n_media / cols))
     k = np.arange(n_media)
     row, col = k // cols, k % cols
     media = np.column_stack([col * spacing + 0.5 * spacing * (row % 2),
@@ -85,21 +86,6 @@ def elastic_cnb(radius, n_media):
     return cnb
 
 
-def dem_force(radius, is_boundary, normal, cutoff, include_elastic):
-    force = DEMContactForce(1)
-    force.setNormalLaw(DEMContactForce.HertzKuwabaraKono)
-    force.setTangentialLaw(DEMContactForce.Coulomb)
-    force.setRollingLaw(DEMContactForce.RollingConstant)
-    force.setIncludeElastic(include_elastic)
-    force.setCutoffDistance(cutoff)
-    force.setPairParameters(0, 0, E_STAR, 2.0e-5, 0.0, 0.3, 1000.0, 0.01)
-    for k in range(len(radius)):
-        role = DEMContactForce.Boundary if is_boundary[k] else DEMContactForce.Medium
-        force.addParticle(float(radius[k]), 0, role, 0 if is_boundary[k] else -1,
-                          k if is_boundary[k] else -1, *normal[k])
-    return force
-
-
 def time_evaluations(forces, pos, mass, platform, properties, evaluations):
     """Seconds per force evaluation: the fastest of 5 blocks of steps (the least disturbed by other
     jobs on the machine)."""
@@ -141,8 +127,8 @@ def main():
     cpu = {"Threads": str(args.threads)}
     cases = {
         "cnb_elastic": lambda: [elastic_cnb(radius, n)],
-        "plugin_fused": lambda: [dem_force(radius, is_boundary, normal, cutoff, True)],
-        "plugin_split_plus_cnb": lambda: [dem_force(radius, is_boundary, normal, cutoff, False),
+        "plugin_fused": lambda: [contact_force(radius, is_boundary, normal, cutoff, True)],
+        "plugin_split_plus_cnb": lambda: [contact_force(radius, is_boundary, normal, cutoff, False),
                                           elastic_cnb(radius, n)],
     }
     for platform, properties, evaluations in (("CPU", cpu, args.evaluations),

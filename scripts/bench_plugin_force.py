@@ -30,16 +30,19 @@ import argparse
 import json
 import os
 import platform as host
+import sys
 import time
 
 import numpy as np
 import openmm
 from scipy.spatial import cKDTree
 
-from vibro_openmm.plugin import DEMContactForce
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchlib import STEEL_E_STAR as E_STAR, contact_force  # noqa: E402
+from vibro_openmm.plugin import DEMContactForce  # noqa: E402
+
 
 DENSITY = 7.8e-3
-E_STAR = 1.154e5  # steel on steel, MPa
 R_MEAN, R_SPREAD = 1.5, 0.15  # media radii R_MEAN +- R_SPREAD, mm
 CONTACT_GAP = 5.0e-3  # discs closer than this fraction of R after settling touch
 PACKING = 0.84  # area fraction of the settled bed, for the box width
@@ -132,20 +135,6 @@ def elastic_cnb(bed, cutoff):
     return cnb
 
 
-def dem_force(bed, cutoff, include_elastic):
-    force = DEMContactForce(1)
-    force.setNormalLaw(DEMContactForce.HertzKuwabaraKono)
-    force.setTangentialLaw(DEMContactForce.Coulomb)
-    force.setRollingLaw(DEMContactForce.RollingConstant)
-    force.setIncludeElastic(include_elastic)
-    force.setCutoffDistance(cutoff)
-    force.setPairParameters(0, 0, E_STAR, 2.0e-5, 0.0, 0.3, 1000.0, 0.01)
-    for k, (r, b) in enumerate(zip(bed["radius"], bed["is_boundary"])):
-        role = DEMContactForce.Boundary if b else DEMContactForce.Medium
-        force.addParticle(float(r), 0, role, 0 if b else -1, k if b else -1, *bed["normal"][k])
-    return force
-
-
 def integrator_for(bed, sample):
     """One force evaluation per step; media move by dt v (dt negligible), boundaries stay; the
     event sample time advances every step when ``sample``."""
@@ -217,9 +206,9 @@ def main():
     split_cnb.setForceGroup(1)
     cases = {
         "cnb_elastic": ([elastic_cnb(bed, cnb_cutoff)], False),
-        "plugin_fused": ([dem_force(bed, dem_cutoff, True)], True),
-        "plugin_fused_no_sampling": ([dem_force(bed, dem_cutoff, True)], False),
-        "plugin_split_plus_cnb": ([dem_force(bed, dem_cutoff, False), split_cnb], True),
+        "plugin_fused": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, True)], True),
+        "plugin_fused_no_sampling": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, True)], False),
+        "plugin_split_plus_cnb": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, False), split_cnb], True),
     }
     results, device = {}, None
     for name, (forces, sample) in cases.items():

@@ -117,9 +117,7 @@ def plot(records, path):
     devices = sorted({r["device"] for r in records})
     ax.set_title("2-D bed scaling; " + "; ".join(devices), fontsize=8)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    benchlib.save_figure(fig, path)
 
 
 def main(argv=None):

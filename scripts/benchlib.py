@@ -182,3 +182,33 @@ def pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
+
+
+def save_figure(fig, path):
+    """Lay out, write (PNG, 120 dpi) and close a matplotlib figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    pyplot().close(fig)
+
+
+#: E* of steel on steel, MPa (N/mm^2), for the force-evaluation benchmarks.
+STEEL_E_STAR = 1.154e5
+
+
+def contact_force(radius, is_boundary, normal, cutoff, include_elastic):
+    """The force-evaluation benchmarks' DEMContactForce: one steel type, Kuwabara-Kono (A = 2e-5
+    ms), Coulomb mu = 0.3 with gamma_t = 1000 /ms, rolling mu_r = 0.01; boundary pseudo-particles
+    on body 0 with their own segment ids, body-frame normals ``normal`` (N, 2); cutoff in mm."""
+    from vibro_openmm.plugin import DEMContactForce
+    force = DEMContactForce(1)
+    force.setNormalLaw(DEMContactForce.HertzKuwabaraKono)
+    force.setTangentialLaw(DEMContactForce.Coulomb)
+    force.setRollingLaw(DEMContactForce.RollingConstant)
+    force.setIncludeElastic(include_elastic)
+    force.setCutoffDistance(cutoff)
+    force.setPairParameters(0, 0, STEEL_E_STAR, 2.0e-5, 0.0, 0.3, 1000.0, 0.01)
+    for k in range(len(radius)):
+        role = DEMContactForce.Boundary if is_boundary[k] else DEMContactForce.Medium
+        force.addParticle(float(radius[k]), 0, role, 0 if is_boundary[k] else -1,
+                          k if is_boundary[k] else -1, *normal[k])
+    return force

@@ -26,6 +26,11 @@ role = "part"
 """
 
 
+#: Confirmed problem areas from this many impacts: the sparsely hit bottom has both kinds
+#: (segments never hit, and one hit once, whose coverage extrapolates to about 0.7).
+MIN_IMPACTS = 1
+
+
 def _run_file(path, z, seed):
     """A container square (body 0) around a circular part (body 1) with top-heavy impacts."""
     rng = np.random.default_rng(seed)
@@ -57,7 +62,8 @@ def _run_file(path, z, seed):
     st = SegmentStatistics(seg, 0.11, 1.5, series_dt=10.0)
     st.update(ev, t_now=100.0)
     inputs = models.TechnologyInputs(MATERIALS["aluminium_2024"], MATERIALS["steel"], 1.5,
-                                     processing_time=6e4, initial_ra=3e-3, target_coverage=0.98)
+                                     processing_time=6e4, initial_ra=3e-3, target_coverage=0.98,
+                                     min_impacts=MIN_IMPACTS)
     tech = models.evaluate(st.segment_table(), st.duration, inputs)
     grid = np.linspace(-20, 20, 21)
     fa = FieldAverager(grid, grid, 3.0)
@@ -111,11 +117,21 @@ def test_single_file_report(files, tmp_path):
     assert (sat[:, :420] > 0.3).sum() > 300
     text = (tmp_path / "summary.md").read_text()
     assert "extrapolated" in text and "Problem areas" in text
-    probs = report.problem_areas(report.read_results(paths[0]))
-    assert probs and all(p["body"] == 1 for p in probs)
-    low = np.flatnonzero(techs[0]["coverage"][-40:] < 0.98)
-    assert len(probs) == len(low)
+    res = report.read_results(paths[0])
+    probs = report.problem_areas(res)
+    unconfirmed = report.problem_areas(res, confirmed=False)
+    assert probs and unconfirmed and all(p["body"] == 1 for p in probs + unconfirmed)
+    # confirmed: below the target coverage on at least min_impacts impacts
+    count = res.segments["count"][-40:]
+    low = techs[0]["coverage"][-40:] < 0.98
+    assert report.min_impacts(res) == MIN_IMPACTS
+    assert [p["segment"] for p in probs] == \
+        list(res.segments["segment"][-40:][low & (count >= MIN_IMPACTS)])
+    assert [p["segment"] for p in unconfirmed] == \
+        list(res.segments["segment"][-40:][low & (count < MIN_IMPACTS)])
     assert f"| {probs[0]['segment']} | 1 |" in text
+    assert (f"{len(unconfirmed)} more part segments miss a target on fewer than {MIN_IMPACTS} "
+            "impacts") in text
     assert all(p["y"] < 0 for p in probs)          # the sparsely hit bottom of the part
 
 

@@ -459,7 +459,8 @@ def headline_numbers(res, tech):
             "coverage_max": float(np.nanmax(cov)) if cov.size else float("nan"),
             "residual_stress_min_mpa": float(np.nanmin(rs)) if rs.size else float("nan"),
             "residual_stress_max_mpa": float(np.nanmax(rs)) if rs.size else float("nan"),
-            "problem_areas": len(problem_areas(res))}
+            "problem_areas": len(problem_areas(res)),
+            "unconfirmed_problem_areas": len(problem_areas(res, confirmed=False))}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -522,7 +523,8 @@ def _print_summary(summary, quiet):
         f"coverage at the processing time: {h['coverage_min']:.3g} to {h['coverage_max']:.3g}",
         f"residual stress: {h['residual_stress_min_mpa']:.4g} to "
         f"{h['residual_stress_max_mpa']:.4g} MPa",
-        f"problem areas: {h['problem_areas']} segments",
+        f"problem areas: {h['problem_areas']} segments ({h['unconfirmed_problem_areas']} more "
+        "unconfirmed: too few impacts)",
     ]
     if quiet:
         print(json.dumps({"results": str(summary.results), **h}))

@@ -80,25 +80,46 @@ def _target(res, name):
     return None if value == "" else float(value)
 
 
-def problem_areas(res):
+#: Impacts from which a missed target is a confirmed problem, where a results file names none.
+MIN_IMPACTS = 30
+
+
+def min_impacts(res):
+    """The impact count from which a segment's missed target is confirmed (technology attrs)."""
+    value = res.technology.get("min_impacts", "")
+    return MIN_IMPACTS if value == "" else int(value)
+
+
+def problem_areas(res, confirmed=True):
     """Part segments that miss a target (coverage, intensity, residual stress).
+
+    Parameters
+    ----------
+    res : Results
+    confirmed : bool or None
+        True: only segments with at least :func:`min_impacts` impacts (their estimates scatter
+        by less than about 1/sqrt(count)); False: only those with fewer (unconfirmed: run
+        longer); None: both.
 
     Returns
     -------
     list of dict
-        segment, body, x, y, s (mm), missed (names) and the values of coverage, intensity and
-        residual stress.
+        segment, body, x, y, s (mm), count (impacts), missed (names) and the values of coverage,
+        intensity and residual stress.
     """
     seg = res.segments
     if "problem" not in seg:
         return []
-    rows = np.flatnonzero((seg["problem"] != 0) & _part_mask(res))
+    rows = (seg["problem"] != 0) & _part_mask(res)
+    if confirmed is not None:
+        rows &= (seg["count"] >= min_impacts(res)) == confirmed
+    rows = np.flatnonzero(rows)
     out = []
     for r in rows:
         missed = [name for bit, name in PROBLEM_BITS.items() if seg["problem"][r] & bit]
         out.append({"segment": int(seg["segment"][r]), "body": int(seg["body"][r]),
                     "x": float(seg["x"][r]), "y": float(seg["y"][r]), "s": float(seg["s"][r]),
-                    "missed": missed, "coverage": float(seg["coverage"][r]),
+                    "count": int(seg["count"][r]), "missed": missed, "coverage": float(seg["coverage"][r]),
                     "intensity": float(seg["intensity"][r]),
                     "residual_stress": float(seg["residual_stress"][r])})
     return out
@@ -315,22 +336,29 @@ def summary_markdown(results, paths, plots):
                     lines.append(f"| {label}, {unit} | {_fmt(v.min())} | {_fmt(v.mean())} | "
                                  f"{_fmt(v.max())} |")
         probs = problem_areas(res)
+        unconfirmed = problem_areas(res, confirmed=False)
         targets = {k: _target(res, f"target_{k}") for k in ("coverage", "intensity",
                                                              "residual_stress")}
         lines += ["", "## Problem areas", "",
                   "Targets: " + ", ".join(f"{k} {_fmt(v)}" for k, v in targets.items()) + " "
                   "(coverage fraction, intensity W/mm^2, compressive residual stress MPa).", ""]
         if probs:
-            lines += [f"{len(probs)} part segments miss a target:", "",
-                      "| segment | body | x, mm | y, mm | s, mm | misses | coverage, % | "
-                      "intensity, W/mm^2 | residual stress, MPa |", "| --- " * 9 + "|"]
+            lines += [f"{len(probs)} part segments miss a target (each with at least "
+                      f"{min_impacts(res)} impacts):", "",
+                      "| segment | body | x, mm | y, mm | s, mm | impacts | misses | coverage, % | "
+                      "intensity, W/mm^2 | residual stress, MPa |", "| --- " * 10 + "|"]
             for q in probs:
                 lines.append(f"| {q['segment']} | {q['body']} | {q['x']:.2f} | {q['y']:.2f} | "
-                             f"{q['s']:.2f} | {', '.join(q['missed'])} | "
+                             f"{q['s']:.2f} | {q['count']} | {', '.join(q['missed'])} | "
                              f"{_fmt(100 * q['coverage'])} | {_fmt(q['intensity'])} | "
                              f"{_fmt(q['residual_stress'])} |")
         else:
-            lines.append("No part segment misses a target.")
+            lines.append(f"No part segment with at least {min_impacts(res)} impacts misses a "
+                         "target.")
+        if unconfirmed:
+            lines += ["", f"{len(unconfirmed)} more part segments miss a target on fewer than "
+                      f"{min_impacts(res)} impacts (unconfirmed: their estimates scatter by about "
+                      "1/sqrt(impacts); a longer run confirms or clears them)."]
         lines.append("")
     lines += ["## Plots", ""] + [f"- [{Path(p).name}]({Path(p).name})" for p in plots] + [""]
     return "\n".join(lines)

@@ -246,7 +246,7 @@ def from_statistics(stats, scene_toml, provenance, technology=None, technology_i
             "wear_coefficient": ti.wear_coefficient, "cutting_fraction": ti.cutting_fraction,
             "yield_stress": ti.part.yield_stress, "hardness": ti.part.hardness,
             "target_coverage": ti.target_coverage, "target_intensity": ti.target_intensity,
-            "target_residual_stress": ti.target_residual_stress,
+            "target_residual_stress": ti.target_residual_stress, "min_impacts": ti.min_impacts,
             "note": (f"coverage, ra and removal_depth are extrapolated from {stats.duration:g} ms "
                      f"of simulated time to {ti.processing_time:g} ms of processing with constant "
                      "rates")})

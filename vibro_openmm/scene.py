@@ -175,6 +175,9 @@ SCENE_SCHEMA = {
         "target_residual_stress_mpa": Key("float", None, "problem area where the compressive "
                                           "residual stress is below this magnitude, MPa",
                                           **POSITIVE),
+        "min_impacts": Key("int", 30, "a segment's problem is confirmed from this many impacts; "
+                           "below it the report lists it as unconfirmed (run longer)",
+                           check=lambda v: v >= 1, allowed="an integer >= 1"),
     }, "technology models and problem-area targets (docs/technology.md)"),
     "output": Table({
         "trajectory_interval_steps": Key("int", 0, "write media and boundary positions every K "

@@ -199,6 +199,9 @@ class TechnologyInputs:
     target_coverage, target_intensity, target_residual_stress : float or None
         Problem-area thresholds: coverage at the processing time (fraction), impact energy flux
         per unit area (W/mm^2), compressive surface residual stress magnitude (MPa).
+    min_impacts : int
+        Impacts on a segment from which a missed target is a confirmed problem area; a segment
+        with fewer is an unconfirmed one (its estimates scatter by about 1/sqrt(count)).
     """
 
     part: object
@@ -214,6 +217,7 @@ class TechnologyInputs:
     target_coverage: float | None = None
     target_intensity: float | None = None
     target_residual_stress: float | None = None
+    min_impacts: int = 30
 
     def __post_init__(self):
         for name in ("media_radius", "processing_time"):
@@ -244,7 +248,8 @@ class TechnologyInputs:
                       + (1 - self.part.poisson_ratio ** 2) / self.part.youngs_modulus)
 
 
-#: Keys of a scene's technology table: key -> (TechnologyInputs field, factor to internal units).
+#: Keys of a scene's technology table: key -> (TechnologyInputs field, factor to internal units;
+#: an int factor marks a count).
 SCENE_KEYS = {
     "processing_time_min": ("processing_time", 6.0e4),
     "initial_ra_um": ("initial_ra", 1.0e-3),
@@ -256,7 +261,15 @@ SCENE_KEYS = {
     "target_coverage": ("target_coverage", 1.0),
     "target_intensity_w_mm2": ("target_intensity", 1.0),
     "target_residual_stress_mpa": ("target_residual_stress", 1.0),
+    "min_impacts": ("min_impacts", 1),
 }
+
+
+def _internal(value, factor):
+    """A technology-table value in internal units (None stays None; counts stay int)."""
+    if value is None:
+        return None
+    return int(value) if isinstance(factor, int) else float(value) * factor
 
 
 def inputs_from_table(table, part, media, media_radius):
@@ -278,8 +291,7 @@ def inputs_from_table(table, part, media, media_radius):
     if "processing_time_min" not in table:
         raise UserError("technology.processing_time_min is missing: give the processing time the "
                         "technology results are wanted for, in minutes")
-    kwargs = {SCENE_KEYS[k][0]: (None if v is None else float(v) * SCENE_KEYS[k][1])
-              for k, v in table.items()}
+    kwargs = {SCENE_KEYS[k][0]: _internal(v, SCENE_KEYS[k][1]) for k, v in table.items()}
     return TechnologyInputs(part=part, media=media, media_radius=media_radius, **kwargs)
 
 

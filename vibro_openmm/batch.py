@@ -533,15 +533,14 @@ def run_batched(scenes, out_dirs, opts=None):
     jobs = [J.prepare_job(scene, d, opts, checkpoint_name=BATCH_MEMBER)
             for scene, d in zip(scenes, out_dirs)]
     names = [f"scene {k} ({scene.data['scene']['name']!r})" for k, scene in enumerate(scenes)]
-    totals = [j["total_steps"] for j in jobs]
-    for k, t in enumerate(totals):
-        if t != totals[0]:
-            raise UserError(f"{names[k]}: run.duration_ms = {jobs[k]['duration']} ms differs from "
-                            f"{names[0]}'s {jobs[0]['duration']} ms; batch only runs of one "
-                            "duration (or give --duration)")
-    scheme, dt, total = jobs[0]["scheme"], jobs[0]["dt"], totals[0]
     check_batchable([j["section"].system for j in jobs], dt=[j["dt"] for j in jobs],
                     scheme=[j["scheme"] for j in jobs], names=names)
+    for k, j in enumerate(jobs):
+        if j["duration"] != jobs[0]["duration"] or j["total_steps"] != jobs[0]["total_steps"]:
+            raise UserError(f"{names[k]}: run.duration_ms = {j['duration']} ms differs from "
+                            f"{names[0]}'s {jobs[0]['duration']} ms; batch only runs of one "
+                            "duration (or give --duration)")
+    scheme, dt, total = jobs[0]["scheme"], jobs[0]["dt"], jobs[0]["total_steps"]
     fingerprint = hashlib.sha256(json.dumps([j["fingerprint"] for j in jobs]).encode()).hexdigest()
     ckpt_path = out_dirs[0] / BATCH_CHECKPOINT
     traj_every = [opts.trajectory_interval if opts.trajectory_interval is not None else

@@ -1,0 +1,249 @@
+"""Batched sections: packing, the split back, refusals, and batched runs equal to single runs.
+
+The reference for a batched section is the same section run alone (an independent engine and
+Context): the sections do not interact, and the formulation is translation invariant, so the only
+difference is the rounding of the translated coordinates (about 1e-14 mm at 100 mm in double),
+which the chaotic dynamics of a few hundred steps grows to about 1e-11 mm (measured); the tests
+allow 1e-9 relative.
+"""
+
+import tomllib
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from test_job import BOX
+from vibro_openmm.batch import (BATCH_CHECKPOINT, BATCH_MEMBER, check_precision, pack_sections,
+                                position_resolution, run_batched, split_events, split_systems)
+from vibro_openmm.errors import UserError
+from vibro_openmm.job import CHECKPOINT, JobOptions, run_job
+from vibro_openmm.results import read_results
+from vibro_openmm.scene import parse_scene
+from vibro_openmm.section import build_section
+
+#: (media count, seed, part x position mm): sections that differ in media and part placement.
+SECTIONS = [(40, 3, 0.0), (30, 5, 3.0), (50, 7, -2.0)]
+#: Relative agreement of batched and single runs (see the module docstring).
+RTOL = 1e-9
+
+
+def box_scene(count, seed, part_x=0.0, duration=2.0, edit=None):
+    doc = tomllib.loads(BOX)
+    doc["media"]["count"], doc["media"]["seed"] = count, seed
+    doc["bodies"][1]["position_mm"] = [part_x, -12.0]
+    doc["run"]["duration_ms"] = duration
+    if edit is not None:
+        edit(doc)
+    return parse_scene(doc)
+
+
+def rocking(doc):
+    """The box and part also rock by 3 degrees at 60 Hz about a centre off the origin (so the
+    packing must move the centre of rotation with the section)."""
+    motion = doc["bodies"][0]["motion"]
+    motion["centre_mm"] = [4.0, 5.0]
+    motion["rotation"] = [{"frequency_hz": 60.0, "amplitude_deg": 3.0, "phase_deg": 30.0}]
+
+
+def moving_sections():
+    """The SECTIONS, rocking, with random media velocities (0.5 m/s per component): impacts at
+    once."""
+    systems, dt = [], None
+    for k, args in enumerate(SECTIONS):
+        section = build_section(box_scene(*args, edit=rocking))
+        s = section.system
+        n = s.n_media
+        s.velocities[:n] = np.random.default_rng(k).normal(0.0, 0.5, (n, 2))
+        systems.append(s)
+        dt = section.dt
+    return systems, dt
+
+
+def test_packing_renumbers_and_maps_back():
+    systems, _ = moving_sections()
+    packed, layout = pack_sections(systems)
+    assert packed.n_media == sum(s.n_media for s in systems)
+    assert packed.n_boundary == sum(s.n_boundary for s in systems)
+    assert len(packed.motions) == sum(len(s.motions) for s in systems)
+    n = packed.n_media
+    seg = packed.segment[n:]
+    assert len(np.unique(seg)) == len(seg)  # segment ids unique over the batch
+    for k, (s, slot) in enumerate(zip(systems, layout.slots)):
+        # offsets are multiples of a power of two
+        assert np.all(np.mod(slot.offset, layout.quantum) == 0)
+        assert np.log2(layout.quantum) == int(np.log2(layout.quantum))
+        rows = slot.rows
+        np.testing.assert_array_equal(packed.body[rows[s.n_media:]] - slot.body_offset,
+                                      s.body[s.n_media:])
+        np.testing.assert_array_equal(packed.segment[rows[s.n_media:]] - slot.segment_offset,
+                                      s.segment[s.n_media:])
+        np.testing.assert_allclose(layout.section_positions(k, packed.positions), s.positions,
+                                   rtol=0, atol=1e-12)
+        # the moved motion law moves the moved body frame to the moved place
+        p_packed = packed.boundary_state(0.7)[0][rows[s.n_media:] - n]
+        np.testing.assert_allclose(p_packed - slot.offset, s.boundary_state(0.7)[0], atol=1e-12)
+    back = split_systems(layout, packed.positions, packed.velocities, packed.omega, 0.0)
+    for s, b in zip(systems, back):
+        np.testing.assert_allclose(b.positions, s.positions, atol=1e-12)
+        np.testing.assert_array_equal(b.velocities, s.velocities)
+
+
+def test_batched_trajectories_equal_single_runs_on_reference():
+    """Reference (double): positions, velocities and events of each packed section equal those of
+    its own run to 1e-9 relative over 400 steps; no pair of particles of two sections comes
+    within the contact search's cutoff."""
+    from vibro_openmm.engine.runner import OpenMMEngine
+    systems, dt = moving_sections()
+    packed, layout = pack_sections(systems)
+    engine = OpenMMEngine(packed, "abm4_pece", dt, platform="Reference")
+    cutoff = engine.force.getCutoffDistance()
+    steps, block = 400, 100
+    events = []
+    for _ in range(steps // block):
+        engine.step(block)
+        events.append(engine.drain_events())
+        x = engine.positions
+        which = np.concatenate([np.full(len(slot.rows), k) for k, slot in enumerate(layout.slots)])
+        order = np.concatenate([slot.rows for slot in layout.slots])
+        pairs = cKDTree(x[order]).query_pairs(cutoff, output_type="ndarray")
+        assert len(pairs) and np.all(which[pairs[:, 0]] == which[pairs[:, 1]])
+    per_section = split_events(np.concatenate(events), layout)
+    for k, s in enumerate(systems):
+        alone = OpenMMEngine(s, "abm4_pece", dt, platform="Reference")
+        alone.step(steps)
+        scale = np.abs(s.positions).max()
+        np.testing.assert_allclose(layout.section_positions(k, engine.positions), alone.positions,
+                                   rtol=0, atol=RTOL * scale)
+        v = alone.velocities
+        np.testing.assert_allclose(layout.section_rows(k, engine.velocities), v, rtol=0,
+                                   atol=RTOL * np.abs(v).max())
+        a = np.sort(alone.drain_events(), order=["particle", "t_start"])
+        b = np.sort(per_section[k], order=["particle", "t_start"])
+        assert len(a) > 10 and len(a) == len(b)
+        for name in ("particle", "segment", "body"):
+            np.testing.assert_array_equal(a[name], b[name])
+        np.testing.assert_allclose(b["v_n"], a["v_n"], rtol=0, atol=RTOL * np.abs(a["v_n"]).max())
+
+
+def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
+    """Each batched section's results.h5 holds the impact counts of its own run, per segment and
+    per body, and the mean impact speed to 1e-9; the directory has the same files (batch.json and
+    the batch checkpoint for checkpoint.pkl) and the batch's provenance."""
+    scenes = [box_scene(*args) for args in SECTIONS]
+    opts = JobOptions(platform="Reference", progress="quiet")
+    batch_dirs = [tmp_path / f"batch{k}" for k in range(len(scenes))]
+    batched = run_batched(scenes, batch_dirs, opts)
+    for k, scene in enumerate(scenes):
+        single = run_job(scene, tmp_path / f"single{k}", opts)
+        a, b = read_results(single.results), read_results(batched[k].results)
+        np.testing.assert_array_equal(a.segments["segment"], b.segments["segment"])
+        np.testing.assert_array_equal(a.segments["count"], b.segments["count"])
+        np.testing.assert_array_equal(a.bodies["count"], b.bodies["count"])
+        assert single.events == batched[k].events > 0
+        hit = a.segments["count"] > 0
+        np.testing.assert_allclose(b.segments["mean_v_n"][hit], a.segments["mean_v_n"][hit],
+                                   rtol=RTOL)
+        one, many = single.headline, batched[k].headline
+        assert one["impacts_on_parts"] == many["impacts_on_parts"]
+        if one["impacts_on_parts"]:
+            assert many["mean_impact_speed_m_s"] == pytest.approx(one["mean_impact_speed_m_s"],
+                                                                  rel=RTOL)
+        files_one = {p.name for p in single.out_dir.iterdir()} - {CHECKPOINT}
+        files_many = {p.name for p in batch_dirs[k].iterdir()} - {BATCH_MEMBER, BATCH_CHECKPOINT}
+        assert files_one == files_many
+        prov = b.provenance
+        assert prov["batch_size"] == 3 and prov["batch_index"] == k
+        assert prov["batch_members"].split(";") == [str(d) for d in batch_dirs]
+        assert "batch_size" not in a.provenance
+    assert (batch_dirs[0] / BATCH_CHECKPOINT).is_file()
+
+
+def test_resume_of_an_interrupted_batch_equals_the_uninterrupted_one(tmp_path, monkeypatch):
+    from vibro_openmm.engine.runner import OpenMMEngine
+    scenes = [box_scene(*args, duration=1.0, edit=_edit(["output", "field_interval_ms"], 0.25))
+              for args in SECTIONS[:2]]  # four blocks
+    opts = JobOptions(platform="Reference", progress="quiet")
+    whole = run_batched(scenes, [tmp_path / f"whole{k}" for k in range(2)], opts)
+    step = OpenMMEngine.step
+    calls = {"n": 0}
+
+    def interrupted(self, n=1):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        step(self, n)
+
+    monkeypatch.setattr(OpenMMEngine, "step", interrupted)
+    dirs = [tmp_path / f"part{k}" for k in range(2)]
+    with pytest.raises(KeyboardInterrupt):
+        run_batched(scenes, dirs, opts)
+    monkeypatch.setattr(OpenMMEngine, "step", step)
+    with pytest.raises(UserError, match="not empty"):
+        run_batched(scenes, dirs, opts)
+    resumed = run_batched(scenes, dirs, JobOptions(platform="Reference", progress="quiet",
+                                                   resume=True))
+    for a, b in zip(whole, resumed):
+        ra, rb = read_results(a.results), read_results(b.results)
+        np.testing.assert_array_equal(ra.segments["count"], rb.segments["count"])
+        np.testing.assert_array_equal(ra.segments["mean_v_n"], rb.segments["mean_v_n"])
+        assert a.steps == b.steps
+    with pytest.raises(UserError, match="another batch"):
+        run_batched(scenes[::-1], dirs, JobOptions(platform="Reference", progress="quiet",
+                                                   resume=True))
+
+
+def _edit(path, value):
+    def edit(doc):
+        *keys, last = path
+        d = doc
+        for key in keys:
+            d = d[key] if isinstance(key, int) else d.setdefault(key, {})
+        d[last] = value
+    return edit
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_edit(["bodies", 0, "motion", "harmonics"],
+           [{"frequency_hz": 50.0, "amplitude_mm": [1.5, 1.5], "phase_deg": [90.0, 0.0]}]),
+     "body motions"),
+    (_edit(["materials", "soft", "youngs_modulus_mpa"], 80.0), "pair table e_star"),
+    (_edit(["contact", "friction"], 0.5), "pair table mu"),
+    (_edit(["integrator", "time_step_ms"], 1e-3), "time step dt"),
+    (_edit(["integrator", "scheme"], "abm4_pec"), "integrator scheme"),
+    (_edit(["run", "duration_ms"], 3.0), "run.duration_ms"),
+    (_edit(["environment", "gravity_m_s2"], [0.0, -5.0]), "gravity"),
+])
+def test_sections_of_different_regimes_are_refused(tmp_path, edit, message):
+    scenes = [box_scene(40, 3), box_scene(30, 5, edit=edit)]
+    dirs = [tmp_path / "a", tmp_path / "b"]
+    with pytest.raises(UserError, match=message) as err:
+        run_batched(scenes, dirs, JobOptions(platform="Reference", progress="quiet"))
+    assert "scene 1" in str(err.value)
+    assert not any(d.exists() for d in dirs)
+
+
+def test_a_section_without_walls_is_refused():
+    systems, _ = moving_sections()
+    s = systems[1]
+    n = s.n_media
+    from dataclasses import replace
+    bare = replace(s, **{name: getattr(s, name)[:n] for name in (
+        "positions", "velocities", "omega", "radius", "mass", "type", "is_boundary", "body",
+        "segment", "body_frame", "normal_body")})
+    with pytest.raises(UserError, match=r"sections\[1\]: no boundary"):
+        pack_sections([systems[0], bare])
+
+
+def test_single_precision_far_from_the_origin_is_refused():
+    # half a float32 ulp at 1000 mm: 2^9 <= 1000 < 2^10, ulp 2^(9-23)
+    assert position_resolution(1000.0, "single") == 2.0 ** -15
+    assert position_resolution(1000.0, "mixed") == 2.0 ** -44
+    systems, _ = moving_sections()
+    packed, layout = pack_sections(systems)
+    coordinate, resolution = check_precision(packed, layout, "single")
+    assert coordinate == pytest.approx(layout.max_coordinate)
+    layout.slots[2].offset = np.array([0.0, 2.0 ** 20])  # a section 1 km away
+    with pytest.raises(UserError, match="--precision mixed"):
+        check_precision(packed, layout, "single")
+    check_precision(packed, layout, "mixed")

@@ -174,7 +174,7 @@ def test_platforms_without_a_native_kernel_fall_back():
     from vibro_openmm.engine.native import native_unavailable
     assert native_unavailable("abm4_pece", "Reference") is None
     assert native_unavailable("abm4_pec", "CPU") is None
-    assert "platform OpenCL has no native integrator kernel" in native_unavailable("abm4_pece",
-                                                                                   "OpenCL")
-    assert "platform CUDA" in native_unavailable("abm4_pec", "CUDA")
+    assert native_unavailable("abm4_pece", "OpenCL") is None
+    assert native_unavailable("abm4_pec", "CUDA") is None
+    assert "platform HIP has no native integrator kernel" in native_unavailable("abm4_pece", "HIP")
     assert "verlet" in native_unavailable("verlet", "CPU")

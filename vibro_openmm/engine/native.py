@@ -15,7 +15,7 @@ import numpy as np
 #: Schemes the native integrator implements (others use the CustomIntegrator).
 NATIVE_SCHEMES = ("abm4_pece", "abm4_pec")
 #: Platforms with a native integrator kernel.
-NATIVE_PLATFORMS = ("Reference", "CPU")
+NATIVE_PLATFORMS = ("Reference", "CPU", "OpenCL", "CUDA")
 
 
 def native_unavailable(scheme, platform_name):

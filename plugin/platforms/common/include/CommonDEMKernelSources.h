@@ -13,6 +13,8 @@ class CommonDEMKernelSources {
 public:
     /** src/kernels/demContact.cc: pair forces, torques and event sampling. */
     static const std::string demContact;
+    /** src/kernels/demAdams.cc: the stages of the DEMAdamsIntegrator step. */
+    static const std::string demAdams;
 };
 
 } // namespace VibroOpenMM

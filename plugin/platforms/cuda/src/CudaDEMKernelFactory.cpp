@@ -1,8 +1,9 @@
 /*
- * CUDA kernels of the vibro-openmm plugin: registers the common DEM kernel
- * (plugin/platforms/common) on OpenMM's CUDA platform.
+ * CUDA kernels of the vibro-openmm plugin: registers the common DEM kernels
+ * (plugin/platforms/common: DEMContactForce, DEMAdamsIntegrator) on OpenMM's CUDA platform.
  */
 
+#include "CommonDEMAdamsKernels.h"
 #include "CommonDEMKernels.h"
 #include "openmm/KernelFactory.h"
 #include "openmm/OpenMMException.h"
@@ -23,11 +24,13 @@ public:
     KernelImpl* createKernelImpl(string name, const Platform& platform, ContextImpl& context) const {
         CudaPlatform::PlatformData& data = *static_cast<CudaPlatform::PlatformData*>(context.getPlatformData());
         if (data.contexts.size() != 1)
-            throw OpenMMException("DEMContactForce supports one CUDA device per Context; set the "
+            throw OpenMMException("The vibro-openmm plugin supports one CUDA device per Context; set the "
                                   "DeviceIndex property to a single device");
-        if (name != CalcDEMContactForceKernel::Name())
-            throw OpenMMException("CudaDEMKernelFactory: no kernel named " + name);
-        return new CommonCalcDEMContactForceKernel(name, platform, *data.contexts[0]);
+        if (name == CalcDEMContactForceKernel::Name())
+            return new CommonCalcDEMContactForceKernel(name, platform, *data.contexts[0]);
+        if (name == IntegrateDEMAdamsStepKernel::Name())
+            return new CommonIntegrateDEMAdamsStepKernel(name, platform, *data.contexts[0]);
+        throw OpenMMException("CudaDEMKernelFactory: no kernel named " + name);
     }
 };
 
@@ -40,6 +43,7 @@ extern "C" OPENMM_EXPORT void registerKernelFactories() {
     try {
         Platform& platform = Platform::getPlatformByName("CUDA");
         platform.registerKernelFactory(CalcDEMContactForceKernel::Name(), new CudaDEMKernelFactory());
+        platform.registerKernelFactory(IntegrateDEMAdamsStepKernel::Name(), new CudaDEMKernelFactory());
     }
     catch (const std::exception&) {
         // The CUDA platform is not available (no driver or GPU): nothing to register.

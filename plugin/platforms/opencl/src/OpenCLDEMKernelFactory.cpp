@@ -1,8 +1,9 @@
 /*
- * OpenCL kernels of the vibro-openmm plugin: registers the common DEM kernel
- * (plugin/platforms/common) on OpenMM's OpenCL platform.
+ * OpenCL kernels of the vibro-openmm plugin: registers the common DEM kernels
+ * (plugin/platforms/common: DEMContactForce, DEMAdamsIntegrator) on OpenMM's OpenCL platform.
  */
 
+#include "CommonDEMAdamsKernels.h"
 #include "CommonDEMKernels.h"
 #include "openmm/KernelFactory.h"
 #include "openmm/OpenMMException.h"
@@ -23,11 +24,13 @@ public:
     KernelImpl* createKernelImpl(string name, const Platform& platform, ContextImpl& context) const {
         OpenCLPlatform::PlatformData& data = *static_cast<OpenCLPlatform::PlatformData*>(context.getPlatformData());
         if (data.contexts.size() != 1)
-            throw OpenMMException("DEMContactForce supports one OpenCL device per Context; set the "
+            throw OpenMMException("The vibro-openmm plugin supports one OpenCL device per Context; set the "
                                   "DeviceIndex property to a single device");
-        if (name != CalcDEMContactForceKernel::Name())
-            throw OpenMMException("OpenCLDEMKernelFactory: no kernel named " + name);
-        return new CommonCalcDEMContactForceKernel(name, platform, *data.contexts[0]);
+        if (name == CalcDEMContactForceKernel::Name())
+            return new CommonCalcDEMContactForceKernel(name, platform, *data.contexts[0]);
+        if (name == IntegrateDEMAdamsStepKernel::Name())
+            return new CommonIntegrateDEMAdamsStepKernel(name, platform, *data.contexts[0]);
+        throw OpenMMException("OpenCLDEMKernelFactory: no kernel named " + name);
     }
 };
 
@@ -40,6 +43,7 @@ extern "C" OPENMM_EXPORT void registerKernelFactories() {
     try {
         Platform& platform = Platform::getPlatformByName("OpenCL");
         platform.registerKernelFactory(CalcDEMContactForceKernel::Name(), new OpenCLDEMKernelFactory());
+        platform.registerKernelFactory(IntegrateDEMAdamsStepKernel::Name(), new OpenCLDEMKernelFactory());
     }
     catch (const std::exception&) {
         // The OpenCL platform is not available (no OpenCL runtime): nothing to register.

@@ -1,0 +1,93 @@
+#ifndef VIBRO_OPENMM_COMMON_DEM_ADAMS_KERNELS_H_
+#define VIBRO_OPENMM_COMMON_DEM_ADAMS_KERNELS_H_
+
+/*
+ * The CUDA/OpenCL implementation of IntegrateDEMAdamsStepKernel, written once against OpenMM's
+ * common compute framework (ComputeContext); plugin/platforms/cuda and plugin/platforms/opencl only
+ * create it with their context. Design: docs/native.md, docs/gpu.md.
+ */
+
+#include "VibroOpenMMKernels.h"
+#include "openmm/common/ComputeArray.h"
+#include "openmm/common/ComputeContext.h"
+#include "openmm/common/ComputeKernel.h"
+#include "openmm/common/ComputeVectorTypes.h"
+#include <string>
+#include <vector>
+
+namespace VibroOpenMM {
+
+/**
+ * The ABM4 step of a DEMAdamsIntegrator on a ComputeContext, in the context's `mixed` precision
+ * (positions with the mixed-precision correction, velocities and the Adams history in double for
+ * mixed and double precision). Each stage of the Reference kernel is one kernel launch between the
+ * force evaluations: start-up: history push, half step, full step; Adams: predictor (state save,
+ * kinematic boundary DOFs), corrector, and (PECE) the history push after the evaluation at the
+ * corrected state; PEC writes its predicted evaluation into the history in the corrector launch.
+ * The boundary motion laws are evaluated on the device at the stage time (double where the device
+ * has it). Per-atom arrays are in the context's atom order and are permuted by a ReorderListener
+ * when the context reorders atoms (the kernel calls ComputeContext::reorderAtoms after each step,
+ * as OpenMM's integrators do).
+ */
+class CommonIntegrateDEMAdamsStepKernel : public IntegrateDEMAdamsStepKernel {
+public:
+    CommonIntegrateDEMAdamsStepKernel(std::string name, const OpenMM::Platform& platform, OpenMM::ComputeContext& cc);
+    void initialize(const OpenMM::System& system, const DEMAdamsIntegrator& integrator);
+    void execute(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
+    double computeKineticEnergy(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
+    long long getStepCount() const {
+        return nstep;
+    }
+    void setStepCount(long long steps) {
+        nstep = steps;
+    }
+    double getTime() const {
+        return time;
+    }
+    void setTime(double time) {
+        this->time = time;
+    }
+    void getPerDofValues(OpenMM::ContextImpl& context, const std::string& name, std::vector<double>& values);
+    void setPerDofValues(OpenMM::ContextImpl& context, const std::string& name, const std::vector<double>& values);
+    void createCheckpoint(OpenMM::ContextImpl& context, std::ostream& stream);
+    void loadCheckpoint(OpenMM::ContextImpl& context, std::istream& stream);
+private:
+    class ReorderListener;
+    void createKernels();
+    /** Upload the constant per-atom data (masses, drag, body frames) in the current atom order. */
+    void uploadParticleData();
+    /** Download the history ring and phi into System-order host arrays (9 arrays of 3 per particle). */
+    void downloadState(const std::vector<int>& order, std::vector<std::vector<double> >& state);
+    /** Upload System-order state arrays (see downloadState) in the given atom order. */
+    void uploadState(const std::vector<int>& order, const std::vector<std::vector<double> >& state);
+    /** Set the body angle parameters at the stage time ts. */
+    void setAngleParameters(OpenMM::ContextImpl& context, double ts);
+    void evaluate(OpenMM::ContextImpl& context);
+    /** Kernel arguments of the `mixed` type, and of the motion-law type (double where supported). */
+    void addMixedArg(OpenMM::ComputeKernel& kernel, double value);
+    void setMixedArg(OpenMM::ComputeKernel& kernel, int index, double value);
+    void setLawArg(OpenMM::ComputeKernel& kernel, int index, double ts);
+    /** Push (acceleration, rate) at the current state and forces onto the history. */
+    void push();
+    void startupStep(OpenMM::ContextImpl& context, double t);
+    void adamsStep(OpenMM::ContextImpl& context, double t);
+    /** Index in the state arrays of a per-DOF name: a0..a3 -> 0..3, u0..u3 -> 4..7, phi -> 8. */
+    int stateIndex(const std::string& name) const;
+    OpenMM::ComputeContext& cc;
+    bool pec, rotation, useDouble;
+    int numParticles, numHarmonics, numRotations, lawStride, groups, head;
+    double dt, t0, time, gravityX, gravityY;
+    long long nstep;
+    std::string sampleParameter;
+    std::vector<DEMAdamsIntegrator::Body> bodies;
+    // Per particle, System order: (mass, z mass, linear drag, angular drag), (X - c, c), body.
+    std::vector<OpenMM::mm_double4> dofData, kinData;
+    std::vector<int> bodyData;
+    std::vector<int> lastOrder;
+    OpenMM::ComputeArray dofInfo, kinInfo, bodyOf, laws, lawCounts, history, phi, xk, vk;
+    OpenMM::ComputeKernel pushKernel, halfKernel, fullKernel, predictKernel, correctKernel;
+};
+
+} // namespace VibroOpenMM
+
+#endif // VIBRO_OPENMM_COMMON_DEM_ADAMS_KERNELS_H_

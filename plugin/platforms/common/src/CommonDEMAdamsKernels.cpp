@@ -1,0 +1,453 @@
+#include "CommonDEMAdamsKernels.h"
+#include "CommonDEMKernelSources.h"
+#include "openmm/OpenMMException.h"
+#include "openmm/common/ContextSelector.h"
+#include "openmm/internal/ContextImpl.h"
+#include <algorithm>
+#include <cmath>
+#include <istream>
+#include <map>
+#include <ostream>
+
+using namespace VibroOpenMM;
+using namespace OpenMM;
+using namespace std;
+
+namespace {
+
+// Adams-Bashforth weights on F_k..F_{k-3} and Adams-Moulton weights on F_{k+1}..F_{k-2}.
+const double AB[4] = {55.0 / 24.0, -59.0 / 24.0, 37.0 / 24.0, -9.0 / 24.0};
+const double AM[4] = {9.0 / 24.0, 19.0 / 24.0, -5.0 / 24.0, 1.0 / 24.0};
+/** History arrays (a0..a3, u0..u3) and phi. */
+const int NumStateArrays = 9;
+
+} // namespace
+
+/** Permutes the history and phi, and re-uploads the constant per-atom data, in the new atom order. */
+class CommonIntegrateDEMAdamsStepKernel::ReorderListener : public ComputeContext::ReorderListener {
+public:
+    explicit ReorderListener(CommonIntegrateDEMAdamsStepKernel& owner) : owner(owner) {
+    }
+    void execute() {
+        vector<vector<double> > state;
+        owner.downloadState(owner.lastOrder, state);
+        owner.lastOrder = owner.cc.getAtomIndex();
+        owner.uploadState(owner.lastOrder, state);
+        owner.uploadParticleData();
+    }
+private:
+    CommonIntegrateDEMAdamsStepKernel& owner;
+};
+
+CommonIntegrateDEMAdamsStepKernel::CommonIntegrateDEMAdamsStepKernel(string name, const Platform& platform, ComputeContext& cc)
+    : IntegrateDEMAdamsStepKernel(name, platform), cc(cc), pec(false), rotation(true), useDouble(false),
+      numParticles(0), numHarmonics(0), numRotations(0), lawStride(0), groups(-1), head(0), dt(0), t0(0), time(0),
+      gravityX(0), gravityY(0), nstep(0) {
+}
+
+void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const DEMAdamsIntegrator& integrator) {
+    cc.initializeContexts(); // the atom arrays and order exist from here on (as for OpenMM's integrators)
+    ContextSelector selector(cc);
+    numParticles = integrator.getNumParticles();
+    pec = (integrator.getScheme() == DEMAdamsIntegrator::PEC);
+    t0 = time = integrator.getStartTime();
+    sampleParameter = integrator.getSampleTimeParameter();
+    useDouble = cc.getUseDoublePrecision() || cc.getUseMixedPrecision();
+    integrator.getGravity(gravityX, gravityY);
+    rotation = integrator.getRotation();
+    bodies.clear();
+    numHarmonics = numRotations = 0;
+    for (int b = 0; b < integrator.getNumBodies(); b++) {
+        bodies.push_back(integrator.getBody(b));
+        numHarmonics = max(numHarmonics, (int) bodies.back().translation.size());
+        numRotations = max(numRotations, (int) bodies.back().rotation.size());
+    }
+    lawStride = 7 * numHarmonics + 4 * numRotations;
+    dofData.resize(numParticles);
+    kinData.resize(numParticles);
+    bodyData.resize(numParticles);
+    for (int i = 0; i < numParticles; i++) {
+        bool boundary;
+        double rx, ry, mass, inertia, dragLinear, dragAngular;
+        integrator.getParticleParameters(i, boundary, bodyData[i], rx, ry, mass, inertia, dragLinear, dragAngular);
+        if (boundary) {
+            const DEMAdamsIntegrator::Body& law = bodies[bodyData[i]];
+            dofData[i] = mm_double4(mass, mass, 0.0, 0.0);
+            kinData[i] = mm_double4(rx, ry, law.cx, law.cy);
+        }
+        else {
+            bodyData[i] = -1;
+            dofData[i] = mm_double4(mass, inertia, dragLinear, dragAngular);
+            kinData[i] = mm_double4(0.0, 0.0, 0.0, 0.0);
+        }
+    }
+
+    const int padded = cc.getPaddedNumAtoms();
+    const int mixed4Size = 4 * (useDouble ? sizeof(double) : sizeof(float));
+    const int lawSize = (cc.getSupportsDoublePrecision() ? sizeof(double) : sizeof(float));
+    dofInfo.initialize(cc, padded, mixed4Size, "demAdamsDofInfo");
+    kinInfo.initialize(cc, padded, mixed4Size, "demAdamsKinInfo");
+    bodyOf.initialize<int>(cc, padded, "demAdamsBody");
+    laws.initialize(cc, max(1, (int) bodies.size() * lawStride), lawSize, "demAdamsLaws");
+    lawCounts.initialize<mm_int2>(cc, max((size_t) 1, bodies.size()), "demAdamsLawCounts");
+    history.initialize(cc, 8 * padded, mixed4Size, "demAdamsHistory");
+    phi.initialize(cc, padded, mixed4Size, "demAdamsPhi");
+    xk.initialize(cc, padded, mixed4Size, "demAdamsXk");
+    vk.initialize(cc, padded, mixed4Size, "demAdamsVk");
+
+    vector<double> table(laws.getSize(), 0.0);
+    vector<mm_int2> counts(lawCounts.getSize(), mm_int2(0, 0));
+    for (size_t b = 0; b < bodies.size(); b++) {
+        double* law = &table[b * lawStride];
+        for (size_t k = 0; k < bodies[b].translation.size(); k++) {
+            const DEMAdamsIntegrator::TranslationHarmonic& h = bodies[b].translation[k];
+            const double values[7] = {h.ax, h.ay, h.omega, h.px, h.py, h.dx0, h.dy0};
+            copy(values, values + 7, law + 7 * k);
+        }
+        for (size_t r = 0; r < bodies[b].rotation.size(); r++) {
+            const DEMAdamsIntegrator::RotationHarmonic& h = bodies[b].rotation[r];
+            const double values[4] = {h.amplitude, h.omega, h.phase, h.theta0};
+            copy(values, values + 4, law + 7 * numHarmonics + 4 * r);
+        }
+        counts[b] = mm_int2((int) bodies[b].translation.size(), (int) bodies[b].rotation.size());
+    }
+    if (cc.getSupportsDoublePrecision())
+        laws.upload(table);
+    else {
+        vector<float> single(table.begin(), table.end());
+        laws.upload(single);
+    }
+    lawCounts.upload(counts);
+    lastOrder = cc.getAtomIndex();
+    uploadParticleData();
+    vector<vector<double> > zero(NumStateArrays, vector<double>(3 * numParticles, 0.0));
+    uploadState(lastOrder, zero);
+    nstep = 0;
+    createKernels();
+    cc.addReorderListener(new ReorderListener(*this));
+}
+
+void CommonIntegrateDEMAdamsStepKernel::uploadParticleData() {
+    const int padded = cc.getPaddedNumAtoms();
+    vector<mm_double4> dof(padded, mm_double4(1.0, 1.0, 0.0, 0.0)), kin(padded, mm_double4(0.0, 0.0, 0.0, 0.0));
+    vector<int> body(padded, -1);
+    for (int s = 0; s < numParticles; s++) {
+        const int i = lastOrder[s];
+        dof[s] = dofData[i];
+        kin[s] = kinData[i];
+        body[s] = bodyData[i];
+    }
+    dofInfo.upload(dof, true);
+    kinInfo.upload(kin, true);
+    bodyOf.upload(body);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::downloadState(const vector<int>& order, vector<vector<double> >& state) {
+    const int padded = cc.getPaddedNumAtoms();
+    vector<mm_double4> h, p;
+    history.download(h, true);
+    phi.download(p, true);
+    state.assign(NumStateArrays, vector<double>(3 * numParticles, 0.0));
+    for (int k = 0; k < NumStateArrays; k++) {
+        // a_k is at ring slot (head + k) mod 4, u_k at 4 + (head + k) mod 4
+        const mm_double4* source = (k == 8 ? p.data() : h.data() + padded * (k < 4 ? (head + k) & 3 : 4 + ((head + k - 4) & 3)));
+        for (int s = 0; s < numParticles; s++) {
+            double* d = &state[k][3 * order[s]];
+            d[0] = source[s].x;
+            d[1] = source[s].y;
+            d[2] = source[s].z;
+        }
+    }
+}
+
+void CommonIntegrateDEMAdamsStepKernel::uploadState(const vector<int>& order, const vector<vector<double> >& state) {
+    const int padded = cc.getPaddedNumAtoms();
+    vector<mm_double4> h(8 * padded, mm_double4(0, 0, 0, 0)), p(padded, mm_double4(0, 0, 0, 0));
+    for (int k = 0; k < NumStateArrays; k++) {
+        mm_double4* target = (k == 8 ? p.data() : h.data() + padded * k);
+        for (int s = 0; s < numParticles; s++) {
+            const double* d = &state[k][3 * order[s]];
+            target[s] = mm_double4(d[0], d[1], d[2], 0.0);
+        }
+    }
+    head = 0;
+    history.upload(h, true);
+    phi.upload(p, true);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::createKernels() {
+    map<string, string> defines;
+    defines["NUM_ATOMS"] = cc.intToString(numParticles);
+    defines["PADDED_NUM_ATOMS"] = cc.intToString(cc.getPaddedNumAtoms());
+    defines["NUM_HARMONICS"] = cc.intToString(numHarmonics);
+    defines["NUM_ROTATIONS"] = cc.intToString(numRotations);
+    defines["LAW_STRIDE"] = cc.intToString(lawStride);
+    defines["RMASK"] = (rotation ? "1" : "0");
+    for (int k = 0; k < 4; k++) {
+        defines["AB" + cc.intToString(k)] = "((mixed) " + cc.doubleToString(AB[k], true) + ")";
+        defines["AM" + cc.intToString(k)] = "((mixed) " + cc.doubleToString(AM[k], true) + ")";
+    }
+    if (cc.getUseMixedPrecision())
+        defines["USE_MIXED_PRECISION"] = "1";
+    ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demAdams, defines);
+    pushKernel = program->createKernel("adamsPushHistory");
+    halfKernel = program->createKernel("adamsStartupHalf");
+    fullKernel = program->createKernel("adamsStartupFull");
+    predictKernel = program->createKernel("adamsPredict");
+    correctKernel = program->createKernel("adamsCorrect");
+    ArrayInterface& posq = cc.getPosq();
+    ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
+    ArrayInterface& velm = cc.getVelm();
+    ArrayInterface& force = cc.getLongForceBuffer();
+
+    pushKernel->addArg(velm);
+    pushKernel->addArg(force);
+    pushKernel->addArg(dofInfo);
+    pushKernel->addArg(history);
+    pushKernel->addArg(); // 4: front
+    addMixedArg(pushKernel, gravityX);
+    addMixedArg(pushKernel, gravityY);
+    pushKernel->addArg(bodyOf);
+
+    // half step and predictor: the same arguments
+    for (ComputeKernel* kernel : {&halfKernel, &predictKernel}) {
+        (*kernel)->addArg(posq);
+        (*kernel)->addArg(correction);
+        (*kernel)->addArg(velm);
+        (*kernel)->addArg(xk);
+        (*kernel)->addArg(vk);
+        (*kernel)->addArg(history);
+        (*kernel)->addArg(); // 6: head
+        (*kernel)->addArg(); // 7: dt
+        (*kernel)->addArg(); // 8: ts
+        (*kernel)->addArg(kinInfo);
+        (*kernel)->addArg(bodyOf);
+        (*kernel)->addArg(laws);
+        (*kernel)->addArg(lawCounts);
+    }
+
+    fullKernel->addArg(posq);
+    fullKernel->addArg(correction);
+    fullKernel->addArg(velm);
+    fullKernel->addArg(force);
+    fullKernel->addArg(dofInfo);
+    addMixedArg(fullKernel, gravityX);
+    addMixedArg(fullKernel, gravityY);
+    fullKernel->addArg(xk);
+    fullKernel->addArg(vk);
+    fullKernel->addArg(phi);
+    fullKernel->addArg(); // 10: dt
+    fullKernel->addArg(); // 11: ts
+    fullKernel->addArg(kinInfo);
+    fullKernel->addArg(bodyOf);
+    fullKernel->addArg(laws);
+    fullKernel->addArg(lawCounts);
+
+    correctKernel->addArg(posq);
+    correctKernel->addArg(correction);
+    correctKernel->addArg(velm);
+    correctKernel->addArg(force);
+    correctKernel->addArg(dofInfo);
+    addMixedArg(correctKernel, gravityX);
+    addMixedArg(correctKernel, gravityY);
+    correctKernel->addArg(xk);
+    correctKernel->addArg(vk);
+    correctKernel->addArg(phi);
+    correctKernel->addArg(history);
+    correctKernel->addArg(); // 11: head
+    correctKernel->addArg(); // 12: front
+    correctKernel->addArg(); // 13: dt
+    correctKernel->addArg(bodyOf);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::addMixedArg(ComputeKernel& kernel, double value) {
+    if (useDouble)
+        kernel->addArg(value);
+    else
+        kernel->addArg((float) value);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::setMixedArg(ComputeKernel& kernel, int index, double value) {
+    if (useDouble)
+        kernel->setArg(index, value);
+    else
+        kernel->setArg(index, (float) value);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::setLawArg(ComputeKernel& kernel, int index, double ts) {
+    if (cc.getSupportsDoublePrecision())
+        kernel->setArg(index, ts);
+    else
+        kernel->setArg(index, (float) ts);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::setAngleParameters(ContextImpl& context, double ts) {
+    // theta(ts) - theta(0) of each body with an angle parameter, summed as the Reference kernel does
+    for (const DEMAdamsIntegrator::Body& law : bodies) {
+        if (law.angleParameter.empty())
+            continue;
+        double theta = 0.0;
+        for (size_t r = 0; r < law.rotation.size(); r++) {
+            const DEMAdamsIntegrator::RotationHarmonic& h = law.rotation[r];
+            const double term = h.amplitude * sin(h.omega * ts + h.phase) - h.theta0;
+            theta = (r == 0 ? term : theta + term);
+        }
+        context.setParameter(law.angleParameter, theta);
+    }
+}
+
+void CommonIntegrateDEMAdamsStepKernel::evaluate(ContextImpl& context) {
+    context.calcForcesAndEnergy(true, false, groups);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::push() {
+    // the oldest slot (a3, u3) becomes the new front
+    head = (head + 3) & 3;
+    pushKernel->setArg(4, head);
+    pushKernel->execute(numParticles);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, double t) {
+    if (!sampleParameter.empty())
+        context.setParameter(sampleParameter, t);
+    evaluate(context);
+    push();
+    const double half = t + 0.5 * dt, full = t + 1.0 * dt;
+    setAngleParameters(context, half);
+    halfKernel->setArg(6, head);
+    setMixedArg(halfKernel, 7, dt);
+    setLawArg(halfKernel, 8, half);
+    halfKernel->execute(numParticles);
+    evaluate(context);
+    setAngleParameters(context, full);
+    setMixedArg(fullKernel, 10, dt);
+    setLawArg(fullKernel, 11, full);
+    fullKernel->execute(numParticles);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, double t) {
+    if (nstep == DEMAdamsIntegrator::NumStartupSteps) {
+        // the last start-up state W_3 enters the history: its one event sample
+        if (!sampleParameter.empty())
+            context.setParameter(sampleParameter, t);
+        evaluate(context);
+        push();
+    }
+    const double ts = t + 1.0 * dt;
+    setAngleParameters(context, ts);
+    predictKernel->setArg(6, head);
+    setMixedArg(predictKernel, 7, dt);
+    setLawArg(predictKernel, 8, ts);
+    predictKernel->execute(numParticles);
+    if (pec && !sampleParameter.empty())
+        context.setParameter(sampleParameter, ts);
+    evaluate(context);
+    const int front = (pec ? (head + 3) & 3 : -1);
+    correctKernel->setArg(11, head);
+    correctKernel->setArg(12, front);
+    setMixedArg(correctKernel, 13, dt);
+    correctKernel->execute(numParticles);
+    if (pec)
+        head = front;
+    else {
+        if (!sampleParameter.empty())
+            context.setParameter(sampleParameter, ts);
+        evaluate(context);
+        push();
+    }
+}
+
+void CommonIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMAdamsIntegrator& integrator) {
+    ContextSelector selector(cc);
+    dt = integrator.getStepSize();
+    groups = integrator.getIntegrationForceGroups();
+    if (nstep < DEMAdamsIntegrator::NumStartupSteps)
+        startupStep(context, time);
+    else
+        adamsStep(context, time);
+    nstep++;
+    time = t0 + (double) nstep * dt;
+    cc.setStepCount(cc.getStepCount() + 1);
+    cc.reorderAtoms();
+}
+
+double CommonIntegrateDEMAdamsStepKernel::computeKineticEnergy(ContextImpl& context, const DEMAdamsIntegrator& integrator) {
+    ContextSelector selector(cc);
+    vector<mm_double4> v;
+    cc.getVelm().download(v, true);
+    // in System order, as the Reference kernel sums
+    vector<mm_double4> velocity(numParticles);
+    for (int s = 0; s < numParticles; s++)
+        velocity[lastOrder[s]] = v[s];
+    double energy = 0.0;
+    for (int i = 0; i < numParticles; i++) {
+        if (bodyData[i] >= 0)
+            continue;
+        const mm_double4& u = velocity[i];
+        const double m = dofData[i].x, inertia = dofData[i].y;
+        energy += 0.5 * m * u.x * u.x;
+        energy += 0.5 * m * u.y * u.y;
+        energy += 0.5 * inertia * u.z * u.z;
+    }
+    return energy;
+}
+
+int CommonIntegrateDEMAdamsStepKernel::stateIndex(const string& name) const {
+    if (name == "phi")
+        return 8;
+    if (name.size() == 2 && (name[0] == 'a' || name[0] == 'u') && name[1] >= '0' && name[1] <= '3')
+        return (name[0] == 'a' ? 0 : 4) + (name[1] - '0');
+    throw OpenMMException("DEMAdamsIntegrator: no per-DOF variable '" + name + "' (use phi, a0..a3, u0..u3)");
+}
+
+void CommonIntegrateDEMAdamsStepKernel::getPerDofValues(ContextImpl& context, const string& name, vector<double>& values) {
+    const int k = stateIndex(name);
+    ContextSelector selector(cc);
+    vector<vector<double> > state;
+    downloadState(lastOrder, state);
+    values = state[k];
+}
+
+void CommonIntegrateDEMAdamsStepKernel::setPerDofValues(ContextImpl& context, const string& name, const vector<double>& values) {
+    const int k = stateIndex(name);
+    ContextSelector selector(cc);
+    vector<vector<double> > state;
+    downloadState(lastOrder, state);
+    state[k] = values;
+    uploadState(lastOrder, state);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::createCheckpoint(ContextImpl& context, ostream& stream) {
+    // the Reference kernel's layout: step count, time, a0, u0, ..., a3, u3, phi in System order
+    ContextSelector selector(cc);
+    vector<vector<double> > state;
+    downloadState(lastOrder, state);
+    stream.write((const char*) &nstep, sizeof(nstep));
+    stream.write((const char*) &time, sizeof(time));
+    const size_t bytes = sizeof(double) * 3 * numParticles;
+    for (int k = 0; k < 4; k++) {
+        stream.write((const char*) state[k].data(), bytes);
+        stream.write((const char*) state[4 + k].data(), bytes);
+    }
+    stream.write((const char*) state[8].data(), bytes);
+}
+
+void CommonIntegrateDEMAdamsStepKernel::loadCheckpoint(ContextImpl& context, istream& stream) {
+    vector<vector<double> > state(NumStateArrays, vector<double>(3 * numParticles));
+    long long steps;
+    double t;
+    stream.read((char*) &steps, sizeof(steps));
+    stream.read((char*) &t, sizeof(t));
+    const size_t bytes = sizeof(double) * 3 * numParticles;
+    for (int k = 0; k < 4; k++) {
+        stream.read((char*) state[k].data(), bytes);
+        stream.read((char*) state[4 + k].data(), bytes);
+    }
+    stream.read((char*) state[8].data(), bytes);
+    if (!stream)
+        throw OpenMMException("DEMAdamsIntegrator: the checkpoint is truncated or of another system");
+    nstep = steps;
+    time = t;
+    ContextSelector selector(cc);
+    uploadState(lastOrder, state);
+}

@@ -1,0 +1,270 @@
+/**
+ * DEMAdamsIntegrator of vibro-openmm: the common CUDA/OpenCL kernels of the ABM4 step
+ * (docs/native.md; the definition is the CustomIntegrator of vibro_openmm/engine/integrators.py and
+ * the Reference kernel plugin/platforms/reference/src/ReferenceDEMAdamsKernels.cpp).
+ *
+ * Units: mm, ms, g. DOF convention: x, y of media translate; the z velocity is the angular velocity
+ * omega, the z force the torque, the z "mass" the moment of inertia; the z position never moves and
+ * the angle accumulates in phi.z. Boundary pseudo-particles (body >= 0) are kinematic: position and
+ * velocity from their body's harmonic motion law at the stage time ts.
+ *
+ * Atoms are in the context's (sorted) order; every per-atom array here follows it (the host permutes
+ * them when the context reorders atoms). The Adams history is a ring of 4 slots of accelerations
+ * (history[slot*PADDED_NUM_ATOMS + i]) and 4 of rates (slot 4 + k); the host passes the slot of a0
+ * (head) and the slot a new front is written to.
+ *
+ * Every update uses the operations of the Reference kernel in the same order (e.g.
+ * xk + dt*pu*tmask); the per-DOF masks of the CustomIntegrator are 1 or 0 and appear as the branch
+ * on body and the z component kept.
+ *
+ * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, NUM_HARMONICS, NUM_ROTATIONS (largest
+ * numbers of translation and rotation harmonics of a body), LAW_STRIDE (values per body in laws),
+ * RMASK (1 where media spins are integrated, else 0), AB0..AB3, AM0..AM3 (Adams weights),
+ * USE_MIXED_PRECISION.
+ */
+
+#ifdef SUPPORTS_DOUBLE_PRECISION
+/** Motion laws are evaluated in double wherever the device has it, as the CustomIntegrator does. */
+typedef double lawreal;
+#else
+typedef float lawreal;
+#endif
+
+/** Position of an atom, with the correction of mixed precision. */
+inline DEVICE mixed4 adamsLoadPos(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, int index) {
+#ifdef USE_MIXED_PRECISION
+    real4 p1 = posq[index];
+    real4 p2 = posqCorrection[index];
+    return make_mixed4(p1.x+(mixed) p2.x, p1.y+(mixed) p2.y, p1.z+(mixed) p2.z, p1.w);
+#else
+    return posq[index];
+#endif
+}
+
+/** Store the position of an atom (in mixed precision: the float value and its remainder). */
+inline DEVICE void adamsStorePos(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, int index, mixed4 pos) {
+#ifdef USE_MIXED_PRECISION
+    posq[index] = make_real4((real) pos.x, (real) pos.y, (real) pos.z, (real) pos.w);
+    posqCorrection[index] = make_real4(pos.x-(real) pos.x, pos.y-(real) pos.y, pos.z-(real) pos.z, 0);
+#else
+    posq[index] = pos;
+#endif
+}
+
+/**
+ * Acceleration (f + m (g - c v)) / m of the three DOFs of an atom: info = (mass, z mass, linear
+ * drag, angular drag); gravity (gx, gy) acts on media only (g = 0 on boundary DOFs, as their drag).
+ */
+inline DEVICE mixed4 adamsAcceleration(GLOBAL const mm_long* RESTRICT force, int index, mixed4 v, mixed4 info, mixed gx, mixed gy) {
+    const mixed scale = ((mixed) 1)/(mixed) 0x100000000;
+    const mixed fx = scale*(mixed) force[index];
+    const mixed fy = scale*(mixed) force[index+PADDED_NUM_ATOMS];
+    const mixed fz = scale*(mixed) force[index+2*PADDED_NUM_ATOMS];
+    mixed4 a;
+    a.x = (fx + info.x*(gx - info.z*v.x))/info.x;
+    a.y = (fy + info.x*(gy - info.z*v.y))/info.x;
+    a.z = (fz + info.y*((mixed) 0 - info.w*v.z))/info.y;
+    a.w = 0;
+    return a;
+}
+
+/**
+ * Position and velocity of a boundary atom at the stage time ts: c + Rot(theta) (X - c) + d and
+ * theta' z x Rot(theta) (X - c) + d' (z: 0 and theta'), with theta = theta(ts) - theta(0) and
+ * d = d(ts) - d(0) summed over the harmonics of body b. kin = (X - c, c).
+ */
+inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const lawreal* RESTRICT laws,
+        GLOBAL const int2* RESTRICT lawCounts, mixed4* pos, mixed4* vel) {
+    const lawreal rx = kin.x, ry = kin.y, cx = kin.z, cy = kin.w;
+    lawreal x = cx + rx, y = cy + ry, vx = 0, vy = 0, omega = 0;
+#if NUM_ROTATIONS > 0 || NUM_HARMONICS > 0
+    const int2 counts = lawCounts[b];
+    GLOBAL const lawreal* law = laws + b*LAW_STRIDE;
+#endif
+#if NUM_ROTATIONS > 0
+    lawreal theta = 0;
+    for (int r = 0; r < counts.y; r++) {
+        GLOBAL const lawreal* h = law + 7*NUM_HARMONICS + 4*r; // amplitude, omega, phase, theta(0)
+        const lawreal term = h[0]*sin(h[1]*ts + h[2]) - h[3];
+        const lawreal rate = h[0]*h[1]*cos(h[1]*ts + h[2]);
+        theta = (r == 0 ? term : theta + term);
+        omega = (r == 0 ? rate : omega + rate);
+    }
+    const lawreal c = cos(theta), s = sin(theta);
+    // kp = (rx, ry), kq = (-ry, rx)
+    x = cx + (c*rx + s*(-ry));
+    y = cy + (c*ry + s*rx);
+    vx = omega*(c*(-ry) - s*rx);
+    vy = omega*(c*rx - s*ry);
+#endif
+#if NUM_HARMONICS > 0
+    lawreal dx = 0, dy = 0, ux = 0, uy = 0;
+    for (int k = 0; k < counts.x; k++) {
+        GLOBAL const lawreal* h = law + 7*k; // ax, ay, omega, px, py, dx(0), dy(0)
+        const lawreal hx = h[0]*sin(h[2]*ts + h[3]) - h[5];
+        const lawreal hy = h[1]*sin(h[2]*ts + h[4]) - h[6];
+        const lawreal rx1 = h[0]*h[2]*cos(h[2]*ts + h[3]);
+        const lawreal ry1 = h[1]*h[2]*cos(h[2]*ts + h[4]);
+        dx = (k == 0 ? hx : dx + hx);
+        dy = (k == 0 ? hy : dy + hy);
+        ux = (k == 0 ? rx1 : ux + rx1);
+        uy = (k == 0 ? ry1 : uy + ry1);
+    }
+    x += dx;
+    y += dy;
+#if NUM_ROTATIONS > 0
+    vx = vx + ux;
+    vy = vy + uy;
+#else
+    vx = ux;
+    vy = uy;
+#endif
+#endif
+    *pos = make_mixed4((mixed) x, (mixed) y, 0, (*pos).w);
+    *vel = make_mixed4((mixed) vx, (mixed) vy, (mixed) omega, (*vel).w);
+}
+
+/** Put (acceleration, rate) at the current state in front of the history, at slot front. */
+KERNEL void adamsPushHistory(GLOBAL const mixed4* RESTRICT velm, GLOBAL const mm_long* RESTRICT force,
+        GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed4* RESTRICT history, int front, mixed gx, mixed gy,
+        GLOBAL const int* RESTRICT bodyOf) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        const mixed4 v = velm[i];
+        const bool media = (bodyOf[i] < 0);
+        history[front*PADDED_NUM_ATOMS + i] = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+        history[(4+front)*PADDED_NUM_ATOMS + i] = make_mixed4(v.x, v.y, v.z, 0);
+    }
+}
+
+/** Start-up, first half: save x, v; half step with a0 (media), the motion law at ts (boundary). */
+KERNEL void adamsStartupHalf(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
+        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL const mixed4* RESTRICT history, int head,
+        mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
+        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        mixed4 x = adamsLoadPos(posq, posqCorrection, i);
+        mixed4 v = velm[i];
+        xk[i] = x;
+        vk[i] = v;
+        const int b = bodyOf[i];
+        if (b >= 0)
+            adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
+        else {
+            const mixed4 a0 = history[head*PADDED_NUM_ATOMS + i];
+            const mixed4 x0 = x, v0 = v;
+            x.x = x0.x + (mixed) 0.5f*dt*v0.x*(mixed) 1;
+            x.y = x0.y + (mixed) 0.5f*dt*v0.y*(mixed) 1;
+            v.x = v0.x + (mixed) 0.5f*dt*a0.x;
+            v.y = v0.y + (mixed) 0.5f*dt*a0.y;
+            v.z = v0.z + (mixed) 0.5f*dt*a0.z;
+        }
+        adamsStorePos(posq, posqCorrection, i, x);
+        velm[i] = v;
+    }
+}
+
+/** Start-up, second half: the full step with the midpoint velocity and acceleration; phi += dt omega. */
+KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
+        GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
+        mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
+        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        mixed4 x = adamsLoadPos(posq, posqCorrection, i);
+        mixed4 v = velm[i];
+        const int b = bodyOf[i];
+        if (b >= 0)
+            adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
+        else {
+            const mixed4 ap = adamsAcceleration(force, i, v, dofInfo[i], gx, gy);
+            const mixed4 x0 = xk[i], v0 = vk[i], vm = v;
+            mixed4 p = phi[i];
+            x.x = x0.x + dt*vm.x*(mixed) 1;
+            x.y = x0.y + dt*vm.y*(mixed) 1;
+            p.z = p.z + dt*vm.z*(mixed) RMASK;
+            v.x = v0.x + dt*ap.x;
+            v.y = v0.y + dt*ap.y;
+            v.z = v0.z + dt*ap.z;
+            phi[i] = p;
+        }
+        adamsStorePos(posq, posqCorrection, i, x);
+        velm[i] = v;
+    }
+}
+
+/** Adams-Bashforth predictor: save x, v; x, v += dt (AB . u, AB . a) (media), motion law at ts (boundary). */
+KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
+        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL const mixed4* RESTRICT history, int head,
+        mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
+        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts) {
+    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS;
+    const int s2 = ((head+2)&3)*PADDED_NUM_ATOMS, s3 = ((head+3)&3)*PADDED_NUM_ATOMS;
+    const int u = 4*PADDED_NUM_ATOMS;
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        mixed4 x = adamsLoadPos(posq, posqCorrection, i);
+        mixed4 v = velm[i];
+        xk[i] = x;
+        vk[i] = v;
+        const int b = bodyOf[i];
+        if (b >= 0)
+            adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
+        else {
+            const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i], a3 = history[s3+i];
+            const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i], u3 = history[u+s3+i];
+            const mixed4 x0 = x, v0 = v;
+            const mixed pux = AB0*u0.x + AB1*u1.x + AB2*u2.x + AB3*u3.x;
+            const mixed puy = AB0*u0.y + AB1*u1.y + AB2*u2.y + AB3*u3.y;
+            x.x = x0.x + dt*pux*(mixed) 1;
+            x.y = x0.y + dt*puy*(mixed) 1;
+            v.x = v0.x + dt*(AB0*a0.x + AB1*a1.x + AB2*a2.x + AB3*a3.x);
+            v.y = v0.y + dt*(AB0*a0.y + AB1*a1.y + AB2*a2.y + AB3*a3.y);
+            v.z = v0.z + dt*(AB0*a0.z + AB1*a1.z + AB2*a2.z + AB3*a3.z);
+        }
+        adamsStorePos(posq, posqCorrection, i, x);
+        velm[i] = v;
+    }
+}
+
+/**
+ * Adams-Moulton corrector from the evaluation at the predicted state (ap, up); boundary atoms keep
+ * the motion-law state the predictor gave them. front >= 0 (PEC): (ap, up) also become the new
+ * front of the history, at slot front (that of a3, which the corrector does not read).
+ */
+KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
+        GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
+        GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
+    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
+    const int u = 4*PADDED_NUM_ATOMS;
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        const mixed4 v = velm[i];
+        const bool media = (bodyOf[i] < 0);
+        const mixed4 ap = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+        const mixed4 up = make_mixed4(v.x, v.y, v.z, 0);
+        if (media) {
+            const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i];
+            const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i];
+            const mixed4 x0 = xk[i], v0 = vk[i];
+            mixed4 x = adamsLoadPos(posq, posqCorrection, i);
+            mixed4 vn = v;
+            mixed4 p = phi[i];
+            const mixed cux = AM0*up.x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
+            const mixed cuy = AM0*up.y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
+            const mixed cuz = AM0*up.z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
+            x.x = x0.x + dt*cux*(mixed) 1;
+            x.y = x0.y + dt*cuy*(mixed) 1;
+            x.z = x0.z;
+            p.z = p.z + dt*cuz*(mixed) RMASK;
+            vn.x = v0.x + dt*(AM0*ap.x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
+            vn.y = v0.y + dt*(AM0*ap.y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
+            vn.z = v0.z + dt*(AM0*ap.z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
+            adamsStorePos(posq, posqCorrection, i, x);
+            velm[i] = vn;
+            phi[i] = p;
+        }
+        if (front >= 0) {
+            history[front*PADDED_NUM_ATOMS + i] = ap;
+            history[u + front*PADDED_NUM_ATOMS + i] = up;
+        }
+    }
+}

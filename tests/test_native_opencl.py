@@ -1,0 +1,156 @@
+"""The native ABM4 integrator's common CUDA/OpenCL kernel, run on OpenCL (PoCL on a CPU in CI).
+
+The same tests run on CUDA with ``VIBRO_GPU_PLATFORM=CUDA python -m pytest tests/test_native_opencl.py``
+(the environment variable names the OpenMM platform; default OpenCL).
+
+Two independent references: the native kernel of the Reference platform (double precision, exact
+double forces) and OpenMM's CustomIntegrator of the same scheme on the platform under test (its own
+expression kernels, same forces). The forces of a GPU platform are accumulated in 2^-32 fixed point
+(and the CustomIntegrator reads them back scaled by 1/0xFFFFFFFF, 2.3e-10 too large), and the
+contact dynamics amplify such differences step by step, so "rounding level" over hundreds of steps
+is measured against the platform's own CustomIntegrator: the native kernel must be as close to the
+Reference as the CustomIntegrator is (within a factor 2) and closer to the CustomIntegrator than
+either is to the Reference; over the 3 start-up steps, before the amplification, it must agree with
+the Reference to 1e-13 (double) or 1e-12 (mixed: positions stored as float and float remainder).
+Units: mm, ms, g.
+"""
+
+import os
+
+import numpy as np
+import openmm
+import pytest
+
+from test_native import STATE, _relative, rocking_box, shaken_part
+from vibro_openmm.engine import OpenMMEngine
+from vibro_openmm.engine.runner import load_checkpoint, save_checkpoint
+
+PLATFORM_NAMES = [openmm.Platform.getPlatform(k).getName()
+                  for k in range(openmm.Platform.getNumPlatforms())]
+#: The platform under test.
+GPU = os.environ.get("VIBRO_GPU_PLATFORM", "OpenCL")
+pytestmark = pytest.mark.skipif(GPU not in PLATFORM_NAMES,
+                                reason=f"no {GPU} platform (OpenCL: install pocl-opencl-icd)")
+pytest.importorskip("vibro_openmm.plugin")
+
+#: Agreement with the Reference over the start-up steps, per precision (see the module docstring).
+STARTUP_TOLERANCE = {"double": 1e-13, "mixed": 1e-12}
+#: Steps of the long comparison: past OpenMM's atom reordering after 250 steps.
+STEPS = 300
+
+
+def atom_order(engine):
+    """The platform's atom order (sorted index -> System index), read from a Context checkpoint.
+
+    The checkpoint of a CUDA/OpenCL context holds the atom index array after the positions and
+    velocities: the first run of N 32-bit integers that is a permutation of 0..N-1.
+    """
+    data = engine.context.createCheckpoint()
+    n = engine.system.n_particles
+    for shift in range(4):
+        ints = np.frombuffer(data[shift:len(data) - (len(data) - shift) % 4], dtype=np.int32)
+        if len(ints) < n:
+            continue
+        # candidates: windows starting where the value is small and the window sums to n(n-1)/2
+        sums = np.convolve(ints.astype(np.int64), np.ones(n, np.int64), "valid")
+        for start in np.flatnonzero(sums == n * (n - 1) // 2):
+            window = ints[start:start + n]
+            if np.array_equal(np.sort(window), np.arange(n)):
+                return window.copy()
+    raise AssertionError("no atom index array found in the checkpoint")
+
+
+def _engines(system, scheme, precision):
+    reference = OpenMMEngine(system, scheme, platform="Reference")
+    native = OpenMMEngine(system, scheme, platform=GPU, precision=precision)
+    custom = OpenMMEngine(system, scheme, platform=GPU, precision=precision,
+                          integrator_impl="custom")
+    assert reference.native and native.native and not custom.native, native.reasons
+    return reference, native, custom
+
+
+def _step(engines, n):
+    for engine in engines:
+        engine.step(n)
+
+
+@pytest.mark.parametrize("precision", ["double", "mixed"])
+@pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
+def test_native_gpu_matches_reference_and_custom(scheme, precision):
+    system = rocking_box()
+    reference, native, custom = _engines(system, scheme, precision)
+    first_order = atom_order(native)
+    _step((reference, native, custom), 3)
+    for name in STATE:
+        assert _relative(getattr(native, name), getattr(reference, name)) <= \
+            STARTUP_TOLERANCE[precision], name
+    _step((reference, native, custom), STEPS - 3)
+    assert native.n_steps == STEPS and native.time == pytest.approx(reference.time, rel=1e-15)
+    order = atom_order(native)
+    assert not np.array_equal(order, first_order)  # OpenMM reordered the atoms during the run
+    n = system.n_media
+    assert np.max(np.abs(native.omega[:n] - system.omega[:n])) > 0.05  # friction spun the balls
+    for name in STATE:
+        a, b, c = (getattr(e, name) for e in (native, custom, reference))
+        assert np.all(np.isfinite(a))
+        to_reference, custom_to_reference = _relative(a, c), _relative(b, c)
+        assert to_reference <= 2.0 * custom_to_reference + 1e-13, name
+        assert _relative(a, b) <= custom_to_reference + 1e-13, name
+        assert to_reference <= 1e-4, name
+    scale = abs(reference.kinetic_energy())
+    assert abs(native.kinetic_energy() - reference.kinetic_energy()) <= \
+        2.0 * abs(custom.kinetic_energy() - reference.kinetic_energy()) + 1e-13 * scale
+    # the Adams history, in System order whatever the atom order
+    for name in ("a0", "u0", "a3", "phi"):
+        a = np.asarray(native.integrator.getPerDofVariableByName(name))
+        b = np.asarray(custom.integrator.getPerDofVariableByName(name))
+        c = np.asarray(reference.integrator.getPerDofVariableByName(name))
+        assert _relative(a, c) <= 2.0 * _relative(b, c) + 1e-13, name
+    events = [e.drain_events() for e in (native, custom, reference)]
+    assert len(events[0]) == len(events[1]) == len(events[2]) > 0
+
+
+def test_native_gpu_drag_two_harmonics_and_a_fixed_part():
+    system = shaken_part()
+    reference, native, custom = _engines(system, "abm4_pece", "double")
+    _step((reference, native, custom), 3)
+    for name in STATE:
+        assert _relative(getattr(native, name), getattr(reference, name)) <= 1e-13, name
+    _step((reference, native, custom), 197)
+    for name in STATE:
+        a, b, c = (getattr(e, name) for e in (native, custom, reference))
+        assert _relative(a, c) <= 2.0 * _relative(b, c) + 1e-13, name
+        assert _relative(a, c) <= 1e-6, name
+
+
+@pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
+def test_native_gpu_resume_is_exact(scheme, tmp_path):
+    """Checkpoint inside the start-up and after it; the resumed run passes a reordering."""
+    system = rocking_box()
+    whole = OpenMMEngine(system, scheme, platform=GPU, precision="mixed")
+    assert whole.native
+    whole.step(STEPS)
+    events_whole = whole.drain_events()
+    first = OpenMMEngine(system, scheme, platform=GPU, precision="mixed")
+    first.step(2)  # inside the start-up
+    inside = first.get_state()
+    first.step(5)
+    first.set_state(inside)  # back into the start-up, then on past it
+    first.step(98)
+    path = tmp_path / "state.pkl"
+    save_checkpoint(path, first.get_state())
+    events = [first.drain_events()]
+    resumed = OpenMMEngine(system, scheme, platform=GPU, precision="mixed")
+    resumed.set_state(load_checkpoint(path))
+    assert resumed.n_steps == 100
+    resumed.step(STEPS - 100)
+    events = np.concatenate(events + [resumed.drain_events()])
+    assert resumed.time == whole.time
+    for name in STATE:
+        assert np.array_equal(getattr(resumed, name), getattr(whole, name)), name
+    for name in ("a0", "u3", "phi"):
+        assert np.array_equal(resumed.integrator.getPerDofVariableByName(name),
+                              whole.integrator.getPerDofVariableByName(name)), name
+    assert len(events) == len(events_whole) > 0
+    for name in events.dtype.names:
+        assert np.array_equal(np.sort(events[name]), np.sort(events_whole[name])), name

@@ -247,3 +247,26 @@ def test_single_precision_far_from_the_origin_is_refused():
     with pytest.raises(UserError, match="--precision mixed"):
         check_precision(packed, layout, "single")
     check_precision(packed, layout, "mixed")
+
+
+def test_bench_batch_writes_records(tmp_path):
+    """scripts/bench_batch.py on a tiny size: JSON records of single and batched Contexts (both
+    timing modes) with consistent throughputs, and the chart."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, str(root / "scripts" / "bench_batch.py"), "--sections", "2",
+           "--particles", "60", "--sequential", "1", "--steps", "3", "--platform", "Reference",
+           "--out", str(tmp_path)]
+    done = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    records = json.loads((tmp_path / "batch.json").read_text())
+    assert (tmp_path / "batch.png").stat().st_size > 0
+    assert sorted((r["name"], r["mode"], r["sections"]) for r in records) == [
+        ("batched", "integrator", 2), ("batched", "loop", 2), ("single", "integrator", 1),
+        ("single", "loop", 1)]
+    for r in records:
+        assert r["section_steps_per_s"] == pytest.approx(r["sections"] * r["steps"] / r["wall_s"])
+        assert r["n_particles"] == pytest.approx(r["sections"] * 60, rel=0.2)

@@ -1,16 +1,19 @@
-"""CPU speed of the native ABM4 integrator (DEMAdamsIntegrator) beside the CustomIntegrator.
+"""Speed of the native ABM4 integrator (DEMAdamsIntegrator) beside the CustomIntegrator.
 
 The benchlib bed (:func:`benchlib.bed`): about 10,000 3 mm steel balls, Kuwabara-Kono, Coulomb
 friction 0.3 and rolling resistance (so media spins are integrated), gravity, a box of wall
-pseudo-particles vibrating at 30 Hz. Both implementations run ABM4 PECE and PEC on the CPU platform
-in the same process, on the same System and time step (the contact-time default); the fastest of
-``--repeats`` blocks is kept. After the timing both runs are stepped from the same start for
-``--check-steps`` steps and their largest relative position difference is recorded. The cost of
-one force evaluation alone (``getState(getForces=True)``, which always recomputes) gives the floor
-of each scheme: PECE evaluates twice per step, PEC once (``force_floor_steps_per_s``).
+pseudo-particles vibrating at 30 Hz. Both implementations run ABM4 PECE and PEC on one platform
+(CPU by default; ``--platform OpenCL`` or ``CUDA`` with ``--precision``) in the same process, on the
+same System and time step (the contact-time default); the fastest of ``--repeats`` blocks is kept
+(each block ends by reading the positions back, so queued device work is inside it). After the
+timing both runs are stepped from the same start for ``--check-steps`` steps and their largest
+relative position difference is recorded. The cost of one force evaluation alone
+(``getState(getForces=True)``, which always recomputes) gives the floor of each scheme: PECE
+evaluates twice per step, PEC once (``force_floor_steps_per_s``).
 
-Usage: ``python scripts/bench_native.py [--media 10000] [--steps 200] [--threads N]
-[--output benchmarks/native_cpu.json]``. Units: mm, ms, g; wall times in s.
+Usage: ``python scripts/bench_native.py [--platform CPU|OpenCL|CUDA] [--precision mixed]
+[--media 10000] [--steps 200] [--threads N] [--output benchmarks/native_<platform>.json]``.
+Units: mm, ms, g; wall times in s.
 """
 
 import argparse
@@ -26,12 +29,14 @@ import benchlib  # noqa: E402
 from vibro_openmm.engine.runner import OpenMMEngine  # noqa: E402
 
 
-def engine(system, scheme, impl, threads):
-    """An OpenMMEngine on the CPU platform with the given integrator implementation."""
+def engine(system, scheme, impl, args):
+    """An OpenMMEngine on the chosen platform with the given integrator implementation."""
     import openmm
-    if threads:
-        openmm.Platform.getPlatformByName("CPU").setPropertyDefaultValue("Threads", str(threads))
-    e = OpenMMEngine(system, scheme, platform="CPU", integrator_impl=impl)
+    if args.threads and args.platform == "CPU":
+        openmm.Platform.getPlatformByName("CPU").setPropertyDefaultValue("Threads", str(args.threads))
+    precision = None if args.platform in ("CPU", "Reference") else args.precision
+    e = OpenMMEngine(system, scheme, platform=args.platform, precision=precision,
+                     integrator_impl=impl)
     assert e.native == (impl == "native"), e.reasons
     return e
 
@@ -54,26 +59,33 @@ def main():
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--check-steps", type=int, default=100)
     parser.add_argument("--threads", type=int, default=0, help="CPU threads (0: OpenMM default)")
-    parser.add_argument("--output", default="benchmarks/native_cpu.json")
+    parser.add_argument("--platform", default="CPU", choices=("CPU", "OpenCL", "CUDA"))
+    parser.add_argument("--precision", default="mixed", choices=("single", "mixed", "double"),
+                        help="OpenCL/CUDA precision (CPU: always mixed)")
+    parser.add_argument("--output", default=None,
+                        help="JSON records (default benchmarks/native_<platform>.json)")
     args = parser.parse_args()
+    output = args.output or f"benchmarks/native_{args.platform.lower()}.json"
     system = benchlib.bed(args.media)
     records = []
+    tag = args.platform.lower()
     for scheme in ("abm4_pece", "abm4_pec"):
         for impl in ("native", "custom"):
-            e = engine(system, scheme, impl, args.threads)
+            e = engine(system, scheme, impl, args)
             wall = benchlib.timed(e, args.steps, repeats=args.repeats)
             per_force = force_seconds(e)
             floor = 1.0 / ((2 if scheme == "abm4_pece" else 1) * per_force)
-            rec = benchlib.record(f"native_cpu_{scheme}_{impl}", e, "CPU", args.steps, wall,
-                                  integrator_impl=impl, cpu_count=os.cpu_count(),
-                                  force_evaluation_s=per_force, force_floor_steps_per_s=floor,
-                                  threads=e.context.getPlatform().getPropertyValue(e.context,
-                                                                                   "Threads"))
+            extra = {"integrator_impl": impl, "cpu_count": os.cpu_count(),
+                     "force_evaluation_s": per_force, "force_floor_steps_per_s": floor}
+            if args.platform == "CPU":
+                extra["threads"] = e.context.getPlatform().getPropertyValue(e.context, "Threads")
+            rec = benchlib.record(f"native_{tag}_{scheme}_{impl}", e,
+                                  f"{args.platform}:{e.precision}", args.steps, wall, **extra)
             records.append(rec)
             print(f"{scheme:10s} {impl:7s} {rec['particle_steps_per_s']:.3g} particle-steps/s "
                   f"({rec['steps_per_s']:.1f} steps/s; force floor {floor:.1f} steps/s)",
                   flush=True)
-        a, b = (engine(system, scheme, impl, args.threads) for impl in ("native", "custom"))
+        a, b = (engine(system, scheme, impl, args) for impl in ("native", "custom"))
         a.step(args.check_steps)
         b.step(args.check_steps)
         diff = float(np.max(np.abs(a.positions - b.positions)) / np.max(np.abs(b.positions)))
@@ -83,8 +95,8 @@ def main():
                        native_speedup=speedup)
         print(f"{scheme}: native/custom speed-up {speedup:.2f}, position difference after "
               f"{args.check_steps} steps {diff:.2e}", flush=True)
-    benchlib.write_json(records, args.output)
-    print(f"wrote {args.output}")
+    benchlib.write_json(records, output)
+    print(f"wrote {output}")
 
 
 if __name__ == "__main__":

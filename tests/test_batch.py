@@ -238,7 +238,8 @@ def test_a_section_without_walls_is_refused():
 def test_single_precision_far_from_the_origin_is_refused():
     # half a float32 ulp at 1000 mm: 2^9 <= 1000 < 2^10, ulp 2^(9-23)
     assert position_resolution(1000.0, "single") == 2.0 ** -15
-    assert position_resolution(1000.0, "mixed") == 2.0 ** -44
+    assert position_resolution(1000.0, "mixed") == 2.0 ** -39
+    assert position_resolution(1000.0, "double") == 2.0 ** -44
     systems, _ = moving_sections()
     packed, layout = pack_sections(systems)
     coordinate, resolution = check_precision(packed, layout, "single")

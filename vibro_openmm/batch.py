@@ -173,6 +173,18 @@ def _law_key(law):
             tuple((float(h.frequency), float(h.amplitude), float(h.phase)) for h in law.rotation))
 
 
+def _describe_motions(keys):
+    """Motion keys (:func:`_law_key`) in the scene's units: Hz, mm, degrees."""
+    def one(key):
+        move, turn = key
+        parts = [f"{f * 1e3:g} Hz ({a[0]:g}, {a[1]:g}) mm phase ({math.degrees(p[0]):g}, "
+                 f"{math.degrees(p[1]):g}) deg" for f, a, p in move]
+        parts += [f"rotation {f * 1e3:g} Hz {math.degrees(a):g} deg phase {math.degrees(p):g} deg"
+                  for f, a, p in turn]
+        return " + ".join(parts) or "at rest"
+    return "[" + "; ".join(one(k) for k in keys) + "]"
+
+
 def check_batchable(systems, dt=None, scheme=None, names=None):
     """Refuse sections that cannot share one engine, naming the field that differs.
 
@@ -222,7 +234,8 @@ def check_batchable(systems, dt=None, scheme=None, names=None):
                 at = "" if a is None or b is None else np.argwhere(~np.isclose(
                     a, b, rtol=TOLERANCE, atol=0.0, equal_nan=True))[0].tolist()
                 refuse(k, f"pair table {field} at type pair {at}",
-                       "None" if a is None else a[tuple(at)], "None" if b is None else b[tuple(at)],
+                       "None" if a is None else f"{a[tuple(at)]:.6g}",
+                       "None" if b is None else f"{b[tuple(at)]:.6g}",
                        "batch sections with the same materials, contact properties and media "
                        "(the pair table is calibrated from them)")
         if not np.array_equal(s.gravity, ref.gravity):
@@ -233,7 +246,7 @@ def check_batchable(systems, dt=None, scheme=None, names=None):
         mine = sorted(set(_law_key(m) for m in s.motions))
         theirs = sorted(set(_law_key(m) for m in ref.motions))
         if mine != theirs:
-            refuse(k, "body motions (harmonics)", mine, theirs,
+            refuse(k, "body motions", _describe_motions(mine), _describe_motions(theirs),
                    "batch only sections vibrated by the same regime")
     for field, values in (("time step dt (ms)", dt), ("integrator scheme", scheme)):
         if values is None:
@@ -444,11 +457,16 @@ def split_systems(layout, positions, velocities, omega, time):
     return out
 
 
+#: Significant bits of a stored position as the contact geometry sees it: float32 in single,
+#: float32 plus OpenMM's float32 position correction in mixed (the plugin reads both, docs/gpu.md),
+#: float64 in double (and on the Reference and CPU platforms).
+POSITION_BITS = {"single": 24, "mixed": 48, "double": 53}
+
+
 def position_resolution(coordinate, precision):
-    """Rounding of a stored position of magnitude ``coordinate`` (mm) in the precision that the
-    contact geometry sees: half a float32 ulp in single, half a float64 ulp else (mixed adds
-    OpenMM's position correction, which the plugin reads: docs/gpu.md), mm."""
-    bits = 24 if precision == "single" else 53
+    """Rounding of a stored position of magnitude ``coordinate`` (mm): half its last place in
+    ``precision`` (:data:`POSITION_BITS`), mm."""
+    bits = POSITION_BITS.get(precision, 53)
     return 0.5 * 2.0 ** (math.floor(math.log2(max(coordinate, 1e-300))) + 1 - bits)
 
 

@@ -4,12 +4,15 @@ The reference for a batched section is the same section run alone (an independen
 Context): the sections do not interact, and the formulation is translation invariant, so the only
 difference is the rounding of the translated coordinates (about 1e-14 mm at 100 mm in double),
 which the chaotic dynamics of a few hundred steps grows to about 1e-11 mm (measured); the tests
-allow 1e-9 relative.
+allow 1e-9 relative. The GPU kernels (OpenCL here; ``VIBRO_GPU_PLATFORM=CUDA`` on a GPU) are
+checked in mixed precision to 1e-6.
 """
 
+import os
 import tomllib
 
 import numpy as np
+import openmm
 import pytest
 from scipy.spatial import cKDTree
 
@@ -124,6 +127,41 @@ def test_batched_trajectories_equal_single_runs_on_reference():
         for name in ("particle", "segment", "body"):
             np.testing.assert_array_equal(a[name], b[name])
         np.testing.assert_allclose(b["v_n"], a["v_n"], rtol=0, atol=RTOL * np.abs(a["v_n"]).max())
+
+
+#: Platform of the GPU-kernel test (OpenCL on PoCL in CI; VIBRO_GPU_PLATFORM=CUDA on a GPU).
+GPU = os.environ.get("VIBRO_GPU_PLATFORM", "OpenCL")
+#: Mixed precision: float positions plus their correction, forces in 64-bit fixed point; measured
+#: agreement on PoCL after 300 steps 1e-9 mm in position, 6e-9 relative in velocity.
+GPU_RTOL = 1e-6
+
+
+@pytest.mark.skipif(GPU not in [openmm.Platform.getPlatform(k).getName()
+                                for k in range(openmm.Platform.getNumPlatforms())],
+                    reason=f"no {GPU} platform")
+def test_batched_trajectories_equal_single_runs_on_the_gpu_kernels():
+    """The common CUDA/OpenCL kernels in mixed precision: each packed section's positions,
+    velocities and events equal its own run's over 300 steps (to GPU_RTOL)."""
+    from vibro_openmm.engine.runner import OpenMMEngine
+    systems, dt = moving_sections()
+    packed, layout = pack_sections(systems)
+    engine = OpenMMEngine(packed, "abm4_pece", dt, platform=GPU, precision="mixed")
+    engine.step(300)
+    per_section = split_events(engine.drain_events(), layout)
+    for k, s in enumerate(systems):
+        alone = OpenMMEngine(s, "abm4_pece", dt, platform=GPU, precision="mixed")
+        alone.step(300)
+        np.testing.assert_allclose(layout.section_positions(k, engine.positions), alone.positions,
+                                   rtol=0, atol=GPU_RTOL * np.abs(s.positions).max())
+        v = alone.velocities
+        np.testing.assert_allclose(layout.section_rows(k, engine.velocities), v, rtol=0,
+                                   atol=GPU_RTOL * np.abs(v).max())
+        a = np.sort(alone.drain_events(), order=["particle", "t_start"])
+        b = np.sort(per_section[k], order=["particle", "t_start"])
+        assert len(a) > 10 and len(a) == len(b)
+        np.testing.assert_array_equal(a["segment"], b["segment"])
+        np.testing.assert_allclose(b["v_n"], a["v_n"], rtol=0,
+                                   atol=GPU_RTOL * np.abs(a["v_n"]).max())
 
 
 def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):

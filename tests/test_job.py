@@ -10,6 +10,7 @@ from pathlib import Path
 
 import h5py
 import mdtraj
+from PIL import Image
 import numpy as np
 import pytest
 
@@ -95,6 +96,12 @@ def test_run_end_to_end_on_cpu(scene_file, tmp_path):
     assert traj.n_atoms == n_atoms and traj.n_frames == steps // 200 + 1
     with h5py.File(out / "trajectory.h5") as f:
         assert f["rotation_angle"].shape == (traj.n_frames, 40)
+        assert f["velocities"].shape == (traj.n_frames, n_atoms, 3)
+        assert f["radius"].shape == (n_atoms,)
+    # the animation of the run: one GIF frame per trajectory frame, through the command line
+    assert main(["animate", str(out), "--format", "gif", "--quiet"]) == 0
+    with Image.open(out / "animation.gif") as gif:
+        assert gif.n_frames == traj.n_frames and gif.size == (800, 600)
 
 
 @pytest.mark.parametrize("edit, args, message", [

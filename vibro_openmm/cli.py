@@ -19,6 +19,7 @@ SUBCOMMAND_MODULES = [
     "vibro_openmm.inspection",
     "vibro_openmm.validation",
     "vibro_openmm.report",
+    "vibro_openmm.animation",
     "vibro_openmm.study",
 ]
 

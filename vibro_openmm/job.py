@@ -337,7 +337,7 @@ def run_job(scene, out_dir, opts=None):
 
     try:
         if traj is not None and done == 0:
-            traj.write(engine.time, engine.positions, engine.angle[:n])
+            traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities)
         while done < total:
             stops = [total, (done // field_every + 1) * field_every,
                      done + MAX_BLOCK_STEPS]
@@ -354,7 +354,7 @@ def run_job(scene, out_dir, opts=None):
                 fields.add(engine.positions[:n], engine.velocities[:n], system.mass[:n],
                            system.radius[:n])
             if traj is not None and done % traj_every == 0:
-                traj.write(engine.time, engine.positions, engine.angle[:n])
+                traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities)
             progress.update(done, len(events), engine.time)
             if _time.perf_counter() - last_ckpt > interval:
                 save()

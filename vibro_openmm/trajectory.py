@@ -3,8 +3,11 @@
 Every particle (media, then boundary pseudo-particles) is one atom of an OpenMM Topology: media are
 residues ``MED`` of element Fe, boundary pseudo-particles residues ``BND`` of one chain per body.
 Coordinates are written unchanged, so the file's "nm" are mm and its "ps" are ms (the labels of
-DESIGN.md section 2). The media's rotation angles (rad) go into the extra dataset ``/rotation_angle``
-(frames, N). A resumed run continues the file of the interrupted one.
+DESIGN.md section 2); velocities go into MDTraj's ``/velocities`` dataset (mm/ms = m/s; boundary
+rows: the body's velocity there). The media's rotation angles (rad) go into the extra dataset
+``/rotation_angle`` (frames, N), the particle radii (mm; boundary rows: the pseudo-particles'
+sphere radii) into ``/radius`` (N+M,), written once. A resumed run continues the file of the
+interrupted one.
 """
 
 import os
@@ -16,6 +19,8 @@ from mdtraj.core.topology import Topology
 
 #: Name of the extra dataset with the media rotation angles.
 ANGLE_DATASET = "rotation_angle"
+#: Name of the extra dataset with the particle radii.
+RADIUS_DATASET = "radius"
 
 
 def section_topology(system):
@@ -54,6 +59,7 @@ class TrajectoryWriter:
     def __init__(self, path, system, keep_frames=None):
         self.path = os.fspath(path)
         self.n_media = system.n_media
+        self._radius = np.asarray(system.radius, dtype=np.float32)
         self._topology = section_topology(system)
         if keep_frames is not None and os.path.exists(self.path):
             _truncate(self.path, keep_frames)
@@ -64,10 +70,12 @@ class TrajectoryWriter:
             self._created = False
         self._buffer = []
 
-    def write(self, time, positions, angles):
-        """Add one frame: ``time`` (ms), ``positions`` (N+M, 2) mm, media ``angles`` (N,) rad."""
-        xyz = np.zeros((len(positions), 3), dtype=np.float32)
-        xyz[:, :2] = positions
+    def write(self, time, positions, angles, velocities):
+        """Add one frame: ``time`` (ms), ``positions`` (N+M, 2) mm, media ``angles`` (N,) rad,
+        ``velocities`` (N+M, 2) m/s."""
+        xyz = np.zeros((2, len(positions), 3), dtype=np.float32)
+        xyz[0, :, :2] = positions
+        xyz[1, :, :2] = velocities
         self._buffer.append((float(time), xyz, np.asarray(angles, dtype=np.float32)[: self.n_media]))
         self.frames += 1
 
@@ -81,10 +89,14 @@ class TrajectoryWriter:
                 f.topology = self._topology
                 f.title = "vibro-openmm section (coordinates in mm, time in ms)"
             if self._buffer:
-                f.write(coordinates=np.stack([b[1] for b in self._buffer]),
-                        time=np.array([b[0] for b in self._buffer], dtype=np.float32))
+                f.write(coordinates=np.stack([b[1][0] for b in self._buffer]),
+                        time=np.array([b[0] for b in self._buffer], dtype=np.float32),
+                        velocities=np.stack([b[1][1] for b in self._buffer]))
                 block = np.stack([b[2] for b in self._buffer])
                 handle = f._handle
+                if RADIUS_DATASET not in handle.root:
+                    node = handle.create_array("/", RADIUS_DATASET, obj=self._radius)
+                    node.attrs.units = "millimetres"
                 if ANGLE_DATASET in handle.root:
                     handle.get_node("/", ANGLE_DATASET).append(block)
                 else:
@@ -99,7 +111,7 @@ class TrajectoryWriter:
 def _truncate(path, frames):
     import tables
     with tables.open_file(path, mode="a") as handle:
-        for name in ("coordinates", "time", ANGLE_DATASET):
+        for name in ("coordinates", "time", "velocities", ANGLE_DATASET):
             if name in handle.root:
                 node = handle.get_node("/", name)
                 if node.nrows > frames:

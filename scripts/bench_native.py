@@ -33,7 +33,8 @@ def engine(system, scheme, impl, args):
     """An OpenMMEngine on the chosen platform with the given integrator implementation."""
     import openmm
     if args.threads and args.platform == "CPU":
-        openmm.Platform.getPlatformByName("CPU").setPropertyDefaultValue("Threads", str(args.threads))
+        cpu = openmm.Platform.getPlatformByName("CPU")
+        cpu.setPropertyDefaultValue("Threads", str(args.threads))
     precision = None if args.platform in ("CPU", "Reference") else args.precision
     e = OpenMMEngine(system, scheme, platform=args.platform, precision=precision,
                      integrator_impl=impl)

@@ -1,7 +1,8 @@
 """The native ABM4 integrator's common CUDA/OpenCL kernel, run on OpenCL (PoCL on a CPU in CI).
 
-The same tests run on CUDA with ``VIBRO_GPU_PLATFORM=CUDA python -m pytest tests/test_native_opencl.py``
-(the environment variable names the OpenMM platform; default OpenCL).
+The same tests run on CUDA with
+``VIBRO_GPU_PLATFORM=CUDA python -m pytest tests/test_native_opencl.py`` (the environment variable
+names the OpenMM platform; default OpenCL).
 
 Two independent references: the native kernel of the Reference platform (double precision, exact
 double forces) and OpenMM's CustomIntegrator of the same scheme on the platform under test (its own

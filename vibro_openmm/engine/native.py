@@ -4,8 +4,11 @@ The native integrator takes exactly the steps of the CustomIntegrator of :mod:`.
 (schemes ``abm4_pece`` and ``abm4_pec``: the explicit midpoint start-up, the predictor, corrector
 and history shift, the kinematic boundary DOFs, gravity and drag, the event sample-time and body
 angle parameters) in compiled kernels. It is built from the same data as
-:func:`.integrators.dof_layout`: per particle the mass, inertia and drag, per boundary pseudo-particle its body and body-frame offset
-X - c, per body the centre and the motion-law harmonics with their values at t = 0.
+:func:`.integrators.dof_layout`: per particle the mass, inertia and drag, per boundary
+pseudo-particle its body and body-frame offset X - c, per body the centre and the motion-law
+harmonics with their values at t = 0. Kernels exist on every platform of :data:`NATIVE_PLATFORMS`:
+Reference and CPU (plugin/platforms/reference), OpenCL and CUDA (one common kernel,
+plugin/platforms/common; docs/native.md).
 
 Units: mm, ms, g; m/s; rad, rad/ms.
 """
@@ -99,6 +102,6 @@ def make_native_integrator(system, scheme, dt, rotation=True, sample_parameter=N
             body = int(system.body[row])
             rel = system.body_frame[row] - np.asarray(system.motions[body].centre, dtype=float)
         integrator.addParticle(boundary, body, float(rel[0]), float(rel[1]),
-                               float(system.mass[row]), float(inertia[row]), float(system.drag_linear),
-                               float(system.drag_angular))
+                               float(system.mass[row]), float(inertia[row]),
+                               float(system.drag_linear), float(system.drag_angular))
     return integrator

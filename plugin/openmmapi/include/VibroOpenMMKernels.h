@@ -97,6 +97,13 @@ public:
     virtual void initialize(const OpenMM::System& system, const DEMAdamsIntegrator& integrator) = 0;
     /** Take one step. */
     virtual void execute(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator) = 0;
+    /**
+     * Called by DEMAdamsIntegrator::step after its last step: a kernel that carries work over into
+     * the next step of the same call (the GPU kernels' PECE history push, fused into the next
+     * predictor) completes it here, so that the state between calls is complete. Default: nothing.
+     */
+    virtual void finishSteps(OpenMM::ContextImpl& context) {
+    }
     /** Kinetic energy of the media, 1/2 m v^2 + 1/2 I omega^2 (mJ). */
     virtual double computeKineticEnergy(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator) = 0;
     /** Steps taken since the start. */

@@ -193,6 +193,7 @@ void DEMAdamsIntegrator::step(int steps) {
         context->updateContextState();
         k.execute(*context, *this);
     }
+    k.finishSteps(*context);
     context->setTime(k.getTime());
 }
 

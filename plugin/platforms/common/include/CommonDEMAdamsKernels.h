@@ -20,10 +20,13 @@ namespace VibroOpenMM {
 /**
  * The ABM4 step of a DEMAdamsIntegrator on a ComputeContext, in the context's `mixed` precision
  * (positions with the mixed-precision correction, velocities and the Adams history in double for
- * mixed and double precision). Each stage of the Reference kernel is one kernel launch between the
- * force evaluations: start-up: history push, half step, full step; Adams: predictor (state save,
- * kinematic boundary DOFs), corrector, and (PECE) the history push after the evaluation at the
- * corrected state; PEC writes its predicted evaluation into the history in the corrector launch.
+ * mixed and double precision). One kernel launch between consecutive force evaluations, two per
+ * step: start-up: history push + half step, full step; Adams: (history push +) predictor (state
+ * save, kinematic boundary DOFs), corrector. PEC writes its predicted evaluation into the history
+ * in the corrector launch; the PECE push of the evaluation at the corrected state is carried into
+ * the next step's predictor launch within one DEMAdamsIntegrator::step call and done by its own
+ * launch in finishSteps() (or at once where the context reorders atoms in between), so that the
+ * state between calls is always complete.
  * The boundary motion laws are evaluated on the device at the stage time (double where the device
  * has it). Per-atom arrays are in the context's atom order and are permuted by a ReorderListener
  * when the context reorders atoms (the kernel calls ComputeContext::reorderAtoms after each step,
@@ -34,6 +37,7 @@ public:
     CommonIntegrateDEMAdamsStepKernel(std::string name, const OpenMM::Platform& platform, OpenMM::ComputeContext& cc);
     void initialize(const OpenMM::System& system, const DEMAdamsIntegrator& integrator);
     void execute(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
+    void finishSteps(OpenMM::ContextImpl& context);
     double computeKineticEnergy(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
     long long getStepCount() const {
         return nstep;
@@ -75,6 +79,8 @@ private:
     int stateIndex(const std::string& name) const;
     OpenMM::ComputeContext& cc;
     bool pec, rotation, useDouble;
+    /** The history push of the last evaluation is still to be done (by the next predictor). */
+    bool pendingPush;
     int numParticles, numHarmonics, numRotations, lawStride, groups, head;
     double dt, t0, time, gravityX, gravityY;
     long long nstep;

@@ -40,7 +40,7 @@ private:
 };
 
 CommonIntegrateDEMAdamsStepKernel::CommonIntegrateDEMAdamsStepKernel(string name, const Platform& platform, ComputeContext& cc)
-    : IntegrateDEMAdamsStepKernel(name, platform), cc(cc), pec(false), rotation(true), useDouble(false),
+    : IntegrateDEMAdamsStepKernel(name, platform), cc(cc), pec(false), rotation(true), useDouble(false), pendingPush(false),
       numParticles(0), numHarmonics(0), numRotations(0), lawStride(0), groups(-1), head(0), dt(0), t0(0), time(0),
       gravityX(0), gravityY(0), nstep(0) {
 }
@@ -224,7 +224,12 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
         (*kernel)->addArg(bodyOf);
         (*kernel)->addArg(laws);
         (*kernel)->addArg(lawCounts);
+        (*kernel)->addArg(force);
+        (*kernel)->addArg(dofInfo);
+        addMixedArg(*kernel, gravityX);
+        addMixedArg(*kernel, gravityY);
     }
+    predictKernel->addArg(); // 17: push
 
     fullKernel->addArg(posq);
     fullKernel->addArg(correction);
@@ -311,9 +316,9 @@ void CommonIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, double
     if (!sampleParameter.empty())
         context.setParameter(sampleParameter, t);
     evaluate(context);
-    push();
     const double half = t + 0.5 * dt, full = t + 1.0 * dt;
     setAngleParameters(context, half);
+    head = (head + 3) & 3; // the half-step launch pushes the history first
     halfKernel->setArg(6, head);
     setMixedArg(halfKernel, 7, dt);
     setLawArg(halfKernel, 8, half);
@@ -327,18 +332,22 @@ void CommonIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, double
 
 void CommonIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, double t) {
     if (nstep == DEMAdamsIntegrator::NumStartupSteps) {
-        // the last start-up state W_3 enters the history: its one event sample
+        // the last start-up state W_3 enters the history (pushed by the predictor): its one event sample
         if (!sampleParameter.empty())
             context.setParameter(sampleParameter, t);
         evaluate(context);
-        push();
+        pendingPush = true;
     }
     const double ts = t + 1.0 * dt;
     setAngleParameters(context, ts);
+    if (pendingPush)
+        head = (head + 3) & 3;
     predictKernel->setArg(6, head);
     setMixedArg(predictKernel, 7, dt);
     setLawArg(predictKernel, 8, ts);
+    predictKernel->setArg(17, (int) pendingPush);
     predictKernel->execute(numParticles);
+    pendingPush = false;
     if (pec && !sampleParameter.empty())
         context.setParameter(sampleParameter, ts);
     evaluate(context);
@@ -350,10 +359,12 @@ void CommonIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, double t
     if (pec)
         head = front;
     else {
+        // the evaluation at the corrected state; its history push goes into the next predictor
+        // launch of this call, or into finishSteps()
         if (!sampleParameter.empty())
             context.setParameter(sampleParameter, ts);
         evaluate(context);
-        push();
+        pendingPush = true;
     }
 }
 
@@ -369,6 +380,21 @@ void CommonIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMA
     time = t0 + (double) nstep * dt;
     cc.setStepCount(cc.getStepCount() + 1);
     cc.reorderAtoms();
+    if (pendingPush && cc.getAtomsWereReordered()) {
+        // the forces are in the old atom order: evaluate them again at the same state (the sample
+        // parameter is unchanged, so no event sample is taken twice) and push now
+        evaluate(context);
+        push();
+        pendingPush = false;
+    }
+}
+
+void CommonIntegrateDEMAdamsStepKernel::finishSteps(ContextImpl& context) {
+    if (pendingPush) {
+        ContextSelector selector(cc);
+        push();
+        pendingPush = false;
+    }
 }
 
 double CommonIntegrateDEMAdamsStepKernel::computeKineticEnergy(ContextImpl& context, const DEMAdamsIntegrator& integrator) {
@@ -448,6 +474,7 @@ void CommonIntegrateDEMAdamsStepKernel::loadCheckpoint(ContextImpl& context, ist
         throw OpenMMException("DEMAdamsIntegrator: the checkpoint is truncated or of another system");
     nstep = steps;
     time = t;
+    pendingPush = false;
     ContextSelector selector(cc);
     uploadState(lastOrder, state);
 }

@@ -124,29 +124,37 @@ inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const la
     *vel = make_mixed4((mixed) vx, (mixed) vy, (mixed) omega, (*vel).w);
 }
 
-/** Put (acceleration, rate) at the current state in front of the history, at slot front. */
+/** Put (acceleration, rate) of atom i at its state v and forces in front of the history, at slot front. */
+inline DEVICE void adamsPush(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed4* RESTRICT history,
+        int front, mixed gx, mixed gy, int i, bool media, mixed4 v) {
+    history[front*PADDED_NUM_ATOMS + i] = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+    history[(4+front)*PADDED_NUM_ATOMS + i] = make_mixed4(v.x, v.y, v.z, 0);
+}
+
+/** The history push alone (where no stage launch follows the evaluation it needs). */
 KERNEL void adamsPushHistory(GLOBAL const mixed4* RESTRICT velm, GLOBAL const mm_long* RESTRICT force,
         GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed4* RESTRICT history, int front, mixed gx, mixed gy,
         GLOBAL const int* RESTRICT bodyOf) {
-    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
-        const mixed4 v = velm[i];
-        const bool media = (bodyOf[i] < 0);
-        history[front*PADDED_NUM_ATOMS + i] = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
-        history[(4+front)*PADDED_NUM_ATOMS + i] = make_mixed4(v.x, v.y, v.z, 0);
-    }
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE)
+        adamsPush(force, dofInfo, history, front, gx, gy, i, bodyOf[i] < 0, velm[i]);
 }
 
-/** Start-up, first half: save x, v; half step with a0 (media), the motion law at ts (boundary). */
+/**
+ * Start-up, first half: the history push at slot head (a0 from the forces at the state), save x, v;
+ * half step with a0 (media), the motion law at ts (boundary).
+ */
 KERNEL void adamsStartupHalf(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
-        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL const mixed4* RESTRICT history, int head,
+        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT history, int head,
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
-        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts) {
+        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts,
+        GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy) {
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         mixed4 x = adamsLoadPos(posq, posqCorrection, i);
         mixed4 v = velm[i];
+        const int b = bodyOf[i];
+        adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v);
         xk[i] = x;
         vk[i] = v;
-        const int b = bodyOf[i];
         if (b >= 0)
             adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
         else {
@@ -192,20 +200,27 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
     }
 }
 
-/** Adams-Bashforth predictor: save x, v; x, v += dt (AB . u, AB . a) (media), motion law at ts (boundary). */
+/**
+ * Adams-Bashforth predictor: with push != 0 first the history push at slot head (from the forces of
+ * the evaluation before this launch: the PECE evaluation at the corrected state, or W_3 after the
+ * start-up); save x, v; x, v += dt (AB . u, AB . a) (media), motion law at ts (boundary).
+ */
 KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
-        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL const mixed4* RESTRICT history, int head,
+        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT history, int head,
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
-        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts) {
+        GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts,
+        GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy, int push) {
     const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS;
     const int s2 = ((head+2)&3)*PADDED_NUM_ATOMS, s3 = ((head+3)&3)*PADDED_NUM_ATOMS;
     const int u = 4*PADDED_NUM_ATOMS;
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         mixed4 x = adamsLoadPos(posq, posqCorrection, i);
         mixed4 v = velm[i];
+        const int b = bodyOf[i];
+        if (push)
+            adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v);
         xk[i] = x;
         vk[i] = v;
-        const int b = bodyOf[i];
         if (b >= 0)
             adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
         else {

@@ -8,7 +8,7 @@ import pytest
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-from vibro_openmm.animation import SectionAnimator, choose_format, read_frames
+from vibro_openmm.animation import SectionAnimator, choose_format, contour_links, read_frames
 from vibro_openmm.errors import UserError
 from vibro_openmm.trajectory import TrajectoryWriter
 
@@ -63,7 +63,7 @@ def test_frame_colours_follow_speed_and_intensity(tmp_path):
     # the fast ball (1 m/s of 2 m/s: the scale's middle) at its frame-1 place, the resting one
     np.testing.assert_allclose(_pixel(anim, (-3.0, 0.0)), plasma(0.5)[:3], atol=0.02)
     np.testing.assert_allclose(_pixel(anim, (4.0, 2.0)), plasma(0.0)[:3], atol=0.02)
-    # the contour, moved up by 0.1 mm, between pseudo-particles 7 and 8 (link 7 of 0..9: 7/9)
+    # the contour, moved up by 0.1 mm, between pseudo-particles 7 and 8 (link 7 of 0..9: 7/9; the open line gets no closing link)
     np.testing.assert_allclose(_pixel(anim, (5.0, -7.9)), viridis(7 / 9)[:3], atol=0.02)
 
 
@@ -73,3 +73,13 @@ def test_format_choice_and_errors(tmp_path):
         choose_format("avi", None)
     with pytest.raises(UserError, match="--trajectory K"):
         read_frames(tmp_path / "missing.h5")
+
+
+def test_closed_contours_are_closed():
+    theta = 2 * np.pi * np.arange(12) / 12
+    ring = np.column_stack([np.cos(theta), np.sin(theta)])
+    line = np.column_stack([np.linspace(0, 5, 6), np.full(6, 3.0)])
+    links = contour_links(np.vstack([ring, line]), np.r_[np.zeros(12, int), np.ones(6, int)],
+                          np.r_[np.arange(12), np.arange(20, 26)])
+    pairs = {tuple(p) for p in links}
+    assert (11, 0) in pairs and (17, 12) not in pairs and len(pairs) == 11 + 1 + 5

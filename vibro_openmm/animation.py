@@ -85,6 +85,37 @@ def segment_colouring(results_path):
     return values, f"{name}, {unit}"
 
 
+def contour_links(points, body, segment):
+    """Pairs of boundary pseudo-particles drawn as the contour's pieces.
+
+    Consecutive pseudo-particles of one body with consecutive segment ids are joined, and a body's
+    last to its first where they lie no farther apart than 1.5 of its median link (a closed
+    contour).
+
+    Parameters
+    ----------
+    points : ndarray (M, 2)
+        Positions, mm.
+    body, segment : ndarray (M,)
+        Body and segment ids.
+
+    Returns
+    -------
+    ndarray (L, 2) of int
+        Index pairs into ``points``; the first of a pair names the segment's colour.
+    """
+    first = np.flatnonzero((body[1:] == body[:-1]) & (np.abs(np.diff(segment)) == 1))
+    links = [np.column_stack([first, first + 1])]
+    for b in np.unique(body):
+        rows = np.flatnonzero(body == b)
+        inner = first[np.isin(first, rows)]
+        if len(rows) > 2 and inner.size:
+            step = np.median(np.linalg.norm(points[inner + 1] - points[inner], axis=1))
+            if np.linalg.norm(points[rows[-1]] - points[rows[0]]) <= 1.5 * step:
+                links.append([[rows[-1], rows[0]]])
+    return np.vstack(links).astype(int)
+
+
 class SectionAnimator:
     """Draws the frames of one run onto a matplotlib figure.
 
@@ -126,11 +157,11 @@ class SectionAnimator:
                                        norm=self.speed_norm, linewidths=0)
         self.media.set_array(frames["speed"][0])
         ax.add_collection(self.media)
-        self.fig.colorbar(self.media, ax=ax, label="media speed, m/s", fraction=0.04, pad=0.01)
-        # the contour: consecutive pseudo-particles of one body joined, coloured per segment
-        body, seg = frames["body"], frames["segment"]
-        self._links = np.flatnonzero((body[1:] == body[:-1]) & (np.abs(np.diff(seg)) == 1))
-        value = np.array([segment_values.get(int(s), np.nan) for s in seg[self._links]])
+        self.fig.colorbar(self.media, ax=ax, label="media speed, m/s", orientation="horizontal",
+                          fraction=0.05, pad=0.1)
+        self._links = contour_links(frames["xy"][0, n:], frames["body"], frames["segment"])
+        value = np.array([segment_values.get(int(s), np.nan)
+                          for s in frames["segment"][self._links[:, 0]]])
         finite = value[np.isfinite(value)]
         self.contour = LineCollection(self._segments(0), linewidths=3.0,
                                       cmap=colormaps["viridis"].with_extremes(bad="0.6"),
@@ -143,7 +174,7 @@ class SectionAnimator:
 
     def _segments(self, k):
         p = self.frames["xy"][k, self.frames["n_media"]:]
-        return np.stack([p[self._links], p[self._links + 1]], axis=1)
+        return np.stack([p[self._links[:, 0]], p[self._links[:, 1]]], axis=1)
 
     def draw(self, k):
         """Set the figure to frame ``k``; return the artists that changed."""

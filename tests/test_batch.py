@@ -231,6 +231,34 @@ def test_resume_of_an_interrupted_batch_equals_the_uninterrupted_one(tmp_path, m
                                                    resume=True))
 
 
+def settling(doc):
+    """Settle 10 ms with moduli x 0.1 (the soft material's default x 1e-3 overlaps too much)."""
+    doc["run"].update(settle=True, settle_max_ms=10.0, settle_softening=0.1)
+
+
+def test_packed_settling_gives_each_section_its_own_settled_state(tmp_path):
+    """Settled together, each section reaches the state it reaches settled alone (same checks:
+    same bed height; here both stop at settle_max_ms) to 1e-9; run_batched(settle="packed")
+    records it."""
+    from vibro_openmm.batch import settle_packed
+    from vibro_openmm.job import _settle
+    scenes = [box_scene(40, 3, 0.0, duration=0.2, edit=settling),
+              box_scene(40, 5, 3.0, duration=0.2, edit=settling)]
+    opts = JobOptions(platform="Reference", progress="quiet")
+    sections = [build_section(scene) for scene in scenes]
+    together = settle_packed(sections, opts, "abm4_pece", sections[0].dt)
+    for section, (system, record) in zip(sections, together):
+        alone, alone_record = _settle(section, opts, "abm4_pece", section.dt)
+        scale = np.abs(alone.positions).max()
+        np.testing.assert_allclose(system.positions, alone.positions, rtol=0, atol=RTOL * scale)
+        assert record["settle_time_ms"] == pytest.approx(alone_record["settle_time_ms"])
+        assert record["packing_fraction"] == pytest.approx(alone_record["packing_fraction"])
+        assert record["settle_batched"] and system.time == 0.0
+    summaries = run_batched(scenes, [tmp_path / "a", tmp_path / "b"], opts, settle="packed")
+    prov = read_results(summaries[1].results).provenance
+    assert prov["settle_batched"] and prov["settle_time_ms"] == pytest.approx(10.0, abs=0.1)
+
+
 def _edit(path, value):
     def edit(doc):
         *keys, last = path

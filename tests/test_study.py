@@ -305,3 +305,32 @@ def test_docs_study_reference_is_generated_from_the_schema():
     text = (Path(__file__).resolve().parents[1] / "docs" / "study.md").read_text()
     assert text.endswith(study_mod.study_reference()), \
         "regenerate the reference part of docs/study.md from study_reference()"
+
+
+def test_batched_sections_run_together_and_give_single_run_statistics(tmp_path):
+    """execution.batch_sections: one regime's two sections in one engine (run_batched) on one
+    worker; each task's results have the counts of its own single run and the speeds to 1e-9
+    (Reference platform: double precision, so the packed coordinates change nothing)."""
+    path = write_study(tmp_path, TWO_SECTIONS, "frequency_hz = [60.0]",
+                       extra="batch_sections = true")
+    path.write_text(path.read_text().replace('platform = "CPU"', 'platform = "Reference"'))
+    study = study_mod.load_study(path)
+    out = tmp_path / "out"
+    summary = study_mod.run_study(study, out, workers=1, progress="quiet")
+    tasks = study_mod.expand_study(study)
+    assert [r["status"] for r in summary.records] == ["done", "done"]
+    assert all(r["batch"] == [t.id for t in tasks] for r in summary.records)
+    for t in tasks:
+        res = read_results(out / "tasks" / t.id / "results.h5")
+        assert int(res.provenance["batch_size"]) == 2
+        path = tmp_path / "single" / t.id / "scene.toml"
+        path.parent.mkdir(parents=True)
+        path.write_text(t.scene_toml)
+        run_job(load_scene(path), path.parent / "run", JobOptions(platform="Reference",
+                                                                  progress="quiet"))
+        one = read_results(path.parent / "run" / "results.h5")
+        np.testing.assert_array_equal(res.segments["count"], one.segments["count"])
+        hit = one.segments["count"] > 0
+        assert hit.any()
+        np.testing.assert_allclose(res.segments["mean_v_n"][hit], one.segments["mean_v_n"][hit],
+                                   rtol=1e-9)

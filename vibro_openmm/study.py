@@ -11,12 +11,13 @@ run``. The id is a hash of that scene, so it stays the same from one run of the 
 :func:`run_study` runs the tasks with :func:`~vibro_openmm.job.run_job` on a dask.distributed
 cluster: a local one by default (one worker per GPU where GPUs are found, each worker pinning its
 GPU through OpenMM's ``DeviceIndex``; else one single-threaded worker per core), or a running
-scheduler. A task whose ``results.h5`` is there with a matching fingerprint is not run again; a
-task that fails writes ``error.txt`` and its message goes to ``study.log`` and ``summary.md``
-while the others go on. The results are merged into ``OUT/study.h5`` (atomically): each task's
-tables, per regime the part's parameters interpolated across the section planes
-(:func:`vibro_openmm.technology.sections.interpolate_surface`), a comparison table of the
-regimes, with plots and ``summary.md``. Units: mm, ms, g (so m/s, MPa, W/mm^2).
+scheduler; with ``execution.batch_sections`` the sections of a regime run together in one engine
+(:func:`vibro_openmm.batch.run_batched`). A task whose ``results.h5`` is there with a matching
+fingerprint is not run again; a task that fails writes ``error.txt`` and its message goes to
+``study.log`` and ``summary.md`` while the others go on. The results are merged into
+``OUT/study.h5`` (atomically): each task's tables, per regime the part's parameters interpolated
+across the section planes (:func:`vibro_openmm.technology.sections.interpolate_surface`), a
+comparison table of the regimes, with plots and ``summary.md``. Units: mm, ms, g (so m/s, MPa, W/mm^2).
 
 Output directory::
 
@@ -136,11 +137,15 @@ STUDY_SCHEMA = {
                      "[overrides.bodies.box]); e.g. [overrides.run] settle = false"),
     "execution": Table({
         "engine": Key("str", "openmm", "engine of every task", choices=("openmm", "serial")),
-        "platform": Key("str", None, "OpenMM platform (default: the fastest on each worker)"),
+        "platform": Key("str", None, "OpenMM platform (default: the fastest on this machine; "
+                        "with a scheduler, the fastest on each worker)"),
         "precision": Key("str", None, "precision on CUDA and OpenCL",
                          choices=("single", "mixed", "double")),
         "workers": Key("int", 0, "local workers (0: one per GPU found, else one per core)",
                        check=lambda v: v >= 0, allowed="an integer >= 0"),
+        "batch_sections": Key("bool", False, "run the sections of a regime together in one "
+                              "engine (vibro_openmm.batch.run_batched: one OpenMM Context, one "
+                              "task per regime on the cluster); docs/batch.md"),
         "scheduler": Key("str", None, "address of a running dask scheduler (default: a local "
                          "cluster)"),
         "surface_samples": Key("int", 200, "samples along the contour in the 3-D maps",
@@ -593,6 +598,30 @@ def _atomic_text(path, text):
     os.replace(tmp, path)
 
 
+def _new_record(spec, device):
+    return {"id": spec["id"], "status": "failed", "error": "", "wall_time": 0.0, "steps": 0,
+            "events": 0, "device_index": device, "worker": _worker_name(),
+            "fingerprint": spec["fingerprint"]}
+
+
+def _message(err):
+    return str(err) if isinstance(err, UserError) else f"{type(err).__name__}: {err}"
+
+
+def _record_failure(spec, record, message):
+    out = Path(spec["out_dir"])
+    record["error"] = message
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "scene.toml").is_file():
+        _atomic_text(out / "scene.toml", spec["scene_toml"])
+    _atomic_text(out / "error.txt", message + "\n\n" + traceback.format_exc())
+
+
+def _write_record(spec, record):
+    _atomic_text(Path(spec["out_dir"]) / "task.json",
+                 json.dumps(record, indent=1, default=str) + "\n")
+
+
 def run_task(spec, device_map=None):
     """Run one task into its directory; never raises for a task's own failure.
 
@@ -605,17 +634,15 @@ def run_task(spec, device_map=None):
 
     Returns
     -------
-    dict
-        id, status ("done" or "failed"), error (message or ""), wall_time (s), steps, events,
-        device_index (or None), worker (name or None).
+    list of dict
+        One record: id, status ("done" or "failed"), error (message or ""), wall_time (s),
+        steps, events, device_index (or None), worker (name or None), fingerprint.
     """
     from .job import CHECKPOINT, RESULTS, JobOptions, run_job
     from .scene import parse_scene
     out = Path(spec["out_dir"])
     device = worker_device(device_map)
-    record = {"id": spec["id"], "status": "failed", "error": "", "wall_time": 0.0, "steps": 0,
-              "events": 0, "device_index": device, "worker": _worker_name(),
-              "fingerprint": spec["fingerprint"]}
+    record = _new_record(spec, device)
     start = _time.perf_counter()
     try:
         resume = (out / CHECKPOINT).is_file() and not (out / RESULTS).is_file() and \
@@ -629,15 +656,58 @@ def run_task(spec, device_map=None):
         record.update(status="done", steps=summary.steps, events=summary.events,
                       headline=summary.headline, resumed=resume)
     except Exception as err:  # noqa: BLE001 - a failed task is reported, the study goes on
-        record["error"] = f"{type(err).__name__}: {err}" if not isinstance(err, UserError) \
-            else str(err)
-        out.mkdir(parents=True, exist_ok=True)
-        if not (out / "scene.toml").is_file():
-            _atomic_text(out / "scene.toml", spec["scene_toml"])
-        _atomic_text(out / "error.txt", record["error"] + "\n\n" + traceback.format_exc())
+        _record_failure(spec, record, _message(err))
     record["wall_time"] = _time.perf_counter() - start
-    _atomic_text(out / "task.json", json.dumps(record, indent=1, default=str) + "\n")
-    return record
+    _write_record(spec, record)
+    return [record]
+
+
+def run_batch_task(specs, device_map=None):
+    """Run the tasks of one regime's sections together (:func:`vibro_openmm.batch.run_batched`).
+
+    The sections share one engine (one OpenMM Context on the worker's device); each task's
+    directory gets what :func:`run_task` would give it. A batch that fails fails each of its
+    tasks with the batch's message; an interrupted batch starts again.
+
+    Parameters
+    ----------
+    specs : list of dict
+        See :func:`run_task`; the same options in all.
+    device_map : dict, optional
+
+    Returns
+    -------
+    list of dict
+        One record per task (see :func:`run_task`), ``batch`` naming the batch's task ids;
+        ``wall_time`` is the batch's.
+    """
+    from .batch import run_batched
+    from .job import JobOptions
+    from .scene import parse_scene
+    device = worker_device(device_map)
+    records = [_new_record(spec, device) for spec in specs]
+    ids = [spec["id"] for spec in specs]
+    start = _time.perf_counter()
+    try:
+        for spec in specs:
+            if Path(spec["out_dir"]).exists():
+                shutil.rmtree(spec["out_dir"])
+        scenes = [parse_scene(tomllib.loads(spec["scene_toml"]), f"task {spec['id']}")
+                  for spec in specs]
+        opts = JobOptions(**specs[0]["options"], progress="quiet", device_index=device)
+        summaries = run_batched(scenes, [spec["out_dir"] for spec in specs], opts)
+        for record, summary in zip(records, summaries):
+            record.update(status="done", steps=summary.steps, events=summary.events,
+                          headline=summary.headline)
+    except Exception as err:  # noqa: BLE001 - a failed batch is reported, the study goes on
+        message = f"batch of {len(specs)} sections: {_message(err)}"
+        for spec, record in zip(specs, records):
+            _record_failure(spec, record, message)
+    wall = _time.perf_counter() - start
+    for spec, record in zip(specs, records):
+        record.update(wall_time=wall, batch=ids)
+        _write_record(spec, record)
+    return records
 
 
 def _checkpoint_fingerprint(path):
@@ -708,7 +778,7 @@ class _Log:
 
 
 def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platform=None,
-              precision=None, engine=None, progress="bar"):
+              precision=None, engine=None, progress="bar", batch_sections=None):
     """Run every task of a study not yet finished, then merge; return a :class:`StudySummary`.
 
     Parameters
@@ -726,6 +796,9 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
         Override the study's execution table.
     progress : {"bar", "quiet", "jsonl"}
         A tqdm bar over the tasks, nothing, or one JSON line per finished task on stdout.
+    batch_sections : bool, optional
+        Run each regime's sections together (:func:`run_batch_task`; default: the study's
+        execution.batch_sections).
     """
     if progress not in PROGRESS_MODES:
         raise UserError(f"--progress {progress!r}: use one of {', '.join(PROGRESS_MODES)}")
@@ -737,17 +810,23 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
     options = task_options(study, platform, precision, engine)
     from .job import JobOptions, _check_options
     _check_options(JobOptions(**options))
-    if options["engine"] == "openmm" and options["platform"] is not None:
-        from .engine.platforms import choose_platform
-        choose_platform(options["platform"], options["precision"])
+    if options["engine"] == "openmm":
+        from .engine.platforms import choose_platform, default_platform
+        if options["platform"] is None and not scheduler:
+            # chosen once here: each worker choosing for itself would probe GPU 0 from every
+            # worker; a remote scheduler's workers choose their own
+            options["platform"] = default_platform()
+        if options["platform"] is not None:
+            choose_platform(options["platform"], options["precision"])
     tasks = expand_study(study)
     out = Path(out_dir)
     (out / "tasks").mkdir(parents=True, exist_ok=True)
     if study.source != "<dict>" and Path(study.source).is_file():
         _atomic_text(out / "study.toml", Path(study.source).read_text())
     log = _Log(out / "study.log", progress)
-    specs = [{"id": t.id, "scene_toml": t.scene_toml, "out_dir": str(out / "tasks" / t.id),
-              "options": options, "fingerprint": task_fingerprint(t, options)} for t in tasks]
+    specs = [{"id": t.id, "regime": t.regime, "scene_toml": t.scene_toml,
+              "out_dir": str(out / "tasks" / t.id), "options": options,
+              "fingerprint": task_fingerprint(t, options)} for t in tasks]
     records = {}
     todo = []
     for spec in specs:
@@ -760,8 +839,14 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
               f"study {study.data['study']['name']!r}: {len(specs)} tasks, {len(todo)} to run, "
               f"{len(specs) - len(todo)} finished before")
     start = _time.perf_counter()
+    if ex["batch_sections"] if batch_sections is None else batch_sections:
+        # one unit per regime: its unfinished sections together
+        units = [[sp for sp in todo if sp["regime"] == label]
+                 for label in dict.fromkeys(sp["regime"] for sp in todo)]
+    else:
+        units = [[sp] for sp in todo]
     if todo:
-        records.update(_run_tasks(todo, scheduler, workers, devices, options, log, progress))
+        records.update(_run_tasks(units, scheduler, workers, devices, options, log, progress))
     wall = _time.perf_counter() - start
     ordered = [records[s["id"]] for s in specs]
     summary = merge_study(study, tasks, ordered, out, wall)
@@ -773,7 +858,8 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
     return summary
 
 
-def _run_tasks(todo, scheduler, workers, devices, options, log, progress):
+def _run_tasks(units, scheduler, workers, devices, options, log, progress):
+    """Run units of tasks (one task, or one regime's sections batched) on a dask cluster."""
     distributed = _dask()
     cluster, device_map = None, {}
     if scheduler:
@@ -789,39 +875,46 @@ def _run_tasks(todo, scheduler, workers, devices, options, log, progress):
         f"local cluster of {len(cluster.workers)} workers" + \
         (f", devices {device_map}" if device_map else "")
     log.write({"event": "cluster", "where": where}, f"running on a {where}")
+    total = sum(len(u) for u in units)
     bar = None
     if progress == "bar":
         from tqdm import tqdm
-        bar = tqdm(total=len(todo), unit="task", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=total, unit="task", file=sys.stderr, dynamic_ncols=True)
     records = {}
     t0 = _time.perf_counter()
     try:
-        futures = {client.submit(run_task, spec, device_map, pure=False): spec for spec in todo}
-        for k, fut in enumerate(distributed.as_completed(futures), start=1):
-            spec = futures[fut]
+        futures = {(client.submit(run_task, unit[0], device_map, pure=False) if len(unit) == 1
+                    else client.submit(run_batch_task, unit, device_map, pure=False)): unit
+                   for unit in units}
+        for fut in distributed.as_completed(futures):
+            unit = futures[fut]
             try:
-                rec = fut.result()
-            except Exception as err:  # noqa: BLE001 - a lost worker fails its task only
-                rec = {"id": spec["id"], "status": "failed", "wall_time": 0.0,
-                       "error": f"{type(err).__name__}: {err} (the worker running it was lost)",
-                       "device_index": None, "worker": None, "fingerprint": spec["fingerprint"]}
-                task_dir = Path(spec["out_dir"])
-                task_dir.mkdir(parents=True, exist_ok=True)
-                _atomic_text(task_dir / "error.txt", rec["error"] + "\n")
-                _atomic_text(task_dir / "task.json", json.dumps(rec, indent=1) + "\n")
-            records[spec["id"]] = rec
-            wall = _time.perf_counter() - t0
-            text = f"task {rec['id']}: {rec['status']} in {rec['wall_time']:.1f} s" + \
-                (f" on worker {rec['worker']}" if rec.get("worker") is not None else "") + \
-                (f", device {rec['device_index']}" if rec.get("device_index") is not None
-                 else "") + (f": {rec['error']}" if rec["error"] else "")
-            log.write({"event": "task", "task": rec["id"], "status": rec["status"],
-                       "error": rec["error"], "done": k, "total": len(todo),
-                       "wall_s": rec["wall_time"], "worker": rec.get("worker"),
-                       "device_index": rec.get("device_index"),
-                       "eta_s": wall / k * (len(todo) - k)}, text)
+                recs = fut.result()
+            except Exception as err:  # noqa: BLE001 - a lost worker fails its tasks only
+                recs = []
+                for spec in unit:
+                    rec = _new_record(spec, None)
+                    rec["worker"] = None
+                    _record_failure(spec, rec, f"{type(err).__name__}: {err} (the worker running "
+                                               "it was lost)")
+                    _write_record(spec, rec)
+                    recs.append(rec)
+            for rec in recs:
+                records[rec["id"]] = rec
+                k = len(records)
+                wall = _time.perf_counter() - t0
+                text = f"task {rec['id']}: {rec['status']} in {rec['wall_time']:.1f} s" + \
+                    (f" on worker {rec['worker']}" if rec.get("worker") is not None else "") + \
+                    (f", device {rec['device_index']}" if rec.get("device_index") is not None
+                     else "") + (f" (batch of {len(rec['batch'])})" if rec.get("batch") else "") \
+                    + (f": {rec['error']}" if rec["error"] else "")
+                log.write({"event": "task", "task": rec["id"], "status": rec["status"],
+                           "error": rec["error"], "done": k, "total": total,
+                           "wall_s": rec["wall_time"], "worker": rec.get("worker"),
+                           "device_index": rec.get("device_index"), "batch": rec.get("batch"),
+                           "eta_s": wall / k * (total - k)}, text)
             if bar is not None:
-                bar.update(1)
+                bar.update(len(recs))
                 bar.set_postfix_str(f"{sum(r['status'] == 'failed' for r in records.values())}"
                                     " failed")
     finally:
@@ -1212,7 +1305,7 @@ def _run(args):
     summary = run_study(study, out, scheduler=args.scheduler, workers=args.workers,
                         devices=None if args.devices is None else _devices_arg(args.devices),
                         platform=args.platform, precision=args.precision, engine=args.engine,
-                        progress=args.progress)
+                        progress=args.progress, batch_sections=args.batch_sections or None)
     if args.progress == "bar":
         print(f"study: {summary.study_h5}\nsummary and plots: {summary.summary}")
         for r in summary.failed:
@@ -1246,6 +1339,9 @@ def register(subparsers):
                         "else the fastest)")
     p.add_argument("--precision", default=None, choices=("single", "mixed", "double"),
                    help="floating-point precision on CUDA/OpenCL")
+    p.add_argument("--batch-sections", action="store_true",
+                   help="run each regime's sections together in one engine (default: the "
+                        "study's execution.batch_sections)")
     p.add_argument("--progress", default="bar", choices=PROGRESS_MODES,
                    help="progress bar over the tasks (default), quiet, or JSON lines")
     p.set_defaults(func=_run)

@@ -17,7 +17,8 @@ fingerprint is not run again; a task that fails writes ``error.txt`` and its mes
 ``study.log`` and ``summary.md`` while the others go on. The results are merged into
 ``OUT/study.h5`` (atomically): each task's tables, per regime the part's parameters interpolated
 across the section planes (:func:`vibro_openmm.technology.sections.interpolate_surface`), a
-comparison table of the regimes, with plots and ``summary.md``. Units: mm, ms, g (so m/s, MPa, W/mm^2).
+comparison table of the regimes, with plots and ``summary.md``. Units: mm, ms, g (so m/s, MPa,
+W/mm^2).
 
 Output directory::
 

@@ -7,9 +7,9 @@ pseudo-particles vibrating at 30 Hz. Both implementations run ABM4 PECE and PEC 
 same System and time step (the contact-time default); the fastest of ``--repeats`` blocks is kept
 (each block ends by reading the positions back, so queued device work is inside it). After the
 timing both runs are stepped from the same start for ``--check-steps`` steps and their largest
-relative position difference is recorded. The cost of one force evaluation alone
-(``getState(getForces=True)``, which always recomputes) gives the floor of each scheme: PECE
-evaluates twice per step, PEC once (``force_floor_steps_per_s``).
+relative position difference is recorded (``--check-steps 0``: no check, for large beds). The
+cost of one force evaluation alone (``getState(getForces=True)``, which always recomputes) gives
+the floor of each scheme: PECE evaluates twice per step, PEC once (``force_floor_steps_per_s``).
 
 Usage: ``python scripts/bench_native.py [--platform CPU|OpenCL|CUDA] [--precision mixed]
 [--media 10000] [--steps 200] [--threads N] [--output benchmarks/native_<platform>.json]``.
@@ -86,16 +86,18 @@ def main():
             print(f"{scheme:10s} {impl:7s} {rec['particle_steps_per_s']:.3g} particle-steps/s "
                   f"({rec['steps_per_s']:.1f} steps/s; force floor {floor:.1f} steps/s)",
                   flush=True)
-        a, b = (engine(system, scheme, impl, args) for impl in ("native", "custom"))
-        a.step(args.check_steps)
-        b.step(args.check_steps)
-        diff = float(np.max(np.abs(a.positions - b.positions)) / np.max(np.abs(b.positions)))
+        diff = None
+        if args.check_steps > 0:
+            a, b = (engine(system, scheme, impl, args) for impl in ("native", "custom"))
+            a.step(args.check_steps)
+            b.step(args.check_steps)
+            diff = float(np.max(np.abs(a.positions - b.positions)) / np.max(np.abs(b.positions)))
         speedup = records[-2]["particle_steps_per_s"] / records[-1]["particle_steps_per_s"]
         for rec in records[-2:]:
             rec.update(check_steps=args.check_steps, native_vs_custom_position_difference=diff,
                        native_speedup=speedup)
         print(f"{scheme}: native/custom speed-up {speedup:.2f}, position difference after "
-              f"{args.check_steps} steps {diff:.2e}", flush=True)
+              f"{args.check_steps} steps {diff}", flush=True)
     benchlib.write_json(records, output)
     print(f"wrote {output}")
 

@@ -145,6 +145,7 @@ def test_expansion_builds_one_runnable_scene_per_section_and_regime(tmp_path):
 @pytest.mark.parametrize("edit, message", [
     ('[regimes]\ntrajectory = ["square"]', "regimes.trajectory"),
     ('[study]\npart_body = "rib"', "study.part_body = 'rib'"),
+    ('[regimes]\nfrequency_hz = [30.0, 30.0]', "both labelled '30hz'"),
 ])
 def test_study_user_errors_name_the_key(tmp_path, edit, message):
     path = write_study(tmp_path, TWO_SECTIONS, "")
@@ -152,7 +153,7 @@ def test_study_user_errors_name_the_key(tmp_path, edit, message):
     for k, v in tomllib.loads(edit).items():
         doc[k].update(v)
     with pytest.raises(study_mod.UserError, match=message):
-        study_mod.parse_study(doc, root=tmp_path)
+        study_mod.expand_study(study_mod.parse_study(doc, root=tmp_path))
 
 
 def test_device_discovery_follows_cuda_visible_devices(monkeypatch):

@@ -333,6 +333,11 @@ def _regimes(study):
         label = "_".join(f"{v:g}{unit}" if not isinstance(v, str) else v
                          for (_, unit, _), v in zip(axes, combo))
         out.append((label, values))
+    labels = [label for label, _ in out]
+    twice = sorted({lbl for lbl in labels if labels.count(lbl) > 1})
+    if twice:
+        raise UserError(f"regimes: two regimes are both labelled {twice[0]!r} (values that agree "
+                        "to 6 significant digits, or a value given twice); give distinct values")
     return out
 
 

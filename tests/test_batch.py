@@ -41,20 +41,32 @@ def box_scene(count, seed, part_x=0.0, duration=2.0, edit=None):
     return parse_scene(doc)
 
 
-def rocking(doc):
+#: Materials of the moving sections: the second has more friction, the third a stiffer material
+#: (their own pair tables), all one explicit time step (ms).
+MATERIALS = [{}, {"friction": 0.5}, {"youngs_modulus_mpa": 80.0}]
+TIME_STEP = 2e-3
+
+
+def rocking(doc, k=0):
     """The box and part also rock by 3 degrees at 60 Hz about a centre off the origin (so the
-    packing must move the centre of rotation with the section)."""
+    packing must move the centre of rotation with the section); MATERIALS[k], TIME_STEP."""
     motion = doc["bodies"][0]["motion"]
     motion["centre_mm"] = [4.0, 5.0]
     motion["rotation"] = [{"frequency_hz": 60.0, "amplitude_deg": 3.0, "phase_deg": 30.0}]
+    change = MATERIALS[k]
+    if "friction" in change:
+        doc["contact"]["friction"] = change["friction"]
+    if "youngs_modulus_mpa" in change:
+        doc["materials"]["soft"]["youngs_modulus_mpa"] = change["youngs_modulus_mpa"]
+    doc.setdefault("integrator", {})["time_step_ms"] = TIME_STEP
 
 
 def moving_sections():
-    """The SECTIONS, rocking, with random media velocities (0.5 m/s per component): impacts at
-    once."""
+    """The SECTIONS, rocking, with their MATERIALS and random media velocities (0.5 m/s per
+    component): impacts at once."""
     systems, dt = [], None
     for k, args in enumerate(SECTIONS):
-        section = build_section(box_scene(*args, edit=rocking))
+        section = build_section(box_scene(*args, edit=lambda doc, k=k: rocking(doc, k)))
         s = section.system
         n = s.n_media
         s.velocities[:n] = np.random.default_rng(k).normal(0.0, 0.5, (n, 2))
@@ -72,7 +84,13 @@ def test_packing_renumbers_and_maps_back():
     n = packed.n_media
     seg = packed.segment[n:]
     assert len(np.unique(seg)) == len(seg)  # segment ids unique over the batch
+    # three tables: three blocks of one type; each section's own table in its block
+    assert packed.table.n_types == 3
     for k, (s, slot) in enumerate(zip(systems, layout.slots)):
+        t = slot.type_offset
+        np.testing.assert_array_equal(packed.table.e_star[t, t], s.table.e_star[0, 0])
+        np.testing.assert_array_equal(packed.table.mu[t, t], s.table.mu[0, 0])
+        np.testing.assert_array_equal(packed.type[slot.rows], s.type + t)
         # offsets are multiples of a power of two
         assert np.all(np.mod(slot.offset, layout.quantum) == 0)
         assert np.log2(layout.quantum) == int(np.log2(layout.quantum))
@@ -123,7 +141,7 @@ def test_batched_trajectories_equal_single_runs_on_reference():
                                    atol=RTOL * np.abs(v).max())
         a = np.sort(alone.drain_events(), order=["particle", "t_start"])
         b = np.sort(per_section[k], order=["particle", "t_start"])
-        assert len(a) > 10 and len(a) == len(b)
+        assert len(a) > 5 and len(a) == len(b)
         for name in ("particle", "segment", "body"):
             np.testing.assert_array_equal(a[name], b[name])
         np.testing.assert_allclose(b["v_n"], a["v_n"], rtol=0, atol=RTOL * np.abs(a["v_n"]).max())
@@ -141,16 +159,16 @@ GPU_RTOL = 1e-6
                     reason=f"no {GPU} platform")
 def test_batched_trajectories_equal_single_runs_on_the_gpu_kernels():
     """The common CUDA/OpenCL kernels in mixed precision: each packed section's positions,
-    velocities and events equal its own run's over 300 steps (to GPU_RTOL)."""
+    velocities and events equal its own run's over 400 steps (to GPU_RTOL)."""
     from vibro_openmm.engine.runner import OpenMMEngine
     systems, dt = moving_sections()
     packed, layout = pack_sections(systems)
     engine = OpenMMEngine(packed, "abm4_pece", dt, platform=GPU, precision="mixed")
-    engine.step(300)
+    engine.step(400)
     per_section = split_events(engine.drain_events(), layout)
     for k, s in enumerate(systems):
         alone = OpenMMEngine(s, "abm4_pece", dt, platform=GPU, precision="mixed")
-        alone.step(300)
+        alone.step(400)
         np.testing.assert_allclose(layout.section_positions(k, engine.positions), alone.positions,
                                    rtol=0, atol=GPU_RTOL * np.abs(s.positions).max())
         v = alone.velocities
@@ -158,7 +176,7 @@ def test_batched_trajectories_equal_single_runs_on_the_gpu_kernels():
                                    atol=GPU_RTOL * np.abs(v).max())
         a = np.sort(alone.drain_events(), order=["particle", "t_start"])
         b = np.sort(per_section[k], order=["particle", "t_start"])
-        assert len(a) > 10 and len(a) == len(b)
+        assert len(a) > 5 and len(a) == len(b)
         np.testing.assert_array_equal(a["segment"], b["segment"])
         np.testing.assert_allclose(b["v_n"], a["v_n"], rtol=0,
                                    atol=GPU_RTOL * np.abs(a["v_n"]).max())
@@ -273,9 +291,9 @@ def _edit(path, value):
     (_edit(["bodies", 0, "motion", "harmonics"],
            [{"frequency_hz": 50.0, "amplitude_mm": [1.5, 1.5], "phase_deg": [90.0, 0.0]}]),
      "body motions"),
-    (_edit(["materials", "soft", "youngs_modulus_mpa"], 80.0), "pair table e_star"),
-    (_edit(["contact", "friction"], 0.5), "pair table mu"),
+    (_edit(["materials", "soft", "youngs_modulus_mpa"], 80.0), "time step dt.*time_step_ms"),
     (_edit(["integrator", "time_step_ms"], 1e-3), "time step dt"),
+    (_edit(["contact", "normal"], "hertz_tsuji"), "contact model"),
     (_edit(["integrator", "scheme"], "abm4_pec"), "integrator scheme"),
     (_edit(["run", "duration_ms"], 3.0), "run.duration_ms"),
     (_edit(["environment", "gravity_m_s2"], [0.0, -5.0]), "gravity"),

@@ -3,12 +3,14 @@
 A GPU runs one section of 10,000 balls far below its capacity: the step costs about the same for
 many more particles. :func:`pack_sections` places several sections side by side on a 2-D grid, far
 enough apart that no pair of particles of two sections can ever come within the contact search's
-cutoff, and renumbers their particles, bodies and segments into one :class:`PackedSystem`;
+cutoff, and renumbers their particles, bodies, segments and material types (each section keeps
+its own pair table, :func:`merge_tables`) into one :class:`PackedSystem`;
 :class:`BatchLayout` maps back (:func:`split_events`, :func:`split_systems`,
 :meth:`BatchLayout.section_positions`). :func:`run_batched` settles each section as
-:func:`vibro_openmm.job.run_job` does, vibrates them together in one engine and writes each
-section's output directory exactly as ``run_job`` would (``scene.toml``, ``results.h5``, plots,
-``summary.md``, a trajectory when asked), plus the provenance of the batch.
+:func:`vibro_openmm.job.run_job` does (or all together, :func:`settle_packed`), vibrates them
+together in one engine and writes each section's output directory exactly as ``run_job`` would
+(``scene.toml``, ``results.h5``, plots, ``summary.md``, a trajectory when asked), plus the
+provenance of the batch.
 
 Placement. Each section occupies a cell: its walls' bounding box swept by the body motions, plus the
 margin within which the runner's escape guard lets media stray outside the walls (half the box
@@ -40,11 +42,11 @@ from .system import DEMSystem
 BATCH_CHECKPOINT = "batch_checkpoint.pkl"
 #: Every member's record of its batch (members, index, checkpoint), written at the start.
 BATCH_MEMBER = "batch.json"
-#: Pair-table arrays that must be equal in every section of a batch.
+#: Pair-table arrays (per type pair).
 TABLE_FIELDS = ("e_star", "damping", "k_n", "mu", "gamma_t", "mu_r", "contact_time")
-#: Relative tolerance of the pair tables and time steps of a batch: tables calibrated from the
-#: same materials differ in the last bits (a mean over a different media count, a median radius of
-#: a moved contour); the batch runs every section with the first one's table and time step.
+#: Relative tolerance of the time steps of a batch: default time steps of the same materials differ
+#: in the last bits (the calibration takes a mean media mass over another count, a median sphere
+#: radius of a moved contour); the batch runs with the first section's time step.
 TOLERANCE = 1e-9
 #: Cell sizes are rounded up to a multiple of 2^k with 2^k at most 1/QUANTUM_DIVISIONS of the cell.
 QUANTUM_DIVISIONS = 16
@@ -67,6 +69,8 @@ class SectionSlot:
         Packed segment id = section segment id + segment_offset.
     offset : ndarray (2,)
         Translation of the section, mm (packed position = section position + offset).
+    type_offset : int
+        Packed material type = section type + type_offset (:func:`merge_tables`).
     """
 
     media: tuple
@@ -75,6 +79,7 @@ class SectionSlot:
     n_bodies: int
     segment_offset: int
     offset: np.ndarray
+    type_offset: int = 0
 
     @property
     def rows(self):
@@ -202,8 +207,10 @@ def check_batchable(systems, dt=None, scheme=None, names=None):
     ------
     UserError
         No sections; a section without boundary pseudo-particles (nothing keeps its media apart
-        from the others) or without media; a different contact model, pair table (materials),
-        gravity, drag, start time, set of body motions, time step or integrator scheme.
+        from the others) or without media; a different contact model (the laws), gravity,
+        drag, start time, set of body motions, time step or integrator scheme. Pair tables
+        (materials, restitution, friction, media size) may differ: each section keeps its own
+        (:func:`merge_tables`).
     """
     systems = list(systems)
     if not systems:
@@ -221,23 +228,9 @@ def check_batchable(systems, dt=None, scheme=None, names=None):
         if s.n_media == 0:
             raise UserError(f"{names[k]}: n_media = 0; add media to the section")
         if s.table.model != ref.table.model:
-            refuse(k, "contact model", s.table.model, ref.table.model)
-        if s.table.n_types != ref.table.n_types:
-            refuse(k, "number of materials (pair-table types)", s.table.n_types,
-                   ref.table.n_types, "batch sections with the same materials table")
-        for field in TABLE_FIELDS:
-            a, b = getattr(s.table, field), getattr(ref.table, field)
-            if a is None and b is None:
-                continue
-            if a is None or b is None or not np.allclose(a, b, rtol=TOLERANCE, atol=0.0,
-                                                         equal_nan=True):
-                at = "" if a is None or b is None else np.argwhere(~np.isclose(
-                    a, b, rtol=TOLERANCE, atol=0.0, equal_nan=True))[0].tolist()
-                refuse(k, f"pair table {field} at type pair {at}",
-                       "None" if a is None else f"{a[tuple(at)]:.6g}",
-                       "None" if b is None else f"{b[tuple(at)]:.6g}",
-                       "batch sections with the same materials, contact properties and media "
-                       "(the pair table is calibrated from them)")
+            refuse(k, "contact model", s.table.model, ref.table.model,
+                   "one force computes every section with one set of laws: batch only sections "
+                   "of one contact model")
         if not np.array_equal(s.gravity, ref.gravity):
             refuse(k, "gravity (mm/ms^2)", s.gravity.tolist(), ref.gravity.tolist())
         for field in ("drag_linear", "drag_angular", "time"):
@@ -257,7 +250,73 @@ def check_batchable(systems, dt=None, scheme=None, names=None):
         for k, v in enumerate(values):
             if v != values[0] if isinstance(v, str) else \
                     not math.isclose(v, values[0], rel_tol=TOLERANCE, abs_tol=0.0):
-                refuse(k, field, v, values[0])
+                mine, theirs = (v, values[0]) if isinstance(v, str) else \
+                    (f"{v:.6g}", f"{values[0]:.6g}")
+                refuse(k, field, mine, theirs, "one integrator steps every section: give every "
+                       "scene the same integrator.time_step_ms (and scheme)")
+
+
+def _same_table(a, b):
+    if a.model != b.model or a.n_types != b.n_types:
+        return False
+    for field in TABLE_FIELDS:
+        x, y = getattr(a, field), getattr(b, field)
+        if (x is None) != (y is None) or x is not None and not np.array_equal(x, y,
+                                                                               equal_nan=True):
+            return False
+    return True
+
+
+def merge_tables(tables):
+    """One pair table for sections with their own tables: a block of types per distinct table.
+
+    Sections with equal tables share a block. A pair of types of two blocks never meets (the
+    sections do not interact); its entries repeat a pair of the lower block's own table (the row
+    type with the column type clipped to the block), so that every entry is a valid parameter set
+    and the table's ranges (shortest contact time, softest pair) are those of the sections.
+
+    Parameters
+    ----------
+    tables : sequence of PairTable
+        One per section, all of one contact model.
+
+    Returns
+    -------
+    table : PairTable
+    type_offsets : list of int
+        Packed type = section type + type_offsets[k].
+    """
+    blocks, starts, type_offsets = [], [], []
+    total = 0
+    for t in tables:
+        for block, start in zip(blocks, starts):
+            if _same_table(t, block):
+                type_offsets.append(start)
+                break
+        else:
+            blocks.append(t)
+            starts.append(total)
+            type_offsets.append(total)
+            total += t.n_types
+    if len(blocks) == 1:
+        return blocks[0], type_offsets
+    merged = {}
+    for field in TABLE_FIELDS:
+        if any(getattr(b, field) is None for b in blocks):
+            merged[field] = None
+            continue
+        out = np.empty((total, total))
+        for i, (bi, si) in enumerate(zip(blocks, starts)):
+            vi = np.asarray(getattr(bi, field), dtype=float)
+            for j, (bj, sj) in enumerate(zip(blocks, starts)):
+                if j < i:
+                    continue
+                cols = np.minimum(np.arange(bj.n_types), bi.n_types - 1)
+                block = vi if i == j else vi[:, cols]
+                out[si:si + bi.n_types, sj:sj + bj.n_types] = block
+                out[sj:sj + bj.n_types, si:si + bi.n_types] = block.T
+        merged[field] = out
+    return dataclasses.replace(blocks[0], **merged), type_offsets
 
 
 def _walls_box(system):
@@ -321,7 +380,8 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
     Parameters
     ----------
     systems : sequence of DEMSystem
-        Sections of one regime (same pair table, motion harmonics, gravity, drag, start time).
+        Sections of one regime (same contact model, motion harmonics, gravity, drag, start
+        time); each keeps its own pair table (:func:`merge_tables`).
     dt, scheme, names : optional
         Per-section time steps (ms) and integrator schemes to check, names for messages
         (:func:`check_batchable`).
@@ -359,6 +419,9 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
         body_offset += len(s.motions)
         segment_offset += int(s.segment[s.n_media:].max()) + 1
     layout = BatchLayout(systems, slots, (nx, ny), pitch, quantum)
+    table, type_offsets = merge_tables([s.table for s in systems])
+    for slot, t in zip(slots, type_offsets):
+        slot.type_offset = t
 
     def stack(part, fn):
         return np.concatenate([fn(s, slot, np.arange(s.n_media) if part == "media" else
@@ -375,7 +438,8 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
     arrays = {}
     for name, shift_media, shift_boundary in (
             ("positions", offset, offset), ("velocities", None, None), ("omega", None, None),
-            ("radius", None, None), ("mass", None, None), ("type", None, None),
+            ("radius", None, None), ("mass", None, None),
+            ("type", lambda slot: slot.type_offset, lambda slot: slot.type_offset),
             ("is_boundary", None, None), ("body", None, lambda slot: slot.body_offset),
             ("segment", None, lambda slot: slot.segment_offset), ("body_frame", None, offset),
             ("normal_body", None, None)):
@@ -384,7 +448,7 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
     motions = [dataclasses.replace(law, centre=tuple(np.asarray(law.centre, float) + slot.offset))
                for s, slot in zip(systems, slots) for law in s.motions]
     ref = systems[0]
-    packed = PackedSystem(**arrays, motions=motions, table=ref.table, gravity=ref.gravity,
+    packed = PackedSystem(**arrays, motions=motions, table=table, gravity=ref.gravity,
                           drag_linear=ref.drag_linear, drag_angular=ref.drag_angular,
                           time=ref.time, layout=layout)
     return packed, layout

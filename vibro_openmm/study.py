@@ -236,17 +236,23 @@ def parse_study(doc, source="<dict>", root="."):
                             "part's mesh, [part] stl = 'PART.stl'")
         if not np.linalg.norm(s["normal"]) > 0:
             raise UserError(f"sections[{k}].normal = {s['normal']!r}: give a non-zero 3-vector")
-    if data["execution"]["platform"] is not None:
-        from .engine.platforms import PLATFORMS
-        canonical = {p.lower(): p for p in PLATFORMS}.get(data["execution"]["platform"].lower())
-        if canonical is None:
-            raise UserError(f"execution.platform = {data['execution']['platform']!r}: use one "
-                            f"of {', '.join(PLATFORMS)}")
-        data["execution"]["platform"] = canonical
+    data["execution"]["platform"] = _canonical_platform(data["execution"]["platform"],
+                                                        "execution.platform")
     study = Study(data, scene, source, root)
     _part_index(study)
     _driven_index(study)
     return study
+
+
+def _canonical_platform(name, where):
+    """The platform's name as OpenMM spells it (None stays None)."""
+    if name is None:
+        return None
+    from .engine.platforms import PLATFORMS
+    canonical = {p.lower(): p for p in PLATFORMS}.get(str(name).lower())
+    if canonical is None:
+        raise UserError(f"{where} = {name!r}: use one of {', '.join(PLATFORMS)}")
+    return canonical
 
 
 def load_study(path):
@@ -813,7 +819,7 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
     workers = ex["workers"] if workers is None else workers
     if workers < 0:
         raise UserError(f"--workers {workers}: give a number of workers >= 0 (0: automatic)")
-    options = task_options(study, platform, precision, engine)
+    options = task_options(study, _canonical_platform(platform, "--platform"), precision, engine)
     from .job import JobOptions, _check_options
     _check_options(JobOptions(**options))
     if options["engine"] == "openmm":

@@ -186,8 +186,9 @@ def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
     """Each batched section's results.h5 holds the impact counts of its own run, per segment and
     per body, and the mean impact speed to 1e-9; the directory has the same files (batch.json and
     the batch checkpoint for checkpoint.pkl) and the batch's provenance."""
+    import h5py
     scenes = [box_scene(*args) for args in SECTIONS]
-    opts = JobOptions(platform="Reference", progress="quiet")
+    opts = JobOptions(platform="Reference", progress="quiet", trajectory_interval=250)
     batch_dirs = [tmp_path / f"batch{k}" for k in range(len(scenes))]
     batched = run_batched(scenes, batch_dirs, opts)
     for k, scene in enumerate(scenes):
@@ -205,6 +206,14 @@ def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
         if one["impacts_on_parts"]:
             assert many["mean_impact_speed_m_s"] == pytest.approx(one["mean_impact_speed_m_s"],
                                                                   rel=RTOL)
+        for name in ("density", "velocity"):  # coarse-grained fields, sampled in each frame
+            np.testing.assert_allclose(b.fields[name], a.fields[name], rtol=RTOL, atol=1e-12)
+        with h5py.File(single.out_dir / "trajectory.h5") as f, \
+                h5py.File(batch_dirs[k] / "trajectory.h5") as g:
+            assert f["coordinates"].shape == g["coordinates"].shape
+            assert f["coordinates"].shape[0] > 2  # float32 frames in the section's own frame
+            np.testing.assert_allclose(g["coordinates"][()], f["coordinates"][()], atol=1e-5)
+            np.testing.assert_array_equal(g["time"][()], f["time"][()])
         files_one = {p.name for p in single.out_dir.iterdir()} - {CHECKPOINT}
         files_many = {p.name for p in batch_dirs[k].iterdir()} - {BATCH_MEMBER, BATCH_CHECKPOINT}
         assert files_one == files_many
@@ -215,8 +224,15 @@ def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
     assert (batch_dirs[0] / BATCH_CHECKPOINT).is_file()
 
 
+def no_plots(monkeypatch):
+    """Skip the plots (seconds per directory; the statistics test checks them)."""
+    from vibro_openmm import report
+    monkeypatch.setattr(report, "make_report", lambda paths, out: [])
+
+
 def test_resume_of_an_interrupted_batch_equals_the_uninterrupted_one(tmp_path, monkeypatch):
     from vibro_openmm.engine.runner import OpenMMEngine
+    no_plots(monkeypatch)
     scenes = [box_scene(*args, duration=1.0, edit=_edit(["output", "field_interval_ms"], 0.25))
               for args in SECTIONS[:2]]  # four blocks
     opts = JobOptions(platform="Reference", progress="quiet")
@@ -254,12 +270,13 @@ def settling(doc):
     doc["run"].update(settle=True, settle_max_ms=10.0, settle_softening=0.1)
 
 
-def test_packed_settling_gives_each_section_its_own_settled_state(tmp_path):
+def test_packed_settling_gives_each_section_its_own_settled_state(tmp_path, monkeypatch):
     """Settled together, each section reaches the state it reaches settled alone (same checks:
     same bed height; here both stop at settle_max_ms) to 1e-9; run_batched(settle="packed")
     records it."""
     from vibro_openmm.batch import settle_packed
     from vibro_openmm.job import _settle
+    no_plots(monkeypatch)
     scenes = [box_scene(40, 3, 0.0, duration=0.2, edit=settling),
               box_scene(40, 5, 3.0, duration=0.2, edit=settling)]
     opts = JobOptions(platform="Reference", progress="quiet")

@@ -54,9 +54,15 @@ target_link_libraries(VibroOpenMM PUBLIC "${OPENMM_LIBRARY}")
 add_library(VibroOpenMMReference SHARED
   platforms/reference/src/ReferenceDEMKernels.cpp
   platforms/reference/src/ReferenceDEMKernelFactory.cpp
-  platforms/reference/src/ReferenceDEMAdamsKernels.cpp)
+  platforms/reference/src/ReferenceDEMAdamsKernels.cpp
+  platforms/reference/src/ReferenceDEMThreads.cpp)
 # The native integrator reproduces the CustomIntegrator's arithmetic bit for bit: no fused multiply-add.
 set_source_files_properties(platforms/reference/src/ReferenceDEMAdamsKernels.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+# The contact kernel's batched square roots vectorise only without errno (sqrt is correctly rounded
+# either way: the values are the same).
+if(NOT MSVC)
+  set_source_files_properties(platforms/reference/src/ReferenceDEMKernels.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno")
+endif()
 target_include_directories(VibroOpenMMReference PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/platforms/reference/include")
 target_link_libraries(VibroOpenMMReference PRIVATE VibroOpenMM)
 find_package(Threads REQUIRED)

@@ -2,7 +2,8 @@
 #define VIBRO_OPENMM_REFERENCE_DEM_ADAMS_KERNELS_H_
 
 #include "VibroOpenMMKernels.h"
-#include "openmm/internal/ThreadPool.h"
+#include "ReferenceDEMThreads.h"
+#include "openmm/internal/ForceImpl.h"
 #include <functional>
 #include <memory>
 #include <string>
@@ -15,17 +16,22 @@ namespace VibroOpenMM {
  *
  * Every per-DOF update evaluates the same arithmetic, in the same order, as the CustomIntegrator's
  * expressions (vibro_openmm/engine/integrators.py), so the two agree to the last bit on the same
- * forces. The per-DOF loops are split among numThreads threads by contiguous particle ranges (1 on
- * the Reference platform, the CPU platform's thread count on CPU); each DOF is updated by one
- * thread, so results do not depend on the thread count. The Reference and CPU platforms keep atoms in
- * System order: the history arrays are indexed by System particle.
+ * forces. The per-DOF loops are split among the members of the Context's DEMThreadTeam by contiguous
+ * particle ranges (1 on the Reference platform, the CPU platform's thread count on CPU); each DOF is
+ * updated by one thread, so results do not depend on the thread count. The Reference and CPU
+ * platforms keep atoms in System order: the history arrays are indexed by System particle.
+ *
+ * Where the integration force groups hold DEMContactForces only (fused mode), the forces are
+ * evaluated by calling their ForceImpls directly on forces zeroed in the preceding per-DOF pass,
+ * which gives the same forces as ContextImpl::calcForcesAndEnergy without the platform's own
+ * per-evaluation passes (the CPU platform's single-precision copies and force buffers).
  */
 class ReferenceIntegrateDEMAdamsStepKernel : public IntegrateDEMAdamsStepKernel {
 public:
     /**
-     * @param numThreads  number of worker threads; 1 computes in the calling thread, <= 0 one per core
+     * @param team  the Context's thread team (NULL: compute in the calling thread)
      */
-    ReferenceIntegrateDEMAdamsStepKernel(std::string name, const OpenMM::Platform& platform, int numThreads);
+    ReferenceIntegrateDEMAdamsStepKernel(std::string name, const OpenMM::Platform& platform, std::shared_ptr<DEMThreadTeam> team);
     void initialize(const OpenMM::System& system, const DEMAdamsIntegrator& integrator);
     void execute(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
     double computeKineticEnergy(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
@@ -54,15 +60,20 @@ private:
     void parallel(const std::function<void(int, int)>& f);
     /** Set the stage time: body angle parameters, kinematic positions kx and velocities kv. */
     void stageTime(OpenMM::ContextImpl& context, double ts);
-    /** Evaluate the forces of the integration groups at the context's current state. */
-    void evaluate(OpenMM::ContextImpl& context);
+    /**
+     * Evaluate the forces of the integration groups at the context's current state; zeroed: the
+     * caller has set the forces to zero (the direct evaluation needs that).
+     */
+    void evaluate(OpenMM::ContextImpl& context, bool zeroed);
+    /** Whether the forces are evaluated directly (see the class comment); set by the first step. */
+    bool directEvaluation(OpenMM::ContextImpl& context);
     /**
      * Shift the history and put (rate, acceleration) in front: from the forces and velocities if
      * accel is NULL, else swapped in from accel and rate (which then hold scratch values).
      */
     void pushHistory(OpenMM::ContextImpl& context, std::vector<double>* accel, std::vector<double>* rate);
-    /** acc = (f + m (g - c v)) / m at the context's current forces and velocities. */
-    void acceleration(OpenMM::ContextImpl& context, std::vector<double>& acc);
+    /** acc = (f + m (g - c v)) / m at the context's current forces and velocities, and rate = v. */
+    void acceleration(OpenMM::ContextImpl& context, std::vector<double>& acc, std::vector<double>* rate);
     void saveState(OpenMM::ContextImpl& context);
     void startupStep(OpenMM::ContextImpl& context, double t);
     void adamsStep(OpenMM::ContextImpl& context, double t);
@@ -77,12 +88,15 @@ private:
     std::vector<DEMAdamsIntegrator::Body> bodies;
     std::vector<BodyState> bodyState;
     std::vector<int> body, boundaryParticles;
+    std::vector<char> isBoundary;
+    int direct; // -1 not known yet, 0 through ContextImpl::calcForcesAndEnergy, 1 directly
+    std::vector<OpenMM::ForceImpl*> directForces;
     // constant per-DOF data (3 per particle)
     std::vector<double> tmask, rmask, kmask, mi, gv, cd, kc, kp, kq;
     // state per DOF
     std::vector<double> kx, kv, xk, vk, phik, phi, ap, up;
     std::vector<double> a[4], u[4];
-    std::unique_ptr<OpenMM::ThreadPool> pool;
+    std::shared_ptr<DEMThreadTeam> team;
 };
 
 } // namespace VibroOpenMM

@@ -1,5 +1,7 @@
 #include "ReferenceDEMAdamsKernels.h"
+#include "DEMContactForce.h"
 #include "openmm/OpenMMException.h"
+#include "openmm/internal/ContextImpl.h"
 #include "openmm/reference/ReferencePlatform.h"
 #include <algorithm>
 #include <cmath>
@@ -30,13 +32,10 @@ const double AM[4] = {9.0 / 24.0, 19.0 / 24.0, -5.0 / 24.0, 1.0 / 24.0};
 
 } // namespace
 
-ReferenceIntegrateDEMAdamsStepKernel::ReferenceIntegrateDEMAdamsStepKernel(string name, const Platform& platform, int numThreads)
-    : IntegrateDEMAdamsStepKernel(name, platform), numParticles(0), numThreads(1), numHarmonics(0), numRotations(0),
-      pec(false), moving(false), dt(0), t0(0), time(0), groups(-1), nstep(0) {
-    if (numThreads != 1) {
-        pool.reset(new ThreadPool(max(0, numThreads)));
-        this->numThreads = pool->getNumThreads();
-    }
+ReferenceIntegrateDEMAdamsStepKernel::ReferenceIntegrateDEMAdamsStepKernel(string name, const Platform& platform,
+                                                                           shared_ptr<DEMThreadTeam> team)
+    : IntegrateDEMAdamsStepKernel(name, platform), numParticles(0), numThreads(team ? team->size() : 1), numHarmonics(0),
+      numRotations(0), pec(false), moving(false), dt(0), t0(0), time(0), groups(-1), nstep(0), direct(-1), team(team) {
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, const DEMAdamsIntegrator& integrator) {
@@ -61,6 +60,7 @@ void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, cons
         u[k].assign(n3, 0.0);
     }
     body.assign(numParticles, -1);
+    isBoundary.assign(numParticles, 0);
     boundaryParticles.clear();
     double gx, gy;
     integrator.getGravity(gx, gy);
@@ -72,6 +72,7 @@ void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, cons
         m[0] = m[1] = mass;
         m[2] = boundary ? mass : inertia;
         if (boundary) {
+            isBoundary[i] = 1;
             boundaryParticles.push_back(i);
             const DEMAdamsIntegrator::Body& law = bodies[body[i]];
             for (int j = 0; j < 3; j++)
@@ -96,17 +97,17 @@ void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, cons
         }
     }
     nstep = 0;
+    direct = -1;
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::parallel(const function<void(int, int)>& f) {
-    if (!pool) {
+    if (!team) {
         f(0, numParticles);
         return;
     }
-    pool->execute([&](ThreadPool& threads, int thread) {
+    team->run([&](int thread) {
         f((int) ((long long) numParticles * thread / numThreads), (int) ((long long) numParticles * (thread + 1) / numThreads));
     });
-    pool->waitForThreads();
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::stageTime(ContextImpl& context, double ts) {
@@ -165,11 +166,36 @@ void ReferenceIntegrateDEMAdamsStepKernel::stageTime(ContextImpl& context, doubl
     }
 }
 
-void ReferenceIntegrateDEMAdamsStepKernel::evaluate(ContextImpl& context) {
-    context.calcForcesAndEnergy(true, false, groups);
+bool ReferenceIntegrateDEMAdamsStepKernel::directEvaluation(ContextImpl& context) {
+    if (direct < 0) {
+        directForces.clear();
+        bool onlyContactForces = true;
+        for (ForceImpl* impl : context.getForceImpls()) {
+            if ((groups & (1 << impl->getOwner().getForceGroup())) == 0)
+                continue;
+            if (dynamic_cast<const DEMContactForce*>(&impl->getOwner()) == nullptr)
+                onlyContactForces = false;
+            directForces.push_back(impl);
+        }
+        direct = (onlyContactForces ? 1 : 0);
+    }
+    return direct == 1;
 }
 
-void ReferenceIntegrateDEMAdamsStepKernel::acceleration(ContextImpl& context, vector<double>& acc) {
+void ReferenceIntegrateDEMAdamsStepKernel::evaluate(ContextImpl& context, bool zeroed) {
+    if (!directEvaluation(context)) {
+        context.calcForcesAndEnergy(true, false, groups);
+        return;
+    }
+    if (!zeroed) {
+        vector<Vec3>& f = forcesOf(context);
+        parallel([&](int begin, int end) { fill(f.begin() + begin, f.begin() + end, Vec3()); });
+    }
+    for (ForceImpl* impl : directForces)
+        impl->calcForcesAndEnergy(context, true, false, groups);
+}
+
+void ReferenceIntegrateDEMAdamsStepKernel::acceleration(ContextImpl& context, vector<double>& acc, vector<double>* rate) {
     const vector<Vec3>& f = forcesOf(context);
     const vector<Vec3>& vel = velocitiesOf(context);
     parallel([&](int begin, int end) {
@@ -177,6 +203,8 @@ void ReferenceIntegrateDEMAdamsStepKernel::acceleration(ContextImpl& context, ve
             for (int j = 0; j < 3; j++) {
                 const int d = 3 * i + j;
                 acc[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
+                if (rate != NULL)
+                    (*rate)[d] = vel[i][j];
             }
     });
 }
@@ -187,15 +215,8 @@ void ReferenceIntegrateDEMAdamsStepKernel::pushHistory(ContextImpl& context, vec
         a[k].swap(a[k - 1]);
         u[k].swap(u[k - 1]);
     }
-    if (accel == NULL) {
-        acceleration(context, a[0]);
-        const vector<Vec3>& vel = velocitiesOf(context);
-        parallel([&](int begin, int end) {
-            for (int i = begin; i < end; i++)
-                for (int j = 0; j < 3; j++)
-                    u[0][3 * i + j] = vel[i][j];
-        });
-    }
+    if (accel == NULL)
+        acceleration(context, a[0], &u[0]);
     else {
         a[0].swap(*accel); // the scratch arrays take the old a3, u3: both are rewritten before use
         u[0].swap(*rate);
@@ -220,7 +241,7 @@ void ReferenceIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, dou
     vector<Vec3>& vel = velocitiesOf(context);
     if (!sampleParameter.empty())
         context.setParameter(sampleParameter, t);
-    evaluate(context);
+    evaluate(context, false);
     pushHistory(context, NULL, NULL);
     saveState(context);
     stageTime(context, t + 0.5 * dt);
@@ -232,8 +253,8 @@ void ReferenceIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, dou
                 vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + 0.5 * dt * a[0][d]);
             }
     });
-    evaluate(context);
-    acceleration(context, ap);
+    evaluate(context, false);
+    acceleration(context, ap, NULL);
     stageTime(context, t + 1.0 * dt);
     parallel([&](int begin, int end) {
         for (int i = begin; i < end; i++)
@@ -249,60 +270,115 @@ void ReferenceIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, dou
 void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, double t) {
     vector<Vec3>& pos = positionsOf(context);
     vector<Vec3>& vel = velocitiesOf(context);
+    vector<Vec3>& f = forcesOf(context);
+    const bool zero = directEvaluation(context);
     if (nstep == DEMAdamsIntegrator::NumStartupSteps) {
         // the last start-up state W_3 enters the history: its one event sample
         if (!sampleParameter.empty())
             context.setParameter(sampleParameter, t);
-        evaluate(context);
+        evaluate(context, false);
         pushHistory(context, NULL, NULL);
     }
     const double ts = t + 1.0 * dt;
     stageTime(context, ts);
-    // save the state and predict in one pass (each DOF is read before it is written)
-    parallel([&](int begin, int end) {
-        for (int i = begin; i < end; i++)
+    // The media's masks are constants: kmask 0, tmask (1, 1, 0), rmask (0, 0, rotation), gravity
+    // (gx, gy, 0); the same products with them give the same values as with the per-DOF arrays.
+    double tm[3] = {0.0, 0.0, 0.0}, rm[3] = {0.0, 0.0, 0.0}, gm[3] = {0.0, 0.0, 0.0};
+    for (int i = 0; i < numParticles; i++)
+        if (!isBoundary[i]) {
             for (int j = 0; j < 3; j++) {
-                const int d = 3 * i + j;
-                xk[d] = pos[i][j];
-                vk[d] = vel[i][j];
-                phik[d] = phi[d];
-                const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
-                const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
-                pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * pu * tmask[d]);
-                vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * pa);
+                tm[j] = tmask[3 * i + j];
+                rm[j] = rmask[3 * i + j];
+                gm[j] = gv[3 * i + j];
             }
+            break;
+        }
+    // save the state and predict in one pass (each DOF is read before it is written); the forces are
+    // zeroed for a direct evaluation
+    parallel([&](int begin, int end) {
+        for (int i = begin; i < end; i++) {
+            if (isBoundary[i]) {
+                for (int j = 0; j < 3; j++) {
+                    const int d = 3 * i + j;
+                    xk[d] = pos[i][j];
+                    vk[d] = vel[i][j];
+                    phik[d] = phi[d];
+                    const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
+                    const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
+                    pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * pu * tmask[d]);
+                    vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * pa);
+                }
+            }
+            else {
+                for (int j = 0; j < 3; j++) {
+                    const int d = 3 * i + j;
+                    const double x = pos[i][j], v = vel[i][j];
+                    xk[d] = x;
+                    vk[d] = v;
+                    const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
+                    const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
+                    pos[i][j] = x + dt * pu * tm[j];
+                    vel[i][j] = v + dt * pa;
+                }
+            }
+            if (zero)
+                f[i] = Vec3();
+        }
     });
     if (pec && !sampleParameter.empty())
         context.setParameter(sampleParameter, ts);
-    evaluate(context);
-    // acceleration at the predicted state and the corrector in one pass
-    const vector<Vec3>& f = forcesOf(context);
+    evaluate(context, zero);
+    // acceleration at the predicted state and the corrector in one pass; PECE zeroes the forces for
+    // its second, direct evaluation
+    const bool zeroAgain = zero && !pec;
     parallel([&](int begin, int end) {
-        for (int i = begin; i < end; i++)
-            for (int j = 0; j < 3; j++) {
-                const int d = 3 * i + j;
-                ap[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
-                up[d] = vel[i][j];
-                const double cu = AM[0] * up[d] + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
-                const double ca = AM[0] * ap[d] + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
-                pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * cu * tmask[d]);
-                phi[d] = phik[d] + dt * cu * rmask[d];
-                vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * ca);
+        for (int i = begin; i < end; i++) {
+            if (isBoundary[i]) {
+                for (int j = 0; j < 3; j++) {
+                    const int d = 3 * i + j;
+                    ap[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
+                    up[d] = vel[i][j];
+                    const double cu = AM[0] * up[d] + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
+                    const double ca = AM[0] * ap[d] + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
+                    pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * cu * tmask[d]);
+                    phi[d] = phik[d] + dt * cu * rmask[d];
+                    vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * ca);
+                }
             }
+            else {
+                for (int j = 0; j < 3; j++) {
+                    const int d = 3 * i + j;
+                    const double v = vel[i][j];
+                    const double acc = (f[i][j] + mi[d] * (gm[j] - cd[d] * v)) / mi[d];
+                    ap[d] = acc;
+                    up[d] = v;
+                    const double cu = AM[0] * v + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
+                    const double ca = AM[0] * acc + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
+                    pos[i][j] = xk[d] + dt * cu * tm[j];
+                    phi[d] = phi[d] + dt * cu * rm[j]; // phi is unchanged since the state was saved
+                    vel[i][j] = vk[d] + dt * ca;
+                }
+            }
+            if (zeroAgain)
+                f[i] = Vec3();
+        }
     });
     if (pec)
         pushHistory(context, &ap, &up);
     else {
         if (!sampleParameter.empty())
             context.setParameter(sampleParameter, ts);
-        evaluate(context);
+        evaluate(context, zeroAgain);
         pushHistory(context, NULL, NULL);
     }
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMAdamsIntegrator& integrator) {
     dt = integrator.getStepSize();
-    groups = integrator.getIntegrationForceGroups();
+    const int newGroups = integrator.getIntegrationForceGroups();
+    if (newGroups != groups)
+        direct = -1; // which forces the direct evaluation calls depends on the groups
+    groups = newGroups;
     if (nstep < DEMAdamsIntegrator::NumStartupSteps)
         startupStep(context, time);
     else

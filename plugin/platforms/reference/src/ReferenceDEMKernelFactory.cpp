@@ -1,10 +1,12 @@
 #include "ReferenceDEMAdamsKernels.h"
 #include "ReferenceDEMKernels.h"
+#include "ReferenceDEMThreads.h"
 #include "openmm/KernelFactory.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/internal/windowsExport.h"
 #include "openmm/reference/ReferencePlatform.h"
+#include <memory>
 #include <string>
 
 using namespace VibroOpenMM;
@@ -18,22 +20,29 @@ class ReferenceDEMKernelFactory : public KernelFactory {
 public:
     KernelImpl* createKernelImpl(string name, const Platform& platform, ContextImpl& context) const {
         if (name == CalcDEMContactForceKernel::Name())
-            return new ReferenceCalcDEMContactForceKernel(name, platform, numThreads(platform, context));
+            return new ReferenceCalcDEMContactForceKernel(name, platform, team(platform, context));
         if (name == IntegrateDEMAdamsStepKernel::Name())
-            return new ReferenceIntegrateDEMAdamsStepKernel(name, platform, numThreads(platform, context));
+            return new ReferenceIntegrateDEMAdamsStepKernel(name, platform, team(platform, context));
         throw OpenMMException("ReferenceDEMKernelFactory: no kernel named " + name);
     }
 private:
-    /** The CPU platform's thread count (its "Threads" property); 1 on the Reference platform. */
-    static int numThreads(const Platform& platform, ContextImpl& context) {
+    /**
+     * The Context's thread team, shared by its kernels, of the CPU platform's thread count (its
+     * "Threads" property); none (one thread) on the Reference platform or with one thread.
+     */
+    static shared_ptr<DEMThreadTeam> team(const Platform& platform, ContextImpl& context) {
         if (platform.getName() != "CPU")
-            return 1;
+            return nullptr;
+        int threads = 0;
         try {
-            return stoi(platform.getPropertyValue(context.getOwner(), "Threads"));
+            threads = stoi(platform.getPropertyValue(context.getOwner(), "Threads"));
         }
         catch (const std::exception&) {
-            return 0;
+            threads = 0;
         }
+        if (threads == 1)
+            return nullptr;
+        return DEMThreadTeam::sharedTeam(context, threads);
     }
 };
 

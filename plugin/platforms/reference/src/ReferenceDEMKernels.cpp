@@ -3,6 +3,8 @@
 #include "openmm/reference/ReferencePlatform.h"
 #include <algorithm>
 #include <cmath>
+#include <map>
+#include <tuple>
 
 using namespace VibroOpenMM;
 using namespace OpenMM;
@@ -23,15 +25,10 @@ static vector<Vec3>& extractForces(ContextImpl& context) {
     return *data->forces;
 }
 
-ReferenceCalcDEMContactForceKernel::ReferenceCalcDEMContactForceKernel(string name, const Platform& platform, int numThreads)
-    : CalcDEMContactForceKernel(name, platform), numParticles(0), numTypes(0), numThreads(1),
-      cellSize(0), originX(0), originY(0), cellsX(0), cellsY(0), wantContacts(false),
-      lastSampleTime(-1.0), hasSampled(false) {
-    // numThreads <= 0: one thread per logical core.
-    if (numThreads != 1) {
-        pool.reset(new ThreadPool(max(0, numThreads)));
-        this->numThreads = pool->getNumThreads();
-    }
+ReferenceCalcDEMContactForceKernel::ReferenceCalcDEMContactForceKernel(string name, const Platform& platform,
+                                                                       shared_ptr<DEMThreadTeam> team)
+    : CalcDEMContactForceKernel(name, platform), numParticles(0), numTypes(0), numThreads(team ? team->size() : 1),
+      listValid(false), skin(0), team(team), wantContacts(false), lastSampleTime(-1.0), hasSampled(false) {
 }
 
 void ReferenceCalcDEMContactForceKernel::readParameters(const DEMContactForce& force) {
@@ -40,6 +37,7 @@ void ReferenceCalcDEMContactForceKernel::readParameters(const DEMContactForce& f
     tangentialLaw = force.getTangentialLaw();
     rollingLaw = force.getRollingLaw();
     cutoff = force.getCutoffDistance();
+    skin = SkinFraction * cutoff;
     for (int i = 0; i < numParticles; i++) {
         force.getParticleParameters(i, radius[i], type[i], role[i], body[i], segment[i], normalX[i], normalY[i]);
         rotationSlot[i] = -1;
@@ -55,6 +53,7 @@ void ReferenceCalcDEMContactForceKernel::readParameters(const DEMContactForce& f
             Pair& p = pairs[a * numTypes + b];
             force.getPairParameters(a, b, p.eStar, p.damping, p.kn, p.mu, p.gammaT, p.muR);
         }
+    listValid = false; // radii, types and the cutoff enter the list and its pair constants
 }
 
 void ReferenceCalcDEMContactForceKernel::initialize(const System& system, const DEMContactForce& force) {
@@ -79,6 +78,7 @@ void ReferenceCalcDEMContactForceKernel::initialize(const System& system, const 
     sinAngle.assign(rotatingBodies.size(), 0.0);
     threadForces.resize(numThreads);
     threadEnergy.resize(numThreads);
+    threadMoved.resize(numThreads);
     threadContacts.resize(numThreads);
 }
 
@@ -87,7 +87,27 @@ void ReferenceCalcDEMContactForceKernel::copyParametersToContext(ContextImpl& co
     readParameters(force);
 }
 
-void ReferenceCalcDEMContactForceKernel::buildCells(const vector<Vec3>& pos) {
+bool ReferenceCalcDEMContactForceKernel::gather(int thread, const vector<Vec3>& pos, const vector<Vec3>& vel) {
+    const int begin = (int) ((long long) numParticles * thread / numThreads);
+    const int end = (int) ((long long) numParticles * (thread + 1) / numThreads);
+    const double limit2 = 0.25 * skin * skin;
+    bool moved = false;
+    for (int s = begin; s < end; s++) {
+        const int p = order[s];
+        Particle& q = particles[s];
+        q.x = pos[p][0];
+        q.y = pos[p][1];
+        q.vx = vel[p][0];
+        q.vy = vel[p][1];
+        q.w = vel[p][2];
+        const double dx = q.x - buildX[s], dy = q.y - buildY[s];
+        // also true for a non-finite position: the rebuild then reports it
+        moved |= !(dx * dx + dy * dy <= limit2);
+    }
+    return moved;
+}
+
+void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, const vector<Vec3>& vel) {
     double xmin = pos[0][0], xmax = xmin, ymin = pos[0][1], ymax = ymin;
     for (int i = 0; i < numParticles; i++) {
         if (!isfinite(pos[i][0]) || !isfinite(pos[i][1]))
@@ -99,47 +119,56 @@ void ReferenceCalcDEMContactForceKernel::buildCells(const vector<Vec3>& pos) {
         ymin = min(ymin, pos[i][1]);
         ymax = max(ymax, pos[i][1]);
     }
-    // Cells at least as large as the cutoff; grown while there would be far more cells than particles.
-    cellSize = cutoff;
+    // Cells at least as large as the list cutoff; grown while there would be far more cells than particles.
+    const double listCutoff = cutoff + skin;
+    double cellSize = listCutoff;
     const double maxCells = 4.0 * numParticles + 64.0;
     while ((floor((xmax - xmin) / cellSize) + 1.0) * (floor((ymax - ymin) / cellSize) + 1.0) > maxCells)
         cellSize *= 1.5;
-    originX = xmin;
-    originY = ymin;
-    cellsX = (int) floor((xmax - xmin) / cellSize) + 1;
-    cellsY = (int) floor((ymax - ymin) / cellSize) + 1;
-    int numCells = cellsX * cellsY;
-    cellStart.assign(numCells + 1, 0);
-    particleCell.resize(numParticles);
+    const int cellsX = (int) floor((xmax - xmin) / cellSize) + 1;
+    const int cellsY = (int) floor((ymax - ymin) / cellSize) + 1;
+    const int numCells = cellsX * cellsY;
+    vector<int> cellStart(numCells + 1, 0), particleCell(numParticles);
     for (int i = 0; i < numParticles; i++) {
-        int cx = min(cellsX - 1, (int) ((pos[i][0] - originX) / cellSize));
-        int cy = min(cellsY - 1, (int) ((pos[i][1] - originY) / cellSize));
+        int cx = min(cellsX - 1, (int) ((pos[i][0] - xmin) / cellSize));
+        int cy = min(cellsY - 1, (int) ((pos[i][1] - ymin) / cellSize));
         particleCell[i] = cy * cellsX + cx;
         cellStart[particleCell[i] + 1]++;
     }
     for (int c = 0; c < numCells; c++)
         cellStart[c + 1] += cellStart[c];
-    sortedParticles.resize(numParticles);
-    vector<int> fill(cellStart.begin(), cellStart.end() - 1);
-    for (int i = 0; i < numParticles; i++)
-        sortedParticles[fill[particleCell[i]]++] = i;
-}
-
-void ReferenceCalcDEMContactForceKernel::computeRange(int thread, const vector<Vec3>& pos, const vector<Vec3>& vel) {
-    vector<Vec3>& force = threadForces[thread];
-    force.assign(numParticles, Vec3());
-    vector<BoundaryContact>& contacts = threadContacts[thread];
-    contacts.clear();
-    double energy = 0.0;
-    const double cutoff2 = cutoff * cutoff;
-    const int begin = (int) ((long long) numParticles * thread / numThreads);
-    const int end = (int) ((long long) numParticles * (thread + 1) / numThreads);
-    // Half shell of neighbour cells: the own cell (later particles only) and four forward cells.
+    order.resize(numParticles);
+    vector<int> fill(cellStart.begin(), cellStart.end() - 1), rank(numParticles);
+    for (int i = 0; i < numParticles; i++) {
+        rank[i] = fill[particleCell[i]]++;
+        order[rank[i]] = i;
+    }
+    // Per-particle data in cell order.
+    particles.resize(numParticles);
+    buildX.resize(numParticles);
+    buildY.resize(numParticles);
+    boundaryOf.resize(numParticles);
+    boundaryNormalX.resize(numParticles);
+    boundaryNormalY.resize(numParticles);
+    boundarySlot.resize(numParticles);
+    for (int s = 0; s < numParticles; s++) {
+        const int p = order[s];
+        particles[s] = Particle{pos[p][0], pos[p][1], vel[p][0], vel[p][1], vel[p][2], radius[p]};
+        buildX[s] = pos[p][0];
+        buildY[s] = pos[p][1];
+        boundaryOf[s] = (role[p] == DEMContactForce::Boundary);
+        boundaryNormalX[s] = normalX[p];
+        boundaryNormalY[s] = normalY[p];
+        boundarySlot[s] = rotationSlot[p];
+    }
+    // Pairs closer than the list cutoff (half shell of cells: the own cell, later particles only, and
+    // four forward cells), as (medium, other): media partners and boundary partners apart.
+    const double listCutoff2 = listCutoff * listCutoff;
     static const int shellX[4] = {1, -1, 0, 1};
     static const int shellY[4] = {0, 1, 1, 1};
-    for (int s = begin; s < end; s++) {
-        const int p = sortedParticles[s];
-        const int cell = particleCell[p];
+    vector<pair<int, int> > mediaPairs, boundaryPairs;
+    for (int s = 0; s < numParticles; s++) {
+        const int cell = particleCell[order[s]];
         const int cx = cell % cellsX, cy = cell / cellsX;
         for (int k = -1; k < 4; k++) {
             int first, last;
@@ -148,103 +177,268 @@ void ReferenceCalcDEMContactForceKernel::computeRange(int thread, const vector<V
                 last = cellStart[cell + 1];
             }
             else {
-                int nx = cx + shellX[k], ny = cy + shellY[k];
+                const int nx = cx + shellX[k], ny = cy + shellY[k];
                 if (nx < 0 || nx >= cellsX || ny >= cellsY)
                     continue;
                 first = cellStart[ny * cellsX + nx];
                 last = cellStart[ny * cellsX + nx + 1];
             }
             for (int t = first; t < last; t++) {
-                const int q = sortedParticles[t];
-                const bool bp = (role[p] == DEMContactForce::Boundary), bq = (role[q] == DEMContactForce::Boundary);
-                if (bp && bq)
+                const bool bs = boundaryOf[s], bt = boundaryOf[t];
+                if (bs && bt)
                     continue;
-                double sx = pos[p][0] - pos[q][0], sy = pos[p][1] - pos[q][1];
-                if (sx * sx + sy * sy >= cutoff2)
+                const double sx = buildX[s] - buildX[t], sy = buildY[s] - buildY[t];
+                if (sx * sx + sy * sy >= listCutoff2)
                     continue;
-                // i is a medium particle; j is the other one (a boundary pseudo-particle if there is one).
-                const int i = bp ? q : p, j = bp ? p : q;
-                const bool boundary = bp || bq;
-                double xj = pos[j][0], yj = pos[j][1], vxj = vel[j][0], vyj = vel[j][1];
-                const double ri = radius[i], rj = radius[j], wi = vel[i][2], wj = vel[j][2];
-                if (boundary) {
-                    // Sphere centre c_j = P_j - R_j n_j and its velocity v_j - R_j omega_j (z x n_j).
-                    double nbx = normalX[j], nby = normalY[j];
-                    const int slot = rotationSlot[j];
-                    if (slot >= 0) {
-                        double c = cosAngle[slot], sn = sinAngle[slot];
-                        double x = c * nbx - sn * nby, y = sn * nbx + c * nby;
-                        nbx = x;
-                        nby = y;
-                    }
-                    xj -= rj * nbx;
-                    yj -= rj * nby;
-                    vxj += rj * wj * nby;
-                    vyj -= rj * wj * nbx;
-                }
-                const double dx = pos[i][0] - xj, dy = pos[i][1] - yj;
-                const double d2 = dx * dx + dy * dy, rsum = ri + rj;
-                if (d2 >= rsum * rsum || d2 == 0.0)
-                    continue;
-                const double d = sqrt(d2);
-                const double nx = dx / d, ny = dy / d, tx = -ny, ty = nx;
-                const double delta = rsum - d;
-                const double ai = ri - 0.5 * delta, aj = rj - 0.5 * delta;
-                const double spin = ai * wi + aj * wj;
-                const double ux = vel[i][0] - vxj - spin * tx, uy = vel[i][1] - vyj - spin * ty;
-                const double un = ux * nx + uy * ny, ut = ux * tx + uy * ty;
-                const double rstar = ri * rj / rsum;
-                const double invm = invMass[i] + invMass[j];
-                const double mstar = (invm > 0.0 ? 1.0 / invm : 0.0);
-                const Pair& par = pairs[type[i] * numTypes + type[j]];
-                double elastic, damping, pairEnergy;
-                if (normalLaw == DEMContactForce::Linear) {
-                    elastic = par.kn * delta;
-                    damping = -2.0 * par.damping * sqrt(mstar * par.kn) * un;
-                    pairEnergy = 0.5 * par.kn * delta * delta;
-                }
-                else {
-                    const double sqrtDelta = sqrt(delta);
-                    const double k1 = (4.0 / 3.0) * par.eStar * sqrt(rstar);
-                    elastic = k1 * delta * sqrtDelta;
-                    pairEnergy = 0.4 * elastic * delta;
-                    if (normalLaw == DEMContactForce::HertzKuwabaraKono)
-                        damping = -1.5 * par.damping * k1 * sqrtDelta * un;
-                    else if (normalLaw == DEMContactForce::HertzTsuji)
-                        damping = -par.damping * sqrt(mstar * k1) * sqrt(sqrtDelta) * un;
-                    else
-                        damping = 0.0;
-                }
-                const double fn = max(0.0, elastic + damping);
-                double ft = 0.0;
-                if (tangentialLaw == DEMContactForce::Coulomb && ut != 0.0) {
-                    ft = min(par.mu * fn, par.gammaT * mstar * fabs(ut));
-                    if (ut > 0.0)
-                        ft = -ft;
-                }
-                // The external CustomNonbondedForce supplies the elastic term of media pairs in split mode.
-                const bool split = (!boundary && !includeElastic);
-                const double fnApplied = (split ? fn - elastic : fn);
-                if (!split)
-                    energy += pairEnergy;
-                const double fx = fnApplied * nx + ft * tx, fy = fnApplied * ny + ft * ty;
-                double mi = -ai * ft, mj = -aj * ft;
-                if (rollingLaw == DEMContactForce::RollingConstant && wi != wj) {
-                    const double mr = par.muR * rstar * fn * (wi > wj ? -1.0 : 1.0);
-                    mi += mr;
-                    mj -= mr;
-                }
-                force[i][0] += fx;
-                force[i][1] += fy;
-                force[i][2] += mi;
-                force[j][0] -= fx;
-                force[j][1] -= fy;
-                force[j][2] += mj;
-                if (boundary && wantContacts)
-                    contacts.push_back(BoundaryContact{i, j, fn, ft, un, ut, delta});
+                if (bs || bt)
+                    boundaryPairs.push_back(bs ? make_pair(t, s) : make_pair(s, t));
+                else
+                    mediaPairs.push_back(make_pair(s, t));
             }
         }
     }
+    // Rows (counting sort by the medium), media entries first, and the pair constants of each entry.
+    rowStart.assign(numParticles + 1, 0);
+    for (const auto& p : mediaPairs)
+        rowStart[p.first + 1]++;
+    for (const auto& p : boundaryPairs)
+        rowStart[p.first + 1]++;
+    for (int s = 0; s < numParticles; s++)
+        rowStart[s + 1] += rowStart[s];
+    entries.resize(rowStart[numParticles]);
+    mediaEnd.resize(numParticles);
+    vector<int> next(rowStart.begin(), rowStart.end() - 1);
+    map<tuple<int, double, double>, int> classes;
+    constants.clear();
+    auto add = [&](int s, int t) {
+        const int i = order[s], j = order[t];
+        const double ri = radius[i], rj = radius[j];
+        const double rstar = ri * rj / (ri + rj);
+        const double invm = invMass[i] + invMass[j];
+        const double mstar = (invm > 0.0 ? 1.0 / invm : 0.0);
+        const int types = type[i] * numTypes + type[j];
+        auto found = classes.emplace(make_tuple(types, rstar, mstar), (int) constants.size());
+        if (found.second) {
+            // The factors of the pair formulas that depend on the pair alone, in the formulas' order.
+            const Pair& par = pairs[types];
+            PairConstants c;
+            if (normalLaw == DEMContactForce::Linear) {
+                c.k = par.kn;
+                c.damping = -2.0 * par.damping * sqrt(mstar * par.kn);
+            }
+            else {
+                c.k = (4.0 / 3.0) * par.eStar * sqrt(rstar);
+                if (normalLaw == DEMContactForce::HertzKuwabaraKono)
+                    c.damping = -1.5 * par.damping * c.k;
+                else if (normalLaw == DEMContactForce::HertzTsuji)
+                    c.damping = -par.damping * sqrt(mstar * c.k);
+                else
+                    c.damping = 0.0;
+            }
+            c.mu = par.mu;
+            c.gammaM = par.gammaT * mstar;
+            c.rollingR = par.muR * rstar;
+            c.rstar = rstar;
+            constants.push_back(c);
+        }
+        entries[next[s]++] = Entry{t, found.first->second};
+    };
+    for (const auto& p : mediaPairs)
+        add(p.first, p.second);
+    for (int s = 0; s < numParticles; s++)
+        mediaEnd[s] = next[s];
+    for (const auto& p : boundaryPairs)
+        add(p.first, p.second);
+    // Rows split among the team in ranges of about equal numbers of entries; the buffer of a range
+    // spans its rows and every partner of them.
+    ranges.resize(numThreads);
+    const long long total = rowStart[numParticles];
+    int row = 0;
+    for (int t = 0; t < numThreads; t++) {
+        Range& r = ranges[t];
+        r.rowBegin = row;
+        if (t == numThreads - 1)
+            row = numParticles;
+        else
+            while (row < numParticles && (long long) rowStart[row] * numThreads < total * (t + 1))
+                row++;
+        r.rowEnd = row;
+        r.bufferBegin = r.rowBegin;
+        r.bufferEnd = r.rowEnd;
+        for (int e = rowStart[r.rowBegin]; e < rowStart[r.rowEnd]; e++) {
+            r.bufferBegin = min(r.bufferBegin, entries[e].j);
+            r.bufferEnd = max(r.bufferEnd, entries[e].j + 1);
+        }
+        threadForces[t].resize(3 * (size_t) (r.bufferEnd - r.bufferBegin));
+    }
+    listValid = true;
+}
+
+namespace {
+
+/** Contacts gathered for the batched square roots and divisions of computeRows. */
+const int Batch = 64;
+
+} // namespace
+
+void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
+    const Range& range = ranges[thread];
+    vector<double>& buffer = threadForces[thread];
+    fill(buffer.begin(), buffer.end(), 0.0);
+    double* force = buffer.data() - 3 * (ptrdiff_t) range.bufferBegin; // force + 3 s: particle s
+    vector<BoundaryContact>& contacts = threadContacts[thread];
+    contacts.clear();
+    double energy = 0.0;
+    const double cutoff2 = cutoff * cutoff;
+    const bool linear = (normalLaw == DEMContactForce::Linear);
+    const bool coulomb = (tangentialLaw == DEMContactForce::Coulomb);
+    const bool rolling = (rollingLaw == DEMContactForce::RollingConstant);
+    const Particle* P = particles.data();
+    // The overlapping pairs are collected in batches; the square roots and divisions of a batch run
+    // in one loop that the compiler vectorises (correctly rounded, so the values are those of scalar
+    // code); then each pair's force is computed and accumulated in list order.
+    int bi[Batch], bj[Batch], be[Batch];
+    double bdx[Batch], bdy[Batch], bd2[Batch], brsum[Batch], bvx[Batch], bvy[Batch];
+    double bnx[Batch], bny[Batch], bdelta[Batch], broot[Batch], broot2[Batch];
+    int n = 0;
+    auto flush = [&]() {
+        const int count = n;
+        {
+            const double *__restrict__ dx = bdx, *__restrict__ dy = bdy, *__restrict__ d2 = bd2, *__restrict__ rsum = brsum;
+            double *__restrict__ nx = bnx, *__restrict__ ny = bny, *__restrict__ delta = bdelta, *__restrict__ root = broot,
+                   *__restrict__ root2 = broot2;
+            for (int k = 0; k < count; k++) {
+                const double d = sqrt(d2[k]);
+                nx[k] = dx[k] / d;
+                ny[k] = dy[k] / d;
+                delta[k] = rsum[k] - d;
+            }
+            if (!linear)
+                for (int k = 0; k < count; k++)
+                    root[k] = sqrt(delta[k]);
+            if (normalLaw == DEMContactForce::HertzTsuji)
+                for (int k = 0; k < count; k++)
+                    root2[k] = sqrt(root[k]);
+        }
+        for (int k = 0; k < count; k++) {
+            const int i = bi[k], j = bj[k], e = be[k];
+            const bool boundary = (e >= mediaEnd[i]);
+            const Particle& pi = P[i];
+            const Particle& pj = P[j];
+            const double ri = pi.r, rj = pj.r, wi = pi.w, wj = pj.w;
+            const PairConstants& par = constants[entries[e].c];
+            const double nx = bnx[k], ny = bny[k], tx = -ny, ty = nx;
+            const double delta = bdelta[k];
+            const double ai = ri - 0.5 * delta, aj = rj - 0.5 * delta;
+            const double spin = ai * wi + aj * wj;
+            const double ux = pi.vx - bvx[k] - spin * tx, uy = pi.vy - bvy[k] - spin * ty;
+            const double un = ux * nx + uy * ny, ut = ux * tx + uy * ty;
+            double elastic, damping, pairEnergy;
+            if (linear) {
+                elastic = par.k * delta;
+                damping = par.damping * un;
+                pairEnergy = 0.5 * par.k * delta * delta;
+            }
+            else {
+                const double sqrtDelta = broot[k];
+                elastic = par.k * delta * sqrtDelta;
+                pairEnergy = 0.4 * elastic * delta;
+                if (normalLaw == DEMContactForce::HertzKuwabaraKono)
+                    damping = par.damping * sqrtDelta * un;
+                else if (normalLaw == DEMContactForce::HertzTsuji)
+                    damping = par.damping * broot2[k] * un;
+                else
+                    damping = 0.0;
+            }
+            const double fn = max(0.0, elastic + damping);
+            double ft = 0.0;
+            if (coulomb && ut != 0.0) {
+                ft = min(par.mu * fn, par.gammaM * fabs(ut));
+                if (ut > 0.0)
+                    ft = -ft;
+            }
+            // The external CustomNonbondedForce supplies the elastic term of media pairs in split mode.
+            const bool split = (!boundary && !includeElastic);
+            const double fnApplied = (split ? fn - elastic : fn);
+            if (!split)
+                energy += pairEnergy;
+            const double fx = fnApplied * nx + ft * tx, fy = fnApplied * ny + ft * ty;
+            double mi = -ai * ft, mj = -aj * ft;
+            if (rolling && wi != wj) {
+                const double mr = par.rollingR * fn * (wi > wj ? -1.0 : 1.0);
+                mi += mr;
+                mj -= mr;
+            }
+            double* fi = force + 3 * (ptrdiff_t) i;
+            double* fj = force + 3 * (ptrdiff_t) j;
+            fi[0] += fx;
+            fi[1] += fy;
+            fi[2] += mi;
+            fj[0] -= fx;
+            fj[1] -= fy;
+            fj[2] += mj;
+            if (boundary && wantContacts)
+                contacts.push_back(BoundaryContact{order[i], order[j], fn, ft, un, ut, delta});
+        }
+        n = 0;
+    };
+    for (int i = range.rowBegin; i < range.rowEnd; i++) {
+        const Particle pi = P[i];
+        const int mediaLast = mediaEnd[i], last = rowStart[i + 1];
+        for (int e = rowStart[i]; e < mediaLast; e++) {
+            const int j = entries[e].j;
+            const Particle& pj = P[j];
+            const double dx = pi.x - pj.x, dy = pi.y - pj.y;
+            const double d2 = dx * dx + dy * dy, rsum = pi.r + pj.r;
+            // within the cutoff (between stored positions) and overlapping
+            if (d2 >= cutoff2 || d2 >= rsum * rsum || d2 == 0.0)
+                continue;
+            bi[n] = i;
+            bj[n] = j;
+            be[n] = e;
+            bdx[n] = dx;
+            bdy[n] = dy;
+            bd2[n] = d2;
+            brsum[n] = rsum;
+            bvx[n] = pj.vx;
+            bvy[n] = pj.vy;
+            if (++n == Batch)
+                flush();
+        }
+        for (int e = mediaLast; e < last; e++) {
+            const int j = entries[e].j;
+            const Particle& pj = P[j];
+            const double sx = pi.x - pj.x, sy = pi.y - pj.y;
+            if (sx * sx + sy * sy >= cutoff2)
+                continue;
+            // Sphere centre c_j = P_j - R_j n_j and its velocity v_j - R_j omega_j (z x n_j).
+            const double rj = pj.r;
+            double nbx = boundaryNormalX[j], nby = boundaryNormalY[j];
+            const int slot = boundarySlot[j];
+            if (slot >= 0) {
+                double c = cosAngle[slot], sn = sinAngle[slot];
+                double x = c * nbx - sn * nby, y = sn * nbx + c * nby;
+                nbx = x;
+                nby = y;
+            }
+            const double dx = pi.x - (pj.x - rj * nbx), dy = pi.y - (pj.y - rj * nby);
+            const double d2 = dx * dx + dy * dy, rsum = pi.r + rj;
+            if (d2 >= rsum * rsum || d2 == 0.0)
+                continue;
+            bi[n] = i;
+            bj[n] = j;
+            be[n] = e;
+            bdx[n] = dx;
+            bdy[n] = dy;
+            bd2[n] = d2;
+            brsum[n] = rsum;
+            bvx[n] = pj.vx + rj * pj.w * nby;
+            bvy[n] = pj.vy - rj * pj.w * nbx;
+            if (++n == Batch)
+                flush();
+        }
+    }
+    flush();
     threadEnergy[thread] = energy;
 }
 
@@ -260,32 +454,45 @@ double ReferenceCalcDEMContactForceKernel::execute(ContextImpl& context, bool in
     }
     const double sampleTime = context.getParameter(DEMContactForce::sampleTimeParameter());
     wantContacts = (sampleTime != lastSampleTime);
-    buildCells(pos);
-    if (pool)
-        pool->execute([&](ThreadPool& threads, int thread) { computeRange(thread, pos, vel); });
-    else
-        computeRange(0, pos, vel);
-    if (pool)
-        pool->waitForThreads();
-    if (includeForces) {
-        vector<Vec3>& forces = extractForces(context);
-        auto sum = [&](int thread) {
-            const int begin = (int) ((long long) numParticles * thread / numThreads);
-            const int end = (int) ((long long) numParticles * (thread + 1) / numThreads);
-            for (int i = begin; i < end; i++) {
-                Vec3 f;
-                for (int t = 0; t < numThreads; t++)
-                    f += threadForces[t][i];
-                forces[i] += f;
-            }
-        };
-        if (pool) {
-            pool->execute([&](ThreadPool& threads, int thread) { sum(thread); });
-            pool->waitForThreads();
-        }
+    auto runTeam = [&](const function<void(int)>& f) {
+        if (team)
+            team->run(f);
         else
-            sum(0);
+            f(0);
+    };
+    bool rebuild = !listValid;
+    if (!rebuild) {
+        runTeam([&](int thread) { threadMoved[thread] = gather(thread, pos, vel); });
+        for (int t = 0; t < numThreads; t++)
+            rebuild |= (threadMoved[t] != 0);
     }
+    if (rebuild)
+        buildList(pos, vel);
+    vector<Vec3>& forces = extractForces(context);
+    runTeam([&](int thread) {
+        computeRows(thread);
+        if (!includeForces)
+            return;
+        if (team)
+            team->barrier();
+        // Sum the buffers that cover each particle of this member's rows, in member order.
+        for (int s = ranges[thread].rowBegin; s < ranges[thread].rowEnd; s++) {
+            double f[3] = {0.0, 0.0, 0.0};
+            for (int t = 0; t < numThreads; t++) {
+                const Range& r = ranges[t];
+                if (s >= r.bufferBegin && s < r.bufferEnd) {
+                    const double* b = &threadForces[t][3 * (size_t) (s - r.bufferBegin)];
+                    f[0] += b[0];
+                    f[1] += b[1];
+                    f[2] += b[2];
+                }
+            }
+            Vec3& out = forces[order[s]];
+            out[0] += f[0];
+            out[1] += f[1];
+            out[2] += f[2];
+        }
+    });
     if (wantContacts)
         sample(sampleTime);
     double energy = 0.0;
@@ -303,35 +510,36 @@ void ReferenceCalcDEMContactForceKernel::sample(double time) {
     sort(current.begin(), current.end(), [](const BoundaryContact& a, const BoundaryContact& b) {
         return a.boundary < b.boundary || (a.boundary == b.boundary && a.medium < b.medium);
     });
-    map<pair<int, int>, OpenContact> next;
-    auto closeUntil = [&](map<pair<int, int>, OpenContact>::iterator stop) {
-        // Close every open contact before stop: its pair is no longer overlapping.
-        for (auto it = openContacts.begin(); it != stop; it = openContacts.erase(it)) {
-            const OpenContact& c = it->second;
-            const int j = it->first.first, i = it->first.second;
-            double record[DEMContactForce::NumEventFields] = {(double) segment[j], (double) body[j], (double) i,
-                    c.tStart, c.nSteps * dt, c.vn, c.vt, c.fMax, c.deltaMax, c.wn, c.wt};
-            events.insert(events.end(), record, record + DEMContactForce::NumEventFields);
-        }
+    // Merge the sorted current contacts with the sorted open ones: open contacts without a current
+    // pair close (an event), current pairs without an open contact open, the others go on.
+    vector<pair<pair<int, int>, OpenContact> > next;
+    next.reserve(current.size());
+    size_t open = 0;
+    auto close = [&](const pair<pair<int, int>, OpenContact>& entry) {
+        const OpenContact& c = entry.second;
+        const int j = entry.first.first, i = entry.first.second;
+        double record[DEMContactForce::NumEventFields] = {(double) segment[j], (double) body[j], (double) i,
+                c.tStart, c.nSteps * dt, c.vn, c.vt, c.fMax, c.deltaMax, c.wn, c.wt};
+        events.insert(events.end(), record, record + DEMContactForce::NumEventFields);
     };
     for (const BoundaryContact& b : current) {
-        pair<int, int> key(b.boundary, b.medium);
-        closeUntil(openContacts.lower_bound(key));
-        auto it = openContacts.find(key);
-        if (it == openContacts.end())
-            next[key] = OpenContact{time, -b.un, b.ut, b.fn, b.delta, 0.0, 0.0, 1};
-        else {
-            OpenContact c = it->second;
+        const pair<int, int> key(b.boundary, b.medium);
+        while (open < openContacts.size() && openContacts[open].first < key)
+            close(openContacts[open++]);
+        if (open < openContacts.size() && openContacts[open].first == key) {
+            OpenContact c = openContacts[open++].second;
             c.fMax = max(c.fMax, b.fn);
             c.deltaMax = max(c.deltaMax, b.delta);
             c.wn += b.fn * (-b.un) * dt;
             c.wt += fabs(b.ft * b.ut) * dt;
             c.nSteps += 1;
-            next[key] = c;
-            openContacts.erase(it);
+            next.emplace_back(key, c);
         }
+        else
+            next.emplace_back(key, OpenContact{time, -b.un, b.ut, b.fn, b.delta, 0.0, 0.0, 1});
     }
-    closeUntil(openContacts.end());
+    while (open < openContacts.size())
+        close(openContacts[open++]);
     openContacts.swap(next);
     lastSampleTime = time;
     hasSampled = true;
@@ -359,15 +567,28 @@ void ReferenceCalcDEMContactForceKernel::setContactState(ContextImpl& context, c
     if (state.size() < (size_t) header || (state.size() - header) % fields != 0)
         throw OpenMMException("DEMContactForce.setContactState: state has " + to_string(state.size()) +
                               " values; it must be the vector returned by getContactState");
-    map<pair<int, int>, OpenContact> restored;
+    vector<pair<pair<int, int>, OpenContact> > restored;
     for (size_t k = header; k < state.size(); k += fields) {
         int i = (int) state[k], j = (int) state[k + 1];
         if (i < 0 || i >= numParticles || j < 0 || j >= numParticles || role[j] != DEMContactForce::Boundary)
             throw OpenMMException("DEMContactForce.setContactState: contact (" + to_string(i) + ", " + to_string(j) +
                                   ") is not a (medium, boundary) pair of this System");
-        restored[make_pair(j, i)] = OpenContact{state[k + 2], state[k + 3], state[k + 4], state[k + 5],
-                                                state[k + 6], state[k + 7], state[k + 8], (int) state[k + 9]};
+        restored.emplace_back(make_pair(j, i), OpenContact{state[k + 2], state[k + 3], state[k + 4], state[k + 5],
+                                                           state[k + 6], state[k + 7], state[k + 8], (int) state[k + 9]});
     }
+    // sorted by key, a repeated pair keeping its last record
+    stable_sort(restored.begin(), restored.end(),
+                [](const pair<pair<int, int>, OpenContact>& a, const pair<pair<int, int>, OpenContact>& b) {
+                    return a.first < b.first;
+                });
+    vector<pair<pair<int, int>, OpenContact> > unique;
+    for (const auto& entry : restored) {
+        if (!unique.empty() && unique.back().first == entry.first)
+            unique.back() = entry;
+        else
+            unique.push_back(entry);
+    }
+    restored.swap(unique);
     openContacts.swap(restored);
     lastSampleTime = state[0];
     hasSampled = (state[1] != 0.0);

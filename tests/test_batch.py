@@ -104,6 +104,18 @@ def test_packing_renumbers_and_maps_back():
         # the moved motion law moves the moved body frame to the moved place
         p_packed = packed.boundary_state(0.7)[0][rows[s.n_media:] - n]
         np.testing.assert_allclose(p_packed - slot.offset, s.boundary_state(0.7)[0], atol=1e-12)
+    # the boxes the sections' particles stay in while the escape guard holds are farther apart
+    # than the contact search's cutoff (any direction: the larger of the x and y gaps)
+    from vibro_openmm.batch import _cell_region
+    from vibro_openmm.engine.builder import design_overlap
+    from vibro_openmm.plugin import default_cutoff
+    cutoff = default_cutoff(packed, design_overlap(packed))
+    boxes = [(lo + slot.offset, hi + slot.offset) for (lo, hi), slot in
+             zip(map(_cell_region, systems), layout.slots)]
+    for a in range(len(boxes)):
+        for b in range(a + 1, len(boxes)):
+            gap = np.maximum(boxes[b][0] - boxes[a][1], boxes[a][0] - boxes[b][1])
+            assert gap.max() > cutoff
     back = split_systems(layout, packed.positions, packed.velocities, packed.omega, 0.0)
     for s, b in zip(systems, back):
         np.testing.assert_allclose(b.positions, s.positions, atol=1e-12)

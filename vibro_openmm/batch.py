@@ -351,16 +351,19 @@ def _cell_region(system):
 
 
 def _search_reach(system, r_max):
-    """Largest cutoff the contact search of ``system`` can use, mm (plugin rule at the largest
-    design overlap; without the plugin a bound from the sphere radii, r + 2 R_b)."""
+    """Largest cutoff the contact search of ``system`` can use in a batch whose largest medium has
+    radius ``r_max``, mm: the plugin's rule (:func:`vibro_openmm.plugin.default_cutoff`, which
+    probes the contours with the batch's largest ball) at the largest design overlap; without the
+    plugin a bound from the sphere radii, r + 2 R_b."""
     from .engine.builder import OVERLAP_BOUNDS
     try:
         from .plugin import default_cutoff
     except ImportError:
         rb = float(system.radius[system.n_media:].max())
         return 2.0 * r_max + 2.0 * rb
-    depth = 0.999 * OVERLAP_BOUNDS[1] * float(system.radius[:system.n_media].max())
-    return max(2.0 * r_max, default_cutoff(system, depth))
+    largest = dataclasses.replace(system, radius=np.where(system.is_boundary, system.radius,
+                                                          r_max))
+    return max(2.0 * r_max, default_cutoff(largest, 0.999 * OVERLAP_BOUNDS[1] * r_max))
 
 
 def _grid_shape(n, pitch):

@@ -20,13 +20,13 @@ namespace VibroOpenMM {
 /**
  * The ABM4 step of a DEMAdamsIntegrator on a ComputeContext, in the context's `mixed` precision
  * (positions with the mixed-precision correction, velocities and the Adams history in double for
- * mixed and double precision). One kernel launch between consecutive force evaluations, two per
- * step: start-up: history push + half step, full step; Adams: (history push +) predictor (state
- * save, kinematic boundary DOFs), corrector. PEC writes its predicted evaluation into the history
- * in the corrector launch; the PECE push of the evaluation at the corrected state is carried into
- * the next step's predictor launch within one DEMAdamsIntegrator::step call and done by its own
- * launch in finishSteps() (or at once where the context reorders atoms in between), so that the
- * state between calls is always complete.
+ * mixed and double precision). One kernel launch between consecutive force evaluations: start-up:
+ * history push + half step, full step; PECE: (history push +) predictor (state save, kinematic
+ * boundary DOFs), corrector; PEC: (previous corrector, writing its evaluation into the history, +)
+ * predictor. What the step's last evaluation owes (the PECE push, the PEC corrector) is carried
+ * into the next step's predictor launch within one DEMAdamsIntegrator::step call, and in
+ * finishSteps() (or at once where the context reorders atoms in between) done by that launch
+ * without its prediction, so that the state between calls is always complete.
  * The boundary motion laws are evaluated on the device at the stage time (double where the device
  * has it). Per-atom arrays are in the context's atom order and are permuted by a ReorderListener
  * when the context reorders atoms (the kernel calls ComputeContext::reorderAtoms after each step,
@@ -71,16 +71,19 @@ private:
     void addMixedArg(OpenMM::ComputeKernel& kernel, double value);
     void setMixedArg(OpenMM::ComputeKernel& kernel, int index, double value);
     void setLawArg(OpenMM::ComputeKernel& kernel, int index, double ts);
-    /** Push (acceleration, rate) at the current state and forces onto the history. */
-    void push();
+    /** Do the pending corrector or push: the predictor launch without its prediction. */
+    void completePending();
     void startupStep(OpenMM::ContextImpl& context, double t);
     void adamsStep(OpenMM::ContextImpl& context, double t);
     /** Index in the state arrays of a per-DOF name: a0..a3 -> 0..3, u0..u3 -> 4..7, phi -> 8. */
     int stateIndex(const std::string& name) const;
     OpenMM::ComputeContext& cc;
     bool pec, rotation, useDouble;
-    /** The history push of the last evaluation is still to be done (by the next predictor). */
-    bool pendingPush;
+    /**
+     * What the last evaluation still owes, done by the next predictor launch or completePending():
+     * the history push (PECE, W_3) or the corrector (PEC).
+     */
+    bool pendingPush, pendingCorrect;
     int numParticles, numHarmonics, numRotations, lawStride, groups, head;
     double dt, t0, time, gravityX, gravityY;
     long long nstep;
@@ -91,7 +94,7 @@ private:
     std::vector<int> bodyData;
     std::vector<int> lastOrder;
     OpenMM::ComputeArray dofInfo, kinInfo, bodyOf, laws, lawCounts, history, phi, xk, vk;
-    OpenMM::ComputeKernel pushKernel, halfKernel, fullKernel, predictKernel, correctKernel;
+    OpenMM::ComputeKernel halfKernel, fullKernel, predictKernel, correctKernel;
 };
 
 } // namespace VibroOpenMM

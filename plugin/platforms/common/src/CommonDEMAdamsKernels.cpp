@@ -31,16 +31,27 @@ public:
     void execute() {
         vector<vector<double> > state;
         owner.downloadState(owner.lastOrder, state);
+        const vector<int> previous = owner.lastOrder;
         owner.lastOrder = owner.cc.getAtomIndex();
         owner.uploadState(owner.lastOrder, state);
         owner.uploadParticleData();
+        // the saved state, which a pending PEC corrector reads
+        for (ComputeArray* array : {&owner.xk, &owner.vk}) {
+            vector<mm_double4> before, after(array->getSize(), mm_double4(0, 0, 0, 0)), bySystem(owner.numParticles);
+            array->download(before, true);
+            for (int s = 0; s < owner.numParticles; s++)
+                bySystem[previous[s]] = before[s];
+            for (int s = 0; s < owner.numParticles; s++)
+                after[s] = bySystem[owner.lastOrder[s]];
+            array->upload(after, true);
+        }
     }
 private:
     CommonIntegrateDEMAdamsStepKernel& owner;
 };
 
 CommonIntegrateDEMAdamsStepKernel::CommonIntegrateDEMAdamsStepKernel(string name, const Platform& platform, ComputeContext& cc)
-    : IntegrateDEMAdamsStepKernel(name, platform), cc(cc), pec(false), rotation(true), useDouble(false), pendingPush(false),
+    : IntegrateDEMAdamsStepKernel(name, platform), cc(cc), pec(false), rotation(true), useDouble(false), pendingPush(false), pendingCorrect(false),
       numParticles(0), numHarmonics(0), numRotations(0), lawStride(0), groups(-1), head(0), dt(0), t0(0), time(0),
       gravityX(0), gravityY(0), nstep(0) {
 }
@@ -190,7 +201,6 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     if (cc.getUseMixedPrecision())
         defines["USE_MIXED_PRECISION"] = "1";
     ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demAdams, defines);
-    pushKernel = program->createKernel("adamsPushHistory");
     halfKernel = program->createKernel("adamsStartupHalf");
     fullKernel = program->createKernel("adamsStartupFull");
     predictKernel = program->createKernel("adamsPredict");
@@ -199,15 +209,6 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
     ArrayInterface& velm = cc.getVelm();
     ArrayInterface& force = cc.getLongForceBuffer();
-
-    pushKernel->addArg(velm);
-    pushKernel->addArg(force);
-    pushKernel->addArg(dofInfo);
-    pushKernel->addArg(history);
-    pushKernel->addArg(); // 4: front
-    addMixedArg(pushKernel, gravityX);
-    addMixedArg(pushKernel, gravityY);
-    pushKernel->addArg(bodyOf);
 
     // half step and predictor: the same arguments
     for (ComputeKernel* kernel : {&halfKernel, &predictKernel}) {
@@ -230,6 +231,9 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
         addMixedArg(*kernel, gravityY);
     }
     predictKernel->addArg(); // 17: push
+    predictKernel->addArg(phi);
+    predictKernel->addArg(); // 19: correctHead
+    predictKernel->addArg(); // 20: predict
 
     fullKernel->addArg(posq);
     fullKernel->addArg(correction);
@@ -305,13 +309,6 @@ void CommonIntegrateDEMAdamsStepKernel::evaluate(ContextImpl& context) {
     context.calcForcesAndEnergy(true, false, groups);
 }
 
-void CommonIntegrateDEMAdamsStepKernel::push() {
-    // the oldest slot (a3, u3) becomes the new front
-    head = (head + 3) & 3;
-    pushKernel->setArg(4, head);
-    pushKernel->execute(numParticles);
-}
-
 void CommonIntegrateDEMAdamsStepKernel::startupStep(ContextImpl& context, double t) {
     if (!sampleParameter.empty())
         context.setParameter(sampleParameter, t);
@@ -340,32 +337,55 @@ void CommonIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, double t
     }
     const double ts = t + 1.0 * dt;
     setAngleParameters(context, ts);
-    if (pendingPush)
+    // what the last evaluation still owes goes into the predictor launch: the previous PEC step's
+    // corrector (its evaluation becomes the new front) or the push of the PECE evaluation / W_3
+    const int correctHead = (pendingCorrect ? head : -1);
+    if (pendingCorrect || pendingPush)
         head = (head + 3) & 3;
     predictKernel->setArg(6, head);
     setMixedArg(predictKernel, 7, dt);
     setLawArg(predictKernel, 8, ts);
     predictKernel->setArg(17, (int) pendingPush);
+    predictKernel->setArg(19, correctHead);
+    predictKernel->setArg(20, 1);
     predictKernel->execute(numParticles);
-    pendingPush = false;
-    if (pec && !sampleParameter.empty())
-        context.setParameter(sampleParameter, ts);
-    evaluate(context);
-    const int front = (pec ? (head + 3) & 3 : -1);
-    correctKernel->setArg(11, head);
-    correctKernel->setArg(12, front);
-    setMixedArg(correctKernel, 13, dt);
-    correctKernel->execute(numParticles);
-    if (pec)
-        head = front;
-    else {
-        // the evaluation at the corrected state; its history push goes into the next predictor
+    pendingPush = pendingCorrect = false;
+    if (pec) {
+        // the evaluation at the predicted state; its corrector goes into the next predictor
         // launch of this call, or into finishSteps()
         if (!sampleParameter.empty())
             context.setParameter(sampleParameter, ts);
         evaluate(context);
-        pendingPush = true;
+        pendingCorrect = true;
+        return;
     }
+    evaluate(context);
+    correctKernel->setArg(11, head);
+    correctKernel->setArg(12, -1);
+    setMixedArg(correctKernel, 13, dt);
+    correctKernel->execute(numParticles);
+    // the evaluation at the corrected state; its history push goes into the next predictor launch
+    // of this call, or into finishSteps()
+    if (!sampleParameter.empty())
+        context.setParameter(sampleParameter, ts);
+    evaluate(context);
+    pendingPush = true;
+}
+
+void CommonIntegrateDEMAdamsStepKernel::completePending() {
+    if (!pendingCorrect && !pendingPush)
+        return;
+    // the predictor launch without its prediction
+    const int correctHead = (pendingCorrect ? head : -1);
+    head = (head + 3) & 3;
+    predictKernel->setArg(6, head);
+    setMixedArg(predictKernel, 7, dt);
+    setLawArg(predictKernel, 8, time);
+    predictKernel->setArg(17, (int) pendingPush);
+    predictKernel->setArg(19, correctHead);
+    predictKernel->setArg(20, 0);
+    predictKernel->execute(numParticles);
+    pendingCorrect = pendingPush = false;
 }
 
 void CommonIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMAdamsIntegrator& integrator) {
@@ -380,21 +400,17 @@ void CommonIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMA
     time = t0 + (double) nstep * dt;
     cc.setStepCount(cc.getStepCount() + 1);
     cc.reorderAtoms();
-    if (pendingPush && cc.getAtomsWereReordered()) {
+    if ((pendingPush || pendingCorrect) && cc.getAtomsWereReordered()) {
         // the forces are in the old atom order: evaluate them again at the same state (the sample
-        // parameter is unchanged, so no event sample is taken twice) and push now
+        // parameter is unchanged, so no event sample is taken twice) and complete the step now
         evaluate(context);
-        push();
-        pendingPush = false;
+        completePending();
     }
 }
 
 void CommonIntegrateDEMAdamsStepKernel::finishSteps(ContextImpl& context) {
-    if (pendingPush) {
-        ContextSelector selector(cc);
-        push();
-        pendingPush = false;
-    }
+    ContextSelector selector(cc);
+    completePending();
 }
 
 double CommonIntegrateDEMAdamsStepKernel::computeKineticEnergy(ContextImpl& context, const DEMAdamsIntegrator& integrator) {
@@ -474,7 +490,7 @@ void CommonIntegrateDEMAdamsStepKernel::loadCheckpoint(ContextImpl& context, ist
         throw OpenMMException("DEMAdamsIntegrator: the checkpoint is truncated or of another system");
     nstep = steps;
     time = t;
-    pendingPush = false;
+    pendingPush = pendingCorrect = false;
     ContextSelector selector(cc);
     uploadState(lastOrder, state);
 }

@@ -51,6 +51,17 @@ inline DEVICE void adamsStorePos(GLOBAL real4* RESTRICT posq, GLOBAL real4* REST
 #endif
 }
 
+/** The position as adamsStorePos stores it and adamsLoadPos reads it back. */
+inline DEVICE mixed4 adamsStoredPos(mixed4 pos) {
+#ifdef USE_MIXED_PRECISION
+    const real4 p1 = make_real4((real) pos.x, (real) pos.y, (real) pos.z, (real) pos.w);
+    const real4 p2 = make_real4(pos.x-(real) pos.x, pos.y-(real) pos.y, pos.z-(real) pos.z, 0);
+    return make_mixed4(p1.x+(mixed) p2.x, p1.y+(mixed) p2.y, p1.z+(mixed) p2.z, p1.w);
+#else
+    return pos;
+#endif
+}
+
 /**
  * Acceleration (f + m (g - c v)) / m of the three DOFs of an atom: info = (mass, z mass, linear
  * drag, angular drag); gravity (gx, gy) acts on media only (g = 0 on boundary DOFs, as their drag).
@@ -131,14 +142,6 @@ inline DEVICE void adamsPush(GLOBAL const mm_long* RESTRICT force, GLOBAL const 
     history[(4+front)*PADDED_NUM_ATOMS + i] = make_mixed4(v.x, v.y, v.z, 0);
 }
 
-/** The history push alone (where no stage launch follows the evaluation it needs). */
-KERNEL void adamsPushHistory(GLOBAL const mixed4* RESTRICT velm, GLOBAL const mm_long* RESTRICT force,
-        GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed4* RESTRICT history, int front, mixed gx, mixed gy,
-        GLOBAL const int* RESTRICT bodyOf) {
-    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE)
-        adamsPush(force, dofInfo, history, front, gx, gy, i, bodyOf[i] < 0, velm[i]);
-}
-
 /**
  * Start-up, first half: the history push at slot head (a0 from the forces at the state), save x, v;
  * half step with a0 (media), the motion law at ts (boundary).
@@ -201,15 +204,57 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
 }
 
 /**
- * Adams-Bashforth predictor: with push != 0 first the history push at slot head (from the forces of
- * the evaluation before this launch: the PECE evaluation at the corrected state, or W_3 after the
- * start-up); save x, v; x, v += dt (AB . u, AB . a) (media), motion law at ts (boundary).
+ * Adams-Moulton corrector of atom i from the evaluation at the predicted state (*x, *v on entry:
+ * ap from the forces, up = v), written into *x, *v and phi (media; boundary atoms keep the
+ * motion-law state the predictor gave them). front >= 0 (PEC): (ap, up) also become the new front of
+ * the history, at slot front (that of a3, which the corrector does not read).
+ */
+inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
+        GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, int i, bool media, mixed4* x, mixed4* v) {
+    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
+    const int u = 4*PADDED_NUM_ATOMS;
+    const mixed4 vp = *v;
+    const mixed4 ap = adamsAcceleration(force, i, vp, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+    const mixed4 up = make_mixed4(vp.x, vp.y, vp.z, 0);
+    if (media) {
+        const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i];
+        const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i];
+        const mixed4 x0 = xk[i], v0 = vk[i];
+        mixed4 p = phi[i];
+        const mixed cux = AM0*up.x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
+        const mixed cuy = AM0*up.y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
+        const mixed cuz = AM0*up.z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
+        (*x).x = x0.x + dt*cux*(mixed) 1;
+        (*x).y = x0.y + dt*cuy*(mixed) 1;
+        (*x).z = x0.z;
+        p.z = p.z + dt*cuz*(mixed) RMASK;
+        (*v).x = v0.x + dt*(AM0*ap.x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
+        (*v).y = v0.y + dt*(AM0*ap.y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
+        (*v).z = v0.z + dt*(AM0*ap.z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
+        phi[i] = p;
+    }
+    if (front >= 0) {
+        history[front*PADDED_NUM_ATOMS + i] = ap;
+        history[u + front*PADDED_NUM_ATOMS + i] = up;
+    }
+}
+
+/**
+ * Adams-Bashforth predictor, after what the evaluation before this launch still owes: with
+ * correctHead >= 0 (PEC) the corrector of the previous step (history head correctHead, its
+ * evaluation written at slot head), with push != 0 the history push at slot head (the PECE
+ * evaluation at the corrected state, or W_3 after the start-up). Then save x, v and
+ * x, v += dt (AB . u, AB . a) (media), the motion law at ts (boundary). With predict = 0 the launch
+ * stops after the owed part (the end of a DEMAdamsIntegrator::step call): the same code, so the
+ * same bits, whether or not a predictor follows.
  */
 KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
         GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT history, int head,
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
         GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts,
-        GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy, int push) {
+        GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy, int push,
+        GLOBAL mixed4* RESTRICT phi, int correctHead, int predict) {
     const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS;
     const int s2 = ((head+2)&3)*PADDED_NUM_ATOMS, s3 = ((head+3)&3)*PADDED_NUM_ATOMS;
     const int u = 4*PADDED_NUM_ATOMS;
@@ -217,8 +262,20 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         mixed4 x = adamsLoadPos(posq, posqCorrection, i);
         mixed4 v = velm[i];
         const int b = bodyOf[i];
+        if (correctHead >= 0) {
+            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, correctHead, head, dt, i, b < 0, &x, &v);
+            if (b < 0)
+                x = adamsStoredPos(x); // the corrected position as if stored and read back, as without the fusion
+        }
         if (push)
             adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v);
+        if (!predict) {
+            if (correctHead >= 0 && b < 0) {
+                adamsStorePos(posq, posqCorrection, i, x);
+                velm[i] = v;
+            }
+            continue;
+        }
         xk[i] = x;
         vk[i] = v;
         if (b >= 0)
@@ -240,46 +297,19 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
     }
 }
 
-/**
- * Adams-Moulton corrector from the evaluation at the predicted state (ap, up); boundary atoms keep
- * the motion-law state the predictor gave them. front >= 0 (PEC): (ap, up) also become the new
- * front of the history, at slot front (that of a3, which the corrector does not read).
- */
+/** The PECE corrector (its evaluation at the predicted state is not kept in the history). */
 KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
         GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
         GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
-    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
-    const int u = 4*PADDED_NUM_ATOMS;
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
-        const mixed4 v = velm[i];
         const bool media = (bodyOf[i] < 0);
-        const mixed4 ap = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
-        const mixed4 up = make_mixed4(v.x, v.y, v.z, 0);
+        mixed4 x = (media ? adamsLoadPos(posq, posqCorrection, i) : make_mixed4(0, 0, 0, 0));
+        mixed4 v = velm[i];
+        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, head, front, dt, i, media, &x, &v);
         if (media) {
-            const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i];
-            const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i];
-            const mixed4 x0 = xk[i], v0 = vk[i];
-            mixed4 x = adamsLoadPos(posq, posqCorrection, i);
-            mixed4 vn = v;
-            mixed4 p = phi[i];
-            const mixed cux = AM0*up.x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
-            const mixed cuy = AM0*up.y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
-            const mixed cuz = AM0*up.z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
-            x.x = x0.x + dt*cux*(mixed) 1;
-            x.y = x0.y + dt*cuy*(mixed) 1;
-            x.z = x0.z;
-            p.z = p.z + dt*cuz*(mixed) RMASK;
-            vn.x = v0.x + dt*(AM0*ap.x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
-            vn.y = v0.y + dt*(AM0*ap.y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
-            vn.z = v0.z + dt*(AM0*ap.z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
             adamsStorePos(posq, posqCorrection, i, x);
-            velm[i] = vn;
-            phi[i] = p;
-        }
-        if (front >= 0) {
-            history[front*PADDED_NUM_ATOMS + i] = ap;
-            history[u + front*PADDED_NUM_ATOMS + i] = up;
+            velm[i] = v;
         }
     }
 }

@@ -403,7 +403,8 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
     regions = [_cell_region(s) for s in systems]
     size = np.max([hi - lo for lo, hi in regions], axis=0) + reach
     quantum = 2.0 ** math.floor(math.log2(float(size.max()) / QUANTUM_DIVISIONS))
-    pitch = np.ceil(size / (2.0 * quantum)) * 2.0 * quantum
+    # a region's centre is rounded to the quantum: up to half a quantum off its cell's centre
+    pitch = np.ceil((size + quantum) / (2.0 * quantum)) * 2.0 * quantum
     nx, ny = _grid_shape(len(systems), pitch)
     slots = []
     media_start = 0
@@ -705,8 +706,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     settled alone (``settle="each"``: the same settled state as its own run) or together
     (``settle="packed"``, :func:`settle_packed`: one engine, each section stopped by its own rest
     criterion; statistically the same state, not the same numbers); then the settled sections are
-    packed
-    (:func:`pack_sections`) and vibrated together for the common duration in blocks (the same
+    packed (:func:`pack_sections`) and vibrated together for the common duration in blocks (the same
     blocks as ``run_job`` where the scenes' output intervals agree); every block's events are
     split back to the sections' statistics. Each output directory gets what ``run_job`` writes
     (``scene.toml``, ``results.h5``, plots, ``summary.md``, ``trajectory.h5`` when asked) with

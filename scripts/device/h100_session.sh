@@ -1,0 +1,62 @@
+#!/bin/bash
+# Everything this project measures on the GPU machine, in two stages of one device call each
+# (run from the repository root on the device, with .whl carried; results under $OUT, copied into
+# benchmarks/ afterwards, see benchmarks/README.md):
+#
+#   bash scripts/device/h100_session.sh correct   issues 3, 4, 9, 11: the CUDA tests of the plugin
+#       (forces, torques, events against NumPy), the engine (trajectories against the serial
+#       engine), the native integrator (against Reference and the CustomIntegrator) and batched
+#       sections; every validation case on CUDA in double, and the non-convergence cases in mixed.
+#   bash scripts/device/h100_session.sh speed     issues 7, 8, 9, 11: the native integrator against
+#       the CustomIntegrator at 1e4 and 1e6 media, the force evaluation against the elastic-only
+#       CustomNonbondedForce, 20 sections batched against one at a time, the demo on CUDA.
+#
+# Each step runs under its own time limit so that a stage ends inside the 600 s of a call
+# (about 90 s of setup, then at most 480 s of limits). Every step writes its own files into
+# /tmp/results, packed after each step into $OUT/results_<stage>.tgz (a call brings back at most
+# 8 files, and a stage stopped by the call's limit still brings back what it finished).
+set -u
+export PYTHONUNBUFFERED=1
+stage=${1:-}
+PACK="${OUT:-/tmp/out}/results_$stage.tgz"
+export OUT=/tmp/results
+source scripts/device/setup.sh || { tar czf "$PACK" -C "$OUT" .; exit 1; }
+step() {  # step LIMIT_S NAME command...: output to $OUT/NAME.txt, last lines shown, packed
+    local limit=$1 name=$2; shift 2
+    echo "== $name ($(date -u +%T), limit ${limit}s): $*"
+    timeout "$limit" "$@" > "$OUT/$name.txt" 2>&1
+    echo "== $name: exit $?"
+    grep -v "unsupported OpenCL" "$OUT/$name.txt" | tail -4
+    tar czf "$PACK" -C "$OUT" .
+}
+case "$stage" in
+correct)
+    step 110 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+        tests/test_plugin_opencl.py tests/test_native_opencl.py
+    step 40 test_batch_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+        tests/test_batch.py -k gpu_kernels
+    step 90 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    step 150 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision double
+    step 80 validate_cuda_mixed python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision mixed --case hertz_impact --case restitution \
+        --case oblique_impact --case vibrating_plate --case energy
+    ;;
+speed)
+    step 70 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
+        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    step 150 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
+        --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
+    step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
+        --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
+    step 90 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
+        --batch-sizes 5 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
+        --tag _h100 --out "$OUT"
+    step 130 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
+        --progress jsonl --out /tmp/demo
+    cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
+    tar czf "$PACK" -C "$OUT" .
+    ;;
+*)
+    echo "usage: bash scripts/device/h100_session.sh correct|speed"; exit 2 ;;
+esac

@@ -24,7 +24,9 @@ namespace VibroOpenMM {
  * Where the integration force groups hold DEMContactForces only (fused mode), the forces are
  * evaluated by calling their ForceImpls directly on forces zeroed in the preceding per-DOF pass,
  * which gives the same forces as ContextImpl::calcForcesAndEnergy without the platform's own
- * per-evaluation passes (the CPU platform's single-precision copies and force buffers).
+ * per-evaluation passes (the CPU platform's single-precision copies and force buffers). A PECE
+ * step's history push (the acceleration of the corrected state) runs in the next step's predictor
+ * pass, or in finishSteps after the last step of a call.
  */
 class ReferenceIntegrateDEMAdamsStepKernel : public IntegrateDEMAdamsStepKernel {
 public:
@@ -34,6 +36,8 @@ public:
     ReferenceIntegrateDEMAdamsStepKernel(std::string name, const OpenMM::Platform& platform, std::shared_ptr<DEMThreadTeam> team);
     void initialize(const OpenMM::System& system, const DEMAdamsIntegrator& integrator);
     void execute(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
+    /** Push the history that the last PECE step left to the next step's predictor pass. */
+    void finishSteps(OpenMM::ContextImpl& context);
     double computeKineticEnergy(OpenMM::ContextImpl& context, const DEMAdamsIntegrator& integrator);
     long long getStepCount() const {
         return nstep;
@@ -90,6 +94,7 @@ private:
     std::vector<int> body, boundaryParticles;
     std::vector<char> isBoundary;
     int direct; // -1 not known yet, 0 through ContextImpl::calcForcesAndEnergy, 1 directly
+    bool pendingHistory; // a PECE step's history push is left to the next predictor pass
     std::vector<OpenMM::ForceImpl*> directForces;
     // constant per-DOF data (3 per particle)
     std::vector<double> tmask, rmask, kmask, mi, gv, cd, kc, kp, kq;

@@ -35,7 +35,8 @@ const double AM[4] = {9.0 / 24.0, 19.0 / 24.0, -5.0 / 24.0, 1.0 / 24.0};
 ReferenceIntegrateDEMAdamsStepKernel::ReferenceIntegrateDEMAdamsStepKernel(string name, const Platform& platform,
                                                                            shared_ptr<DEMThreadTeam> team)
     : IntegrateDEMAdamsStepKernel(name, platform), numParticles(0), numThreads(team ? team->size() : 1), numHarmonics(0),
-      numRotations(0), pec(false), moving(false), dt(0), t0(0), time(0), groups(-1), nstep(0), direct(-1), team(team) {
+      numRotations(0), pec(false), moving(false), dt(0), t0(0), time(0), groups(-1), nstep(0), direct(-1),
+      pendingHistory(false), team(team) {
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, const DEMAdamsIntegrator& integrator) {
@@ -98,6 +99,7 @@ void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, cons
     }
     nstep = 0;
     direct = -1;
+    pendingHistory = false;
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::parallel(const function<void(int, int)>& f) {
@@ -293,6 +295,15 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
             }
             break;
         }
+    // A PECE step left its history push to this step (pendingHistory): shift the history here and
+    // compute (a0, u0) from the forces and velocities of the corrected state in the same pass.
+    const bool history = pendingHistory;
+    if (history)
+        for (int k = 3; k > 0; k--) {
+            a[k].swap(a[k - 1]);
+            u[k].swap(u[k - 1]);
+        }
+    pendingHistory = false;
     // save the state and predict in one pass (each DOF is read before it is written); the forces are
     // zeroed for a direct evaluation
     parallel([&](int begin, int end) {
@@ -300,6 +311,10 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
             if (isBoundary[i]) {
                 for (int j = 0; j < 3; j++) {
                     const int d = 3 * i + j;
+                    if (history) {
+                        a[0][d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
+                        u[0][d] = vel[i][j];
+                    }
                     xk[d] = pos[i][j];
                     vk[d] = vel[i][j];
                     phik[d] = phi[d];
@@ -313,6 +328,10 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
                 for (int j = 0; j < 3; j++) {
                     const int d = 3 * i + j;
                     const double x = pos[i][j], v = vel[i][j];
+                    if (history) {
+                        a[0][d] = (f[i][j] + mi[d] * (gm[j] - cd[d] * v)) / mi[d];
+                        u[0][d] = v;
+                    }
                     xk[d] = x;
                     vk[d] = v;
                     const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
@@ -369,7 +388,14 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
         if (!sampleParameter.empty())
             context.setParameter(sampleParameter, ts);
         evaluate(context, zeroAgain);
+        pendingHistory = true; // pushed by the next step's predictor pass, or by finishSteps
+    }
+}
+
+void ReferenceIntegrateDEMAdamsStepKernel::finishSteps(ContextImpl& context) {
+    if (pendingHistory) {
         pushHistory(context, NULL, NULL);
+        pendingHistory = false;
     }
 }
 

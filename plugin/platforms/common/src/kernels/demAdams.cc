@@ -135,11 +135,16 @@ inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const la
     *vel = make_mixed4((mixed) vx, (mixed) vy, (mixed) omega, (*vel).w);
 }
 
-/** Put (acceleration, rate) of atom i at its state v and forces in front of the history, at slot front. */
+/**
+ * Put (acceleration, rate) of atom i at its state v and forces in front of the history, at slot
+ * front; they are also returned in *a, *u.
+ */
 inline DEVICE void adamsPush(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed4* RESTRICT history,
-        int front, mixed gx, mixed gy, int i, bool media, mixed4 v) {
-    history[front*PADDED_NUM_ATOMS + i] = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
-    history[(4+front)*PADDED_NUM_ATOMS + i] = make_mixed4(v.x, v.y, v.z, 0);
+        int front, mixed gx, mixed gy, int i, bool media, mixed4 v, mixed4* a, mixed4* u) {
+    *a = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+    *u = make_mixed4(v.x, v.y, v.z, 0);
+    history[front*PADDED_NUM_ATOMS + i] = *a;
+    history[(4+front)*PADDED_NUM_ATOMS + i] = *u;
 }
 
 /**
@@ -155,13 +160,13 @@ KERNEL void adamsStartupHalf(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
         mixed4 x = adamsLoadPos(posq, posqCorrection, i);
         mixed4 v = velm[i];
         const int b = bodyOf[i];
-        adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v);
+        mixed4 a0, u0;
+        adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v, &a0, &u0);
         xk[i] = x;
         vk[i] = v;
         if (b >= 0)
             adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
         else {
-            const mixed4 a0 = history[head*PADDED_NUM_ATOMS + i];
             const mixed4 x0 = x, v0 = v;
             x.x = x0.x + (mixed) 0.5f*dt*v0.x*(mixed) 1;
             x.y = x0.y + (mixed) 0.5f*dt*v0.y*(mixed) 1;
@@ -211,32 +216,33 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
  */
 inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
         GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
-        GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, int i, bool media, mixed4* x, mixed4* v) {
+        GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, int i, bool media, mixed4* x, mixed4* v,
+        mixed4* ap, mixed4* up) {
     const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
     const int u = 4*PADDED_NUM_ATOMS;
     const mixed4 vp = *v;
-    const mixed4 ap = adamsAcceleration(force, i, vp, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
-    const mixed4 up = make_mixed4(vp.x, vp.y, vp.z, 0);
+    *ap = adamsAcceleration(force, i, vp, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+    *up = make_mixed4(vp.x, vp.y, vp.z, 0);
     if (media) {
         const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i];
         const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i];
         const mixed4 x0 = xk[i], v0 = vk[i];
         mixed4 p = phi[i];
-        const mixed cux = AM0*up.x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
-        const mixed cuy = AM0*up.y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
-        const mixed cuz = AM0*up.z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
+        const mixed cux = AM0*(*up).x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
+        const mixed cuy = AM0*(*up).y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
+        const mixed cuz = AM0*(*up).z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
+        *x = x0; // z and w are those of the saved state
         (*x).x = x0.x + dt*cux*(mixed) 1;
         (*x).y = x0.y + dt*cuy*(mixed) 1;
-        (*x).z = x0.z;
         p.z = p.z + dt*cuz*(mixed) RMASK;
-        (*v).x = v0.x + dt*(AM0*ap.x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
-        (*v).y = v0.y + dt*(AM0*ap.y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
-        (*v).z = v0.z + dt*(AM0*ap.z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
+        (*v).x = v0.x + dt*(AM0*(*ap).x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
+        (*v).y = v0.y + dt*(AM0*(*ap).y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
+        (*v).z = v0.z + dt*(AM0*(*ap).z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
         phi[i] = p;
     }
     if (front >= 0) {
-        history[front*PADDED_NUM_ATOMS + i] = ap;
-        history[u + front*PADDED_NUM_ATOMS + i] = up;
+        history[front*PADDED_NUM_ATOMS + i] = *ap;
+        history[u + front*PADDED_NUM_ATOMS + i] = *up;
     }
 }
 
@@ -259,16 +265,18 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
     const int s2 = ((head+2)&3)*PADDED_NUM_ATOMS, s3 = ((head+3)&3)*PADDED_NUM_ATOMS;
     const int u = 4*PADDED_NUM_ATOMS;
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
-        mixed4 x = adamsLoadPos(posq, posqCorrection, i);
-        mixed4 v = velm[i];
         const int b = bodyOf[i];
+        // the corrector gives the positions of media from the saved state
+        mixed4 x = (correctHead >= 0 && b < 0 ? make_mixed4(0, 0, 0, 0) : adamsLoadPos(posq, posqCorrection, i));
+        mixed4 v = velm[i];
+        mixed4 a0, u0; // the front of the history where this launch writes it
         if (correctHead >= 0) {
-            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, correctHead, head, dt, i, b < 0, &x, &v);
+            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, correctHead, head, dt, i, b < 0, &x, &v, &a0, &u0);
             if (b < 0)
                 x = adamsStoredPos(x); // the corrected position as if stored and read back, as without the fusion
         }
         if (push)
-            adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v);
+            adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v, &a0, &u0);
         if (!predict) {
             if (correctHead >= 0 && b < 0) {
                 adamsStorePos(posq, posqCorrection, i, x);
@@ -281,8 +289,12 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         if (b >= 0)
             adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
         else {
-            const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i], a3 = history[s3+i];
-            const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i], u3 = history[u+s3+i];
+            if (correctHead < 0 && !push) {
+                a0 = history[s0+i];
+                u0 = history[u+s0+i];
+            }
+            const mixed4 a1 = history[s1+i], a2 = history[s2+i], a3 = history[s3+i];
+            const mixed4 u1 = history[u+s1+i], u2 = history[u+s2+i], u3 = history[u+s3+i];
             const mixed4 x0 = x, v0 = v;
             const mixed pux = AB0*u0.x + AB1*u1.x + AB2*u2.x + AB3*u3.x;
             const mixed puy = AB0*u0.y + AB1*u1.y + AB2*u2.y + AB3*u3.y;
@@ -304,9 +316,8 @@ KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         const bool media = (bodyOf[i] < 0);
-        mixed4 x = (media ? adamsLoadPos(posq, posqCorrection, i) : make_mixed4(0, 0, 0, 0));
-        mixed4 v = velm[i];
-        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, head, front, dt, i, media, &x, &v);
+        mixed4 x = make_mixed4(0, 0, 0, 0), v = velm[i], ap, up;
+        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, head, front, dt, i, media, &x, &v, &ap, &up);
         if (media) {
             adamsStorePos(posq, posqCorrection, i, x);
             velm[i] = v;

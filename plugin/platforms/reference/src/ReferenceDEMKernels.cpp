@@ -279,6 +279,28 @@ namespace {
 /** Contacts gathered for the batched square roots and divisions of computeRows. */
 const int Batch = 64;
 
+/**
+ * For k < n: the distance d = sqrt(d2), the unit normal (dx, dy) / d and the overlap rsum - d, and
+ * where root (root2) is given sqrt(overlap) (its square root). The loops vectorise; sqrt and the
+ * division are correctly rounded, so the values are those of the scalar formulas.
+ */
+void batchRoots(int n, const double* __restrict__ dx, const double* __restrict__ dy, const double* __restrict__ d2,
+                const double* __restrict__ rsum, double* __restrict__ nx, double* __restrict__ ny,
+                double* __restrict__ delta, double* __restrict__ root, double* __restrict__ root2) {
+    for (int k = 0; k < n; k++) {
+        const double d = sqrt(d2[k]);
+        nx[k] = dx[k] / d;
+        ny[k] = dy[k] / d;
+        delta[k] = rsum[k] - d;
+    }
+    if (root != nullptr)
+        for (int k = 0; k < n; k++)
+            root[k] = sqrt(delta[k]);
+    if (root2 != nullptr)
+        for (int k = 0; k < n; k++)
+            root2[k] = sqrt(root[k]);
+}
+
 } // namespace
 
 void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
@@ -303,23 +325,8 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
     int n = 0;
     auto flush = [&]() {
         const int count = n;
-        {
-            const double *__restrict__ dx = bdx, *__restrict__ dy = bdy, *__restrict__ d2 = bd2, *__restrict__ rsum = brsum;
-            double *__restrict__ nx = bnx, *__restrict__ ny = bny, *__restrict__ delta = bdelta, *__restrict__ root = broot,
-                   *__restrict__ root2 = broot2;
-            for (int k = 0; k < count; k++) {
-                const double d = sqrt(d2[k]);
-                nx[k] = dx[k] / d;
-                ny[k] = dy[k] / d;
-                delta[k] = rsum[k] - d;
-            }
-            if (!linear)
-                for (int k = 0; k < count; k++)
-                    root[k] = sqrt(delta[k]);
-            if (normalLaw == DEMContactForce::HertzTsuji)
-                for (int k = 0; k < count; k++)
-                    root2[k] = sqrt(root[k]);
-        }
+        batchRoots(count, bdx, bdy, bd2, brsum, bnx, bny, bdelta, linear ? nullptr : broot,
+                   normalLaw == DEMContactForce::HertzTsuji ? broot2 : nullptr);
         for (int k = 0; k < count; k++) {
             const int i = bi[k], j = bj[k], e = be[k];
             const bool boundary = (e >= mediaEnd[i]);

@@ -264,8 +264,7 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     correctKernel->addArg(phi);
     correctKernel->addArg(history);
     correctKernel->addArg(); // 11: head
-    correctKernel->addArg(); // 12: front
-    correctKernel->addArg(); // 13: dt
+    correctKernel->addArg(); // 12: dt
     correctKernel->addArg(bodyOf);
 }
 
@@ -361,8 +360,7 @@ void CommonIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, double t
     }
     evaluate(context);
     correctKernel->setArg(11, head);
-    correctKernel->setArg(12, -1);
-    setMixedArg(correctKernel, 13, dt);
+    setMixedArg(correctKernel, 12, dt);
     correctKernel->execute(numParticles);
     // the evaluation at the corrected state; its history push goes into the next predictor launch
     // of this call, or into finishSteps()

@@ -210,22 +210,17 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
 
 /**
  * Adams-Moulton corrector of atom i from the evaluation at the predicted state (*x, *v on entry:
- * ap from the forces, up = v), written into *x, *v and phi (media; boundary atoms keep the
- * motion-law state the predictor gave them). front >= 0 (PEC): (ap, up) also become the new front of
- * the history, at slot front (that of a3, which the corrector does not read).
+ * ap from the forces, up = v, both returned), with the history a0..a2, u0..u2 (read by the caller),
+ * written into *x, *v and phi (media; boundary atoms keep the motion-law state the predictor gave
+ * them).
  */
 inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
-        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
-        GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, int i, bool media, mixed4* x, mixed4* v,
-        mixed4* ap, mixed4* up) {
-    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
-    const int u = 4*PADDED_NUM_ATOMS;
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi, mixed dt, int i, bool media,
+        mixed4 a0, mixed4 a1, mixed4 a2, mixed4 u0, mixed4 u1, mixed4 u2, mixed4* x, mixed4* v, mixed4* ap, mixed4* up) {
     const mixed4 vp = *v;
     *ap = adamsAcceleration(force, i, vp, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
     *up = make_mixed4(vp.x, vp.y, vp.z, 0);
     if (media) {
-        const mixed4 a0 = history[s0+i], a1 = history[s1+i], a2 = history[s2+i];
-        const mixed4 u0 = history[u+s0+i], u1 = history[u+s1+i], u2 = history[u+s2+i];
         const mixed4 x0 = xk[i], v0 = vk[i];
         mixed4 p = phi[i];
         const mixed cux = AM0*(*up).x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
@@ -240,17 +235,13 @@ inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL
         (*v).z = v0.z + dt*(AM0*(*ap).z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
         phi[i] = p;
     }
-    if (front >= 0) {
-        history[front*PADDED_NUM_ATOMS + i] = *ap;
-        history[u + front*PADDED_NUM_ATOMS + i] = *up;
-    }
 }
 
 /**
  * Adams-Bashforth predictor, after what the evaluation before this launch still owes: with
- * correctHead >= 0 (PEC) the corrector of the previous step (history head correctHead, its
- * evaluation written at slot head), with push != 0 the history push at slot head (the PECE
- * evaluation at the corrected state, or W_3 after the start-up). Then save x, v and
+ * correctHead >= 0 (PEC) the corrector of the previous step (history head correctHead; its
+ * evaluation becomes the front, at slot head), with push != 0 the history push at slot head (the
+ * PECE evaluation at the corrected state, or W_3 after the start-up). Then save x, v and
  * x, v += dt (AB . u, AB . a) (media), the motion law at ts (boundary). With predict = 0 the launch
  * stops after the owed part (the end of a DEMAdamsIntegrator::step call): the same code, so the
  * same bits, whether or not a predictor follows.
@@ -264,21 +255,40 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
     const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS;
     const int s2 = ((head+2)&3)*PADDED_NUM_ATOMS, s3 = ((head+3)&3)*PADDED_NUM_ATOMS;
     const int u = 4*PADDED_NUM_ATOMS;
+    const bool owed = (correctHead >= 0 || push);
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         const int b = bodyOf[i];
+        const bool media = (b < 0);
+        // a0..a3, u0..u3 of the prediction; with an owed part a0, u0 are the front this launch writes
+        mixed4 a0, a1, a2, a3, u0, u1, u2, u3;
+        if (media) {
+            // slots s1..s3 hold a1..a3 after the front is written at s0 (= a0..a2 of a corrector
+            // with head correctHead)
+            a1 = history[s1+i];
+            a2 = history[s2+i];
+            a3 = history[s3+i];
+            u1 = history[u+s1+i];
+            u2 = history[u+s2+i];
+            u3 = history[u+s3+i];
+        }
         // the corrector gives the positions of media from the saved state
-        mixed4 x = (correctHead >= 0 && b < 0 ? make_mixed4(0, 0, 0, 0) : adamsLoadPos(posq, posqCorrection, i));
+        mixed4 x = (correctHead >= 0 && media ? make_mixed4(0, 0, 0, 0) : adamsLoadPos(posq, posqCorrection, i));
         mixed4 v = velm[i];
-        mixed4 a0, u0; // the front of the history where this launch writes it
         if (correctHead >= 0) {
-            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, correctHead, head, dt, i, b < 0, &x, &v, &a0, &u0);
-            if (b < 0)
+            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, media, a1, a2, a3, u1, u2, u3, &x, &v, &a0, &u0);
+            if (media)
                 x = adamsStoredPos(x); // the corrected position as if stored and read back, as without the fusion
         }
-        if (push)
-            adamsPush(force, dofInfo, history, head, gx, gy, i, b < 0, v, &a0, &u0);
+        if (push) {
+            a0 = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+            u0 = make_mixed4(v.x, v.y, v.z, 0);
+        }
+        if (owed) {
+            history[s0+i] = a0;
+            history[u+s0+i] = u0;
+        }
         if (!predict) {
-            if (correctHead >= 0 && b < 0) {
+            if (correctHead >= 0 && media) {
                 adamsStorePos(posq, posqCorrection, i, x);
                 velm[i] = v;
             }
@@ -286,15 +296,13 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         }
         xk[i] = x;
         vk[i] = v;
-        if (b >= 0)
+        if (!media)
             adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
         else {
-            if (correctHead < 0 && !push) {
+            if (!owed) {
                 a0 = history[s0+i];
                 u0 = history[u+s0+i];
             }
-            const mixed4 a1 = history[s1+i], a2 = history[s2+i], a3 = history[s3+i];
-            const mixed4 u1 = history[u+s1+i], u2 = history[u+s2+i], u3 = history[u+s3+i];
             const mixed4 x0 = x, v0 = v;
             const mixed pux = AB0*u0.x + AB1*u1.x + AB2*u2.x + AB3*u3.x;
             const mixed puy = AB0*u0.y + AB1*u1.y + AB2*u2.y + AB3*u3.y;
@@ -313,14 +321,16 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
 KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
         GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
-        GLOBAL mixed4* RESTRICT history, int head, int front, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
+        GLOBAL const mixed4* RESTRICT history, int head, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
+    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
+    const int u = 4*PADDED_NUM_ATOMS;
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
-        const bool media = (bodyOf[i] < 0);
-        mixed4 x = make_mixed4(0, 0, 0, 0), v = velm[i], ap, up;
-        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, history, head, front, dt, i, media, &x, &v, &ap, &up);
-        if (media) {
-            adamsStorePos(posq, posqCorrection, i, x);
-            velm[i] = v;
-        }
+        if (bodyOf[i] >= 0)
+            continue; // boundary atoms keep the motion-law state the predictor gave them
+        mixed4 x, v = velm[i], ap, up;
+        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, true, history[s0+i], history[s1+i], history[s2+i],
+                history[u+s0+i], history[u+s1+i], history[u+s2+i], &x, &v, &ap, &up);
+        adamsStorePos(posq, posqCorrection, i, x);
+        velm[i] = v;
     }
 }

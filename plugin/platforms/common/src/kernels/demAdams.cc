@@ -258,37 +258,49 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
     const bool owed = (correctHead >= 0 || push);
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         const int b = bodyOf[i];
-        const bool media = (b < 0);
-        // a0..a3, u0..u3 of the prediction; with an owed part a0, u0 are the front this launch writes
-        mixed4 a0, a1, a2, a3, u0, u1, u2, u3;
-        if (media) {
-            // slots s1..s3 hold a1..a3 after the front is written at s0 (= a0..a2 of a corrector
-            // with head correctHead)
-            a1 = history[s1+i];
-            a2 = history[s2+i];
-            a3 = history[s3+i];
-            u1 = history[u+s1+i];
-            u2 = history[u+s2+i];
-            u3 = history[u+s3+i];
-        }
-        // the corrector gives the positions of media from the saved state
-        mixed4 x = (correctHead >= 0 && media ? make_mixed4(0, 0, 0, 0) : adamsLoadPos(posq, posqCorrection, i));
         mixed4 v = velm[i];
-        if (correctHead >= 0) {
-            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, media, a1, a2, a3, u1, u2, u3, &x, &v, &a0, &u0);
-            if (media)
-                x = adamsStoredPos(x); // the corrected position as if stored and read back, as without the fusion
+        if (b >= 0) {
+            // boundary atom: the owed part is the history push (the corrector keeps its state)
+            mixed4 x = adamsLoadPos(posq, posqCorrection, i);
+            if (owed) {
+                history[s0+i] = adamsAcceleration(force, i, v, dofInfo[i], (mixed) 0, (mixed) 0);
+                history[u+s0+i] = make_mixed4(v.x, v.y, v.z, 0);
+            }
+            if (!predict)
+                continue;
+            xk[i] = x;
+            vk[i] = v;
+            adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
+            adamsStorePos(posq, posqCorrection, i, x);
+            velm[i] = v;
+            continue;
         }
+        // medium atom. Slots s1..s3 hold a1..a3 after the front is written at s0 (and a0..a2 of a
+        // corrector with head correctHead); with an owed part a0, u0 are the front this launch writes.
+        const mixed4 a1 = history[s1+i], a2 = history[s2+i], a3 = history[s3+i];
+        const mixed4 u1 = history[u+s1+i], u2 = history[u+s2+i], u3 = history[u+s3+i];
+        mixed4 a0, u0, x;
+        if (correctHead >= 0) {
+            // the corrector gives the position from the saved state
+            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, true, a1, a2, a3, u1, u2, u3, &x, &v, &a0, &u0);
+            x = adamsStoredPos(x); // the corrected position as if stored and read back, as without the fusion
+        }
+        else
+            x = adamsLoadPos(posq, posqCorrection, i);
         if (push) {
-            a0 = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+            a0 = adamsAcceleration(force, i, v, dofInfo[i], gx, gy);
             u0 = make_mixed4(v.x, v.y, v.z, 0);
         }
         if (owed) {
             history[s0+i] = a0;
             history[u+s0+i] = u0;
         }
+        else {
+            a0 = history[s0+i];
+            u0 = history[u+s0+i];
+        }
         if (!predict) {
-            if (correctHead >= 0 && media) {
+            if (correctHead >= 0) {
                 adamsStorePos(posq, posqCorrection, i, x);
                 velm[i] = v;
             }
@@ -296,22 +308,14 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         }
         xk[i] = x;
         vk[i] = v;
-        if (!media)
-            adamsKinematic(ts, b, kinInfo[i], laws, lawCounts, &x, &v);
-        else {
-            if (!owed) {
-                a0 = history[s0+i];
-                u0 = history[u+s0+i];
-            }
-            const mixed4 x0 = x, v0 = v;
-            const mixed pux = AB0*u0.x + AB1*u1.x + AB2*u2.x + AB3*u3.x;
-            const mixed puy = AB0*u0.y + AB1*u1.y + AB2*u2.y + AB3*u3.y;
-            x.x = x0.x + dt*pux*(mixed) 1;
-            x.y = x0.y + dt*puy*(mixed) 1;
-            v.x = v0.x + dt*(AB0*a0.x + AB1*a1.x + AB2*a2.x + AB3*a3.x);
-            v.y = v0.y + dt*(AB0*a0.y + AB1*a1.y + AB2*a2.y + AB3*a3.y);
-            v.z = v0.z + dt*(AB0*a0.z + AB1*a1.z + AB2*a2.z + AB3*a3.z);
-        }
+        const mixed4 x0 = x, v0 = v;
+        const mixed pux = AB0*u0.x + AB1*u1.x + AB2*u2.x + AB3*u3.x;
+        const mixed puy = AB0*u0.y + AB1*u1.y + AB2*u2.y + AB3*u3.y;
+        x.x = x0.x + dt*pux*(mixed) 1;
+        x.y = x0.y + dt*puy*(mixed) 1;
+        v.x = v0.x + dt*(AB0*a0.x + AB1*a1.x + AB2*a2.x + AB3*a3.x);
+        v.y = v0.y + dt*(AB0*a0.y + AB1*a1.y + AB2*a2.y + AB3*a3.y);
+        v.z = v0.z + dt*(AB0*a0.z + AB1*a1.z + AB2*a2.z + AB3*a3.z);
         adamsStorePos(posq, posqCorrection, i, x);
         velm[i] = v;
     }

@@ -122,14 +122,15 @@ def test_packing_renumbers_and_maps_back():
         np.testing.assert_array_equal(b.velocities, s.velocities)
 
 
-def test_batched_trajectories_equal_single_runs_on_reference():
-    """Reference (double): positions, velocities and events of each packed section equal those of
-    its own run to 1e-9 relative over 400 steps; no pair of particles of two sections comes
-    within the contact search's cutoff."""
+@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+def test_batched_trajectories_equal_single_runs_in_double(platform):
+    """Reference and CPU (the plugin's kernels and the native integrator in double): positions,
+    velocities and events of each packed section equal those of its own run to 1e-9 relative over
+    400 steps; no pair of particles of two sections comes within the contact search's cutoff."""
     from vibro_openmm.engine.runner import OpenMMEngine
     systems, dt = moving_sections()
     packed, layout = pack_sections(systems)
-    engine = OpenMMEngine(packed, "abm4_pece", dt, platform="Reference")
+    engine = OpenMMEngine(packed, "abm4_pece", dt, platform=platform)
     cutoff = engine.force.getCutoffDistance()
     steps, block = 400, 100
     events = []
@@ -143,7 +144,7 @@ def test_batched_trajectories_equal_single_runs_on_reference():
         assert len(pairs) and np.all(which[pairs[:, 0]] == which[pairs[:, 1]])
     per_section = split_events(np.concatenate(events), layout)
     for k, s in enumerate(systems):
-        alone = OpenMMEngine(s, "abm4_pece", dt, platform="Reference")
+        alone = OpenMMEngine(s, "abm4_pece", dt, platform=platform)
         alone.step(steps)
         scale = np.abs(s.positions).max()
         np.testing.assert_allclose(layout.section_positions(k, engine.positions), alone.positions,

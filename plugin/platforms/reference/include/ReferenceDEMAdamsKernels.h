@@ -93,6 +93,7 @@ private:
     std::vector<BodyState> bodyState;
     std::vector<int> body, boundaryParticles;
     std::vector<char> isBoundary;
+    std::vector<int> runEnd; // end of the run of consecutive media (or of the one boundary particle) of i
     int direct; // -1 not known yet, 0 through ContextImpl::calcForcesAndEnergy, 1 directly
     bool pendingHistory; // a PECE step's history push is left to the next predictor pass
     std::vector<OpenMM::ForceImpl*> directForces;

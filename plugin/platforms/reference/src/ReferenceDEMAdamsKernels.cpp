@@ -30,6 +30,60 @@ vector<Vec3>& forcesOf(ContextImpl& context) {
 const double AB[4] = {55.0 / 24.0, -59.0 / 24.0, 37.0 / 24.0, -9.0 / 24.0};
 const double AM[4] = {9.0 / 24.0, 19.0 / 24.0, -5.0 / 24.0, 1.0 / 24.0};
 
+/**
+ * Save and predict the media DOFs [begin, end): the predictor pass's formulas without the kinematic
+ * branch (kmask is 0 there), as a plain loop over restrict parameters that the compiler vectorises.
+ * history: first put the acceleration and velocity of the current state in front of the (already
+ * shifted) history a0, u0; zero: then set the forces to zero.
+ */
+template <bool history, bool zero>
+void predictMedia(int begin, int end, double dt, double* __restrict__ x, double* __restrict__ v, double* __restrict__ f,
+                  double* __restrict__ xk, double* __restrict__ vk, double* __restrict__ a0, double* __restrict__ u0,
+                  const double* __restrict__ a1, const double* __restrict__ a2, const double* __restrict__ a3,
+                  const double* __restrict__ u1, const double* __restrict__ u2, const double* __restrict__ u3,
+                  const double* __restrict__ tmask, const double* __restrict__ mi, const double* __restrict__ gv,
+                  const double* __restrict__ cd) {
+    for (int d = begin; d < end; d++) {
+        if (history) {
+            a0[d] = (f[d] + mi[d] * (gv[d] - cd[d] * v[d])) / mi[d];
+            u0[d] = v[d];
+        }
+        xk[d] = x[d];
+        vk[d] = v[d];
+        const double pu = AB[0] * u0[d] + AB[1] * u1[d] + AB[2] * u2[d] + AB[3] * u3[d];
+        const double pa = AB[0] * a0[d] + AB[1] * a1[d] + AB[2] * a2[d] + AB[3] * a3[d];
+        x[d] = xk[d] + dt * pu * tmask[d];
+        v[d] = vk[d] + dt * pa;
+        if (zero)
+            f[d] = 0.0;
+    }
+}
+
+/**
+ * The corrector pass's formulas over the media DOFs [begin, end) (kmask 0), as a plain loop that the
+ * compiler vectorises; phi is unchanged since the state was saved, so it stands for phik. zero: then
+ * set the forces to zero.
+ */
+template <bool zero>
+void correctMedia(int begin, int end, double dt, double* __restrict__ x, double* __restrict__ v, double* __restrict__ f,
+                  double* __restrict__ phi, double* __restrict__ ap, double* __restrict__ up, const double* __restrict__ xk,
+                  const double* __restrict__ vk, const double* __restrict__ a0, const double* __restrict__ a1,
+                  const double* __restrict__ a2, const double* __restrict__ u0, const double* __restrict__ u1,
+                  const double* __restrict__ u2, const double* __restrict__ tmask, const double* __restrict__ rmask,
+                  const double* __restrict__ mi, const double* __restrict__ gv, const double* __restrict__ cd) {
+    for (int d = begin; d < end; d++) {
+        ap[d] = (f[d] + mi[d] * (gv[d] - cd[d] * v[d])) / mi[d];
+        up[d] = v[d];
+        const double cu = AM[0] * up[d] + AM[1] * u0[d] + AM[2] * u1[d] + AM[3] * u2[d];
+        const double ca = AM[0] * ap[d] + AM[1] * a0[d] + AM[2] * a1[d] + AM[3] * a2[d];
+        x[d] = xk[d] + dt * cu * tmask[d];
+        phi[d] = phi[d] + dt * cu * rmask[d];
+        v[d] = vk[d] + dt * ca;
+        if (zero)
+            f[d] = 0.0;
+    }
+}
+
 } // namespace
 
 ReferenceIntegrateDEMAdamsStepKernel::ReferenceIntegrateDEMAdamsStepKernel(string name, const Platform& platform,
@@ -97,6 +151,10 @@ void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, cons
             cd[3 * i + 2] = dragAngular;
         }
     }
+    // runs of consecutive media: runEnd[i] is the end of the run of i
+    runEnd.assign(numParticles, numParticles);
+    for (int i = numParticles - 1; i >= 0; i--)
+        runEnd[i] = (isBoundary[i] ? i + 1 : (i + 1 < numParticles && !isBoundary[i + 1] ? runEnd[i + 1] : i + 1));
     nstep = 0;
     direct = -1;
     pendingHistory = false;
@@ -283,18 +341,6 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
     }
     const double ts = t + 1.0 * dt;
     stageTime(context, ts);
-    // The media's masks are constants: kmask 0, tmask (1, 1, 0), rmask (0, 0, rotation), gravity
-    // (gx, gy, 0); the same products with them give the same values as with the per-DOF arrays.
-    double tm[3] = {0.0, 0.0, 0.0}, rm[3] = {0.0, 0.0, 0.0}, gm[3] = {0.0, 0.0, 0.0};
-    for (int i = 0; i < numParticles; i++)
-        if (!isBoundary[i]) {
-            for (int j = 0; j < 3; j++) {
-                tm[j] = tmask[3 * i + j];
-                rm[j] = rmask[3 * i + j];
-                gm[j] = gv[3 * i + j];
-            }
-            break;
-        }
     // A PECE step left its history push to this step (pendingHistory): shift the history here and
     // compute (a0, u0) from the forces and velocities of the corrected state in the same pass.
     const bool history = pendingHistory;
@@ -304,44 +350,38 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
             u[k].swap(u[k - 1]);
         }
     pendingHistory = false;
-    // save the state and predict in one pass (each DOF is read before it is written); the forces are
-    // zeroed for a direct evaluation
+    double *x = &pos[0][0], *v = &vel[0][0], *force = &f[0][0];
+    auto predict = (history ? (zero ? predictMedia<true, true> : predictMedia<true, false>)
+                            : (zero ? predictMedia<false, true> : predictMedia<false, false>));
+    // save the state and predict in one pass (each DOF is read before it is written): the media in
+    // runs, the boundary pseudo-particles one by one; the forces are zeroed for a direct evaluation
     parallel([&](int begin, int end) {
-        for (int i = begin; i < end; i++) {
-            if (isBoundary[i]) {
-                for (int j = 0; j < 3; j++) {
-                    const int d = 3 * i + j;
-                    if (history) {
-                        a[0][d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
-                        u[0][d] = vel[i][j];
-                    }
-                    xk[d] = pos[i][j];
-                    vk[d] = vel[i][j];
-                    phik[d] = phi[d];
-                    const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
-                    const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
-                    pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * pu * tmask[d]);
-                    vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * pa);
-                }
+        for (int i = begin; i < end;) {
+            if (!isBoundary[i]) {
+                const int last = min(end, runEnd[i]);
+                predict(3 * i, 3 * last, dt, x, v, force, xk.data(), vk.data(), a[0].data(), u[0].data(), a[1].data(),
+                        a[2].data(), a[3].data(), u[1].data(), u[2].data(), u[3].data(), tmask.data(), mi.data(), gv.data(),
+                        cd.data());
+                i = last;
+                continue;
             }
-            else {
-                for (int j = 0; j < 3; j++) {
-                    const int d = 3 * i + j;
-                    const double x = pos[i][j], v = vel[i][j];
-                    if (history) {
-                        a[0][d] = (f[i][j] + mi[d] * (gm[j] - cd[d] * v)) / mi[d];
-                        u[0][d] = v;
-                    }
-                    xk[d] = x;
-                    vk[d] = v;
-                    const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
-                    const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
-                    pos[i][j] = x + dt * pu * tm[j];
-                    vel[i][j] = v + dt * pa;
+            for (int j = 0; j < 3; j++) {
+                const int d = 3 * i + j;
+                if (history) {
+                    a[0][d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
+                    u[0][d] = vel[i][j];
                 }
+                xk[d] = pos[i][j];
+                vk[d] = vel[i][j];
+                phik[d] = phi[d];
+                const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
+                const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
+                pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * pu * tmask[d]);
+                vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * pa);
             }
             if (zero)
                 f[i] = Vec3();
+            i++;
         }
     });
     if (pec && !sampleParameter.empty())
@@ -350,36 +390,30 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
     // acceleration at the predicted state and the corrector in one pass; PECE zeroes the forces for
     // its second, direct evaluation
     const bool zeroAgain = zero && !pec;
+    auto correct = (zeroAgain ? correctMedia<true> : correctMedia<false>);
     parallel([&](int begin, int end) {
-        for (int i = begin; i < end; i++) {
-            if (isBoundary[i]) {
-                for (int j = 0; j < 3; j++) {
-                    const int d = 3 * i + j;
-                    ap[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
-                    up[d] = vel[i][j];
-                    const double cu = AM[0] * up[d] + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
-                    const double ca = AM[0] * ap[d] + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
-                    pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * cu * tmask[d]);
-                    phi[d] = phik[d] + dt * cu * rmask[d];
-                    vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * ca);
-                }
+        for (int i = begin; i < end;) {
+            if (!isBoundary[i]) {
+                const int last = min(end, runEnd[i]);
+                correct(3 * i, 3 * last, dt, x, v, force, phi.data(), ap.data(), up.data(), xk.data(), vk.data(), a[0].data(),
+                        a[1].data(), a[2].data(), u[0].data(), u[1].data(), u[2].data(), tmask.data(), rmask.data(), mi.data(),
+                        gv.data(), cd.data());
+                i = last;
+                continue;
             }
-            else {
-                for (int j = 0; j < 3; j++) {
-                    const int d = 3 * i + j;
-                    const double v = vel[i][j];
-                    const double acc = (f[i][j] + mi[d] * (gm[j] - cd[d] * v)) / mi[d];
-                    ap[d] = acc;
-                    up[d] = v;
-                    const double cu = AM[0] * v + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
-                    const double ca = AM[0] * acc + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
-                    pos[i][j] = xk[d] + dt * cu * tm[j];
-                    phi[d] = phi[d] + dt * cu * rm[j]; // phi is unchanged since the state was saved
-                    vel[i][j] = vk[d] + dt * ca;
-                }
+            for (int j = 0; j < 3; j++) {
+                const int d = 3 * i + j;
+                ap[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
+                up[d] = vel[i][j];
+                const double cu = AM[0] * up[d] + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
+                const double ca = AM[0] * ap[d] + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
+                pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * cu * tmask[d]);
+                phi[d] = phik[d] + dt * cu * rmask[d];
+                vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * ca);
             }
             if (zeroAgain)
                 f[i] = Vec3();
+            i++;
         }
     });
     if (pec)

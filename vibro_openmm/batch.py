@@ -764,6 +764,11 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
                             f"{names[0]}'s {jobs[0]['duration']} ms; batch only runs of one "
                             "duration (or give --duration)")
     scheme, dt, total = jobs[0]["scheme"], jobs[0]["dt"], jobs[0]["total_steps"]
+    if opts.engine == "serial":
+        precision = "double"
+    else:
+        from .engine.platforms import choose_platform
+        precision = choose_platform(opts.platform, opts.precision)[2]
     fingerprint = hashlib.sha256(json.dumps([j["fingerprint"] for j in jobs]).encode()).hexdigest()
     ckpt_path = out_dirs[0] / BATCH_CHECKPOINT
     traj_every = [opts.trajectory_interval if opts.trajectory_interval is not None else
@@ -794,6 +799,9 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         engine.set_state(saved["engine"])
         members, done, wall_before = saved["sections"], saved["steps"], saved["wall_time"]
     else:
+        # single precision far from the origin is refused before the settling, not after
+        placed, placed_layout = pack_sections([j["section"].system for j in jobs], names=names)
+        check_precision(placed, placed_layout, precision)
         if settle == "packed":
             settled = settle_packed([j["section"] for j in jobs], opts, scheme, dt, names)
         else:
@@ -807,14 +815,14 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             members.append({"stats": stats, "fields": fields, "settle": settle_record,
                             "events": [], "trajectory_frames": 0})
         done, wall_before = 0, 0.0
+    coordinate, resolution = check_precision(packed, layout, precision)
+    if not opts.resume:
         for k, (scene, d) in enumerate(zip(scenes, out_dirs)):
             d.mkdir(parents=True, exist_ok=True)
             J._atomic_text(d / "scene.toml", scene.to_toml())
             J._atomic_text(d / BATCH_MEMBER,
                            json.dumps(_member_record(out_dirs, k, fingerprint, ckpt_path),
                                       indent=2))
-    coordinate, resolution = check_precision(packed, layout, getattr(engine, "precision",
-                                                                     "double"))
     J._say(opts, {"phase": "batch", "sections": layout.n_sections, "grid": list(layout.grid),
                   "pitch_mm": layout.pitch.tolist(), "max_coordinate_mm": coordinate,
                   "position_resolution_mm": resolution},

@@ -17,6 +17,7 @@ Units: mm, ms, g; wall times in s.
 """
 
 import argparse
+import gc
 import os
 import sys
 import time
@@ -83,6 +84,8 @@ def main():
             rec = benchlib.record(f"native_{tag}_{scheme}_{impl}", e,
                                   f"{args.platform}:{e.precision}", args.steps, wall, **extra)
             records.append(rec)
+            del e  # free the context before the next is made (live ones slowed later runs on PoCL)
+            gc.collect()
             print(f"{scheme:10s} {impl:7s} {rec['particle_steps_per_s']:.3g} particle-steps/s "
                   f"({rec['steps_per_s']:.1f} steps/s; force floor {floor:.1f} steps/s)",
                   flush=True)
@@ -92,6 +95,8 @@ def main():
             a.step(args.check_steps)
             b.step(args.check_steps)
             diff = float(np.max(np.abs(a.positions - b.positions)) / np.max(np.abs(b.positions)))
+            del a, b
+            gc.collect()
         speedup = records[-2]["particle_steps_per_s"] / records[-1]["particle_steps_per_s"]
         for rec in records[-2:]:
             rec.update(check_steps=args.check_steps, native_vs_custom_position_difference=diff,

@@ -11,7 +11,11 @@
  * Atoms are in the context's (sorted) order; every per-atom array here follows it (the host permutes
  * them when the context reorders atoms). The Adams history is a ring of 4 slots of accelerations
  * (history[slot*PADDED_NUM_ATOMS + i]) and 4 of rates (slot 4 + k); the host passes the slot of a0
- * (head) and the slot a new front is written to.
+ * (head); a new front is written at the slot of the old a3, so a shift moves no data.
+ *
+ * Launches: adamsStartupHalf and adamsStartupFull (start-up steps), adamsPredict (every Adams step;
+ * it first does what the previous evaluation owes: the PECE history push or the PEC corrector) and
+ * adamsCorrect (PECE).
  *
  * Every update uses the operations of the Reference kernel in the same order (e.g.
  * xk + dt*pu*tmask); the per-DOF masks of the CustomIntegrator are 1 or 0 and appear as the branch
@@ -209,32 +213,30 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
 }
 
 /**
- * Adams-Moulton corrector of atom i from the evaluation at the predicted state (*x, *v on entry:
+ * Adams-Moulton corrector of medium atom i from the evaluation at the predicted state (*v on entry:
  * ap from the forces, up = v, both returned), with the history a0..a2, u0..u2 (read by the caller),
- * written into *x, *v and phi (media; boundary atoms keep the motion-law state the predictor gave
- * them).
+ * written into *x (from the saved state), *v and phi. Boundary atoms keep the motion-law state the
+ * predictor gave them.
  */
 inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
-        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi, mixed dt, int i, bool media,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi, mixed dt, int i,
         mixed4 a0, mixed4 a1, mixed4 a2, mixed4 u0, mixed4 u1, mixed4 u2, mixed4* x, mixed4* v, mixed4* ap, mixed4* up) {
     const mixed4 vp = *v;
-    *ap = adamsAcceleration(force, i, vp, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
+    *ap = adamsAcceleration(force, i, vp, dofInfo[i], gx, gy);
     *up = make_mixed4(vp.x, vp.y, vp.z, 0);
-    if (media) {
-        const mixed4 x0 = xk[i], v0 = vk[i];
-        mixed4 p = phi[i];
-        const mixed cux = AM0*(*up).x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
-        const mixed cuy = AM0*(*up).y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
-        const mixed cuz = AM0*(*up).z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
-        *x = x0; // z and w are those of the saved state
-        (*x).x = x0.x + dt*cux*(mixed) 1;
-        (*x).y = x0.y + dt*cuy*(mixed) 1;
-        p.z = p.z + dt*cuz*(mixed) RMASK;
-        (*v).x = v0.x + dt*(AM0*(*ap).x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
-        (*v).y = v0.y + dt*(AM0*(*ap).y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
-        (*v).z = v0.z + dt*(AM0*(*ap).z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
-        phi[i] = p;
-    }
+    const mixed4 x0 = xk[i], v0 = vk[i];
+    mixed4 p = phi[i];
+    const mixed cux = AM0*(*up).x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
+    const mixed cuy = AM0*(*up).y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
+    const mixed cuz = AM0*(*up).z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
+    *x = x0; // z and w are those of the saved state
+    (*x).x = x0.x + dt*cux*(mixed) 1;
+    (*x).y = x0.y + dt*cuy*(mixed) 1;
+    p.z = p.z + dt*cuz*(mixed) RMASK;
+    (*v).x = v0.x + dt*(AM0*(*ap).x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
+    (*v).y = v0.y + dt*(AM0*(*ap).y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
+    (*v).z = v0.z + dt*(AM0*(*ap).z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
+    phi[i] = p;
 }
 
 /**
@@ -282,7 +284,7 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         mixed4 a0, u0, x;
         if (correctHead >= 0) {
             // the corrector gives the position from the saved state
-            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, true, a1, a2, a3, u1, u2, u3, &x, &v, &a0, &u0);
+            adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, a1, a2, a3, u1, u2, u3, &x, &v, &a0, &u0);
             x = adamsStoredPos(x); // the corrected position as if stored and read back, as without the fusion
         }
         else
@@ -332,7 +334,7 @@ KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         if (bodyOf[i] >= 0)
             continue; // boundary atoms keep the motion-law state the predictor gave them
         mixed4 x, v = velm[i], ap, up;
-        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, true, history[s0+i], history[s1+i], history[s2+i],
+        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, history[s0+i], history[s1+i], history[s2+i],
                 history[u+s0+i], history[u+s1+i], history[u+s2+i], &x, &v, &ap, &up);
         adamsStorePos(posq, posqCorrection, i, x);
         velm[i] = v;

@@ -12,7 +12,8 @@ cost of one force evaluation alone (``getState(getForces=True)``, which always r
 the floor of each scheme: PECE evaluates twice per step, PEC once (``force_floor_steps_per_s``).
 
 Usage: ``python scripts/bench_native.py [--platform CPU|OpenCL|CUDA] [--precision mixed]
-[--media 10000] [--steps 200] [--threads N] [--output benchmarks/native_<platform>.json]``.
+[--media 10000] [--steps 200] [--threads N] [--output benchmarks/native_<platform>.json]``;
+the chart goes next to the JSON (``.png``).
 Units: mm, ms, g; wall times in s.
 """
 
@@ -104,7 +105,39 @@ def main():
         print(f"{scheme}: native/custom speed-up {speedup:.2f}, position difference after "
               f"{args.check_steps} steps {diff}", flush=True)
     benchlib.write_json(records, output)
-    print(f"wrote {output}")
+    chart = os.path.splitext(output)[0] + ".png"
+    plot(records, args.platform, chart)
+    print(f"wrote {output}, {chart}")
+
+
+#: Issue 11's CPU targets (particle-steps/s, 2 cores, 10,000-particle bed).
+CPU_TARGETS = {"abm4_pece": 1e7, "abm4_pec": 2e7}
+
+
+def plot(records, platform, path):
+    """Bars of particle-steps/s per scheme (native, CustomIntegrator), the native run's force floor
+    (x n_media) as a marker and, on the CPU, issue 11's targets as dashes."""
+    plt = benchlib.pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    schemes = ("abm4_pece", "abm4_pec")
+    for k, scheme in enumerate(schemes):
+        for offset, impl, colour in ((-0.2, "native", "tab:blue"), (0.2, "custom", "tab:orange")):
+            rec = next(r for r in records if r["integrator"] == scheme and r["integrator_impl"] == impl)
+            ax.bar(k + offset, rec["particle_steps_per_s"], width=0.4, color=colour,
+                   label=impl if k == 0 else None)
+            if impl == "native":
+                ax.plot(k + offset, rec["force_floor_steps_per_s"] * rec["n_particles"], "k_",
+                        markersize=18, label="force floor" if k == 0 else None)
+        if platform == "CPU":
+            ax.plot([k - 0.45, k + 0.45], [CPU_TARGETS[scheme]] * 2, "r--",
+                    label="issue 11 target" if k == 0 else None)
+    ax.set_xticks(range(len(schemes)), [s.replace("abm4_", "ABM4 ").upper() for s in schemes])
+    ax.set_yscale("log")
+    ax.set_ylabel("particle-steps/s")
+    first = records[0]
+    ax.set_title(f"{platform}, {first['n_particles']} media, load {first['load_average']:.1f}")
+    ax.legend(fontsize=8)
+    benchlib.save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -122,7 +122,8 @@ def plot(records, platform, path):
     schemes = ("abm4_pece", "abm4_pec")
     for k, scheme in enumerate(schemes):
         for offset, impl, colour in ((-0.2, "native", "tab:blue"), (0.2, "custom", "tab:orange")):
-            rec = next(r for r in records if r["integrator"] == scheme and r["integrator_impl"] == impl)
+            rec = next(r for r in records
+                       if r["integrator"] == scheme and r["integrator_impl"] == impl)
             ax.bar(k + offset, rec["particle_steps_per_s"], width=0.4, color=colour,
                    label=impl if k == 0 else None)
             if impl == "native":

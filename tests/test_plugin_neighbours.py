@@ -13,16 +13,16 @@ import pytest
 from vibro_openmm.events import EVENT_FIELDS
 from vibro_openmm.plugin import DEMContactForce, drain_events
 
-from plugin_cases import (contact_cutoff, evaluate, make_force, make_table, numpy_forces, random_scene,
-                          relative_error, set_state)
+from plugin_cases import (contact_cutoff, evaluate, make_force, make_table, numpy_forces,
+                          random_scene, relative_error, set_state)
 from test_plugin import TOLERANCE, expected_events, impact_scene, impact_table, make_context
 
 
 @pytest.mark.parametrize("platform", ["Reference", "CPU"])
 def test_forces_follow_moving_particles(platform):
-    """40 configurations, each medium moving 0.05 mm per configuration in its own direction (2 mm in
-    all, about ten list skins), the rotating wall turning, and once a medium jumping across the scene
-    onto another one."""
+    """40 configurations, each medium moving 0.05 mm per configuration in its own direction (2 mm
+    in all, about ten list skins), the rotating wall turning, and once a medium jumping across the
+    scene onto another one."""
     scene = random_scene(16, 10, seed=7)
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
     media = ~scene["is_boundary"]

@@ -16,6 +16,7 @@ from vibro_openmm.cli import main  # noqa: E402
 from vibro_openmm.job import JobOptions, run_job  # noqa: E402
 from vibro_openmm.results import read_results  # noqa: E402
 from vibro_openmm.scene import load_scene  # noqa: E402
+from vibro_openmm.technology.sections import surface_maps  # noqa: E402
 
 #: A small closed box of soft balls around a part (as in test_job) that the STL sections replace.
 BASE = """
@@ -190,6 +191,11 @@ def test_four_task_study_on_two_workers_merges_single_runs_and_restarts(tmp_path
         for t in tasks:
             merged = f["tasks"][t.id]
             ref = singles[t.id]
+            # one plane: the study's (its 3-D maps) is the one run_job wrote from the STL cut
+            for key in ("origin", "axis_x", "axis_y"):
+                np.testing.assert_allclose(merged["section"].attrs[key], t.plane[key])
+                np.testing.assert_allclose(ref.section[key], t.plane[key])
+            np.testing.assert_allclose(t.plane["origin"], [0.0, 0.0, float(t.section[1:])])
             for col, values in ref.segments.items():
                 np.testing.assert_array_equal(merged["segments"][col][()], values, err_msg=col)
             for col, values in ref.bodies.items():
@@ -211,6 +217,7 @@ def test_four_task_study_on_two_workers_merges_single_runs_and_restarts(tmp_path
         # the 3-D map lies on the frustum: at z = 5 mm its half-width is 6 - 2 * 5 / 20 = 5.5 mm
         for label in ("50hz", "70hz"):
             assert list(f["regimes"][label]["surface"]) == ["0"]       # one contour
+            assert f["regimes"][label]["surface"]["0"].attrs["closed"]
             pts = f["regimes"][label]["surface"]["0"]["points"][()]
             assert pts.shape == (9, 200, 3)
             np.testing.assert_allclose(pts[0, :, 2], 5.0, atol=1e-9)
@@ -286,12 +293,14 @@ def test_example_rib_study_expands_and_maps_every_contour_of_the_rib(tmp_path):
         doc["media"]["count"] = 0                                     # geometry only
         sec = build_section(parse_scene(doc))
         seg = sec.segments[1]
-        results[t.id] = SimpleNamespace(segments={
+        results[t.id] = SimpleNamespace(scene_toml=t.scene_toml, segments={
             "body": np.full(seg.count, 1), "segment": seg.segment, "x": seg.midpoint[:, 0],
             "y": seg.midpoint[:, 1], "s": seg.arc_position, "length": seg.length,
+            "contour": seg.contour, "closed": np.asarray(seg.closed)[seg.contour],
             "coverage": seg.midpoint[:, 1] - 40.0})                   # y in the part's frame
-    maps = study_mod._surfaces(pair, results, 1, ["coverage"], 100, 4)
-    assert len(maps) == 3
+    maps = surface_maps([results[t.id] for t in pair], 1, ["coverage"], 100, 4,
+                        planes=[t.plane for t in pair])
+    assert len(maps) == 3 and all(m["closed"] for m in maps)
     for m in maps:
         np.testing.assert_allclose(m["points"][0, :, 2], 0.0)
         np.testing.assert_allclose(m["points"][-1, :, 2], 100.0)

@@ -455,15 +455,19 @@ def test_segment_table_from_geometry_segments():
     geometry = pytest.importorskip("vibro_openmm.geometry.segments")
     from types import SimpleNamespace
     fields = {f.name for f in geometry.Segments.__dataclass_fields__.values()}
-    assert {"body", "segment", "midpoint", "normal", "arc_position", "length"} <= fields
-    a = SimpleNamespace(body=0, segment=np.array([0, 1]), midpoint=np.zeros((2, 2)),
+    assert {"body", "contour", "closed", "segment", "midpoint", "normal", "arc_position",
+            "length"} <= fields
+    a = SimpleNamespace(body=0, contour=np.array([0, 1]), closed=(True, False),
+                        segment=np.array([0, 1]), midpoint=np.zeros((2, 2)),
                         normal=np.tile([0, 1.0], (2, 1)), arc_position=np.array([0.5, 1.5]),
                         length=np.ones(2))
-    b = SimpleNamespace(body=3, segment=np.array([2]), midpoint=np.ones((1, 2)),
-                        normal=np.array([[1.0, 0]]), arc_position=np.array([0.25]),
-                        length=np.array([0.5]))
+    b = SimpleNamespace(body=3, contour=np.array([0]), closed=(False,), segment=np.array([2]),
+                        midpoint=np.ones((1, 2)), normal=np.array([[1.0, 0]]),
+                        arc_position=np.array([0.25]), length=np.array([0.5]))
     t = SegmentTable.from_segments([a, b])
     np.testing.assert_array_equal(t.body, [0, 0, 3])
+    np.testing.assert_array_equal(t.contour, [0, 1, 0])
+    np.testing.assert_array_equal(t.closed, [True, False, False])
     np.testing.assert_array_equal(t.rows_of([2, 0]), [2, 0])
     with pytest.raises(ValueError, match="not in the segment table"):
         t.rows_of([5])

@@ -34,6 +34,7 @@ from .section import build_section, check_start
 from .technology import models
 from .technology.fields import FieldAverager
 from .technology.segments import SegmentTable
+from .technology.sections import section_plane
 from .technology.stats import SegmentStatistics
 from .timestep import check_stability
 
@@ -408,6 +409,10 @@ def engine_provenance(engine, opts, scheme, dt, steps, wall, settle_record=None)
 def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance):
     """Technology, results.h5, plots and summary.md of a finished run; its :class:`JobSummary`.
 
+    results.h5 records the scene's section plane
+    (:func:`~vibro_openmm.technology.sections.section_plane`: an STL part's cutting plane, else
+    z = 0).
+
     Parameters
     ----------
     scene : Scene
@@ -433,7 +438,7 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance)
     res = results_io.from_statistics(stats, scene.to_toml(), provenance, technology=tech,
                                      technology_inputs=inputs,
                                      fields=fields.result() if fields.n_snapshots else None,
-                                     events=events)
+                                     events=events, section=section_plane(scene))
     results_path = out_dir / RESULTS
     results_io.write_results(results_path, res)
     plots = report.make_report([results_path], out_dir)

@@ -4,7 +4,9 @@
 the section with the part's contour coloured by each parameter, parameters along the arc length,
 histograms, time series of rates; with two or more section files, each parameter interpolated onto
 the part's 3-D surface between the section planes) and ``summary.md`` with the problem areas.
-Values are shown in display units (1/s, micrometres, minutes; see :data:`DISPLAY`).
+Values are shown in display units (1/s, micrometres, minutes; see :data:`DISPLAY`). The 3-D maps
+cover every contour of the part (outer and holes) in the files' section planes
+(:func:`vibro_openmm.technology.sections.surface_maps`).
 """
 
 import tomllib
@@ -19,7 +21,8 @@ from matplotlib.figure import Figure
 
 from .results import read_results
 from .technology.models import PROBLEM_BITS
-from .technology.sections import SectionSurface, interpolate_surface
+from .errors import UserError
+from .technology.sections import surface_maps
 
 #: column -> (label, factor from the stored unit, display unit).
 DISPLAY = {
@@ -253,41 +256,50 @@ def plot_time_series(res, path):
     return path
 
 
-def section_surface(res, column, body):
-    """The :class:`SectionSurface` of one body of a results file, values in display units."""
-    seg = res.segments
-    rows = np.flatnonzero(seg["body"] == body)
-    rows = rows[np.argsort(seg["s"][rows])]
-    _, value, _ = _display(res, column)
-    sec = res.section
-    return SectionSurface(sec["origin"], sec["axis_x"], sec["axis_y"],
-                          np.column_stack([seg["x"][rows], seg["y"][rows]]), seg["s"][rows]
-                          - seg["s"][rows][0] + 0.5 * seg["length"][rows][0],
-                          float(seg["length"][rows].sum()), value[rows])
+def plot_surface_3d(maps, column, path, title):
+    """``column`` on the part's surface between the section planes, every contour in one axes.
 
+    Parameters
+    ----------
+    maps : list of dict
+        Per part contour (the outer one and each hole), from
+        :func:`~vibro_openmm.technology.sections.surface_maps`: ``points`` (K, n_u, 3) mm,
+        ``column`` (K, n_u) in stored units, ``closed``.
+    column : str
+    path : str or Path
+    title : str
+        Title after the column's label.
 
-def plot_surface_3d(results, column, path, body=None):
-    """``column`` interpolated onto the part's surface between the section planes, in 3-D."""
-    body = part_bodies(results[0])[0] if body is None else body
-    label, _, unit = _display(results[0], column)
-    pts, val = interpolate_surface([section_surface(r, column, body) for r in results])
-    pts = np.concatenate([pts, pts[:, :1]], axis=1)            # close the contour
-    val = np.concatenate([val, val[:, :1]], axis=1)
-    finite = val[np.isfinite(val)]
+    Returns
+    -------
+    path
+    """
+    label, factor, unit = DISPLAY.get(column, (column, 1.0, ""))
+    finite = np.concatenate([factor * np.ravel(m[column]) for m in maps])
+    finite = finite[np.isfinite(finite)]
     norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
     cmap = colormaps["viridis"]
     fig = Figure(figsize=(8, 7), dpi=100)
     ax = fig.add_subplot(projection="3d")
-    face = 0.25 * (val[1:, 1:] + val[:-1, 1:] + val[1:, :-1] + val[:-1, :-1])
-    ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], facecolors=cmap(norm(face)),
-                    shade=False, rstride=1, cstride=1, linewidth=0)
+    for m in maps:
+        pts, val = m["points"], factor * np.asarray(m[column], float)
+        if m["closed"]:                                       # close the loop
+            pts = np.concatenate([pts, pts[:, :1]], axis=1)
+            val = np.concatenate([val, val[:, :1]], axis=1)
+        face = 0.25 * (val[1:, 1:] + val[:-1, 1:] + val[1:, :-1] + val[:-1, :-1])
+        ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], facecolors=cmap(norm(face)),
+                        shade=False, rstride=1, cstride=1, linewidth=0)
     fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7)
     ax.set_xlabel("x, mm")
     ax.set_ylabel("y, mm")
     ax.set_zlabel("z, mm")
-    ax.set_title(f"{label} between {len(results)} sections")
+    ax.set_title(f"{label}, {title}")
     fig.savefig(path, dpi=fig.dpi)
     return path
+
+
+#: Samples along each contour and rows between two planes of the report's 3-D maps.
+SURFACE_SAMPLES, SURFACE_ROWS = 200, 8
 
 
 def _fmt(v, f="{:.4g}"):
@@ -296,8 +308,9 @@ def _fmt(v, f="{:.4g}"):
     return f.format(v + 0.0)          # + 0.0 turns -0 into 0
 
 
-def summary_markdown(results, paths, plots):
-    """The markdown summary: provenance, per-body statistics, technology and problem areas."""
+def summary_markdown(results, paths, plots, notes=()):
+    """The markdown summary: provenance, per-body statistics, technology, problem areas, notes
+    (such as why there is no 3-D map) and the plots."""
     lines = []
     for res, path in zip(results, paths):
         try:
@@ -360,6 +373,8 @@ def summary_markdown(results, paths, plots):
                       f"{min_impacts(res)} impacts (unconfirmed: their estimates scatter by about "
                       "1/sqrt(impacts); a longer run confirms or clears them)."]
         lines.append("")
+    if notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     lines += ["## Plots", ""] + [f"- [{Path(p).name}]({Path(p).name})" for p in plots] + [""]
     return "\n".join(lines)
 
@@ -396,12 +411,20 @@ def make_report(paths, out):
         plots.append(plot_histograms(res, out / f"{pre}histograms.png"))
         if res.time_series is not None:
             plots.append(plot_time_series(res, out / f"{pre}rates.png"))
+    notes = []
     if len(results) > 1:
-        for c in PLOTTED:
-            if all(c in r.segments for r in results):
-                plots.append(plot_surface_3d(results, c, out / f"surface_{c}.png"))
+        cols = [c for c in PLOTTED if all(c in r.segments for r in results)]
+        body = int(part_bodies(results[0])[0])
+        try:
+            maps = surface_maps(results, body, cols, SURFACE_SAMPLES, SURFACE_ROWS)
+        except UserError as err:
+            maps = None
+            notes.append(f"no 3-D maps of body {body}: {err}")
+        for c in cols if maps else []:
+            plots.append(plot_surface_3d(maps, c, out / f"surface_{c}.png",
+                                         f"body {body} between {len(results)} sections"))
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(results, paths, plots))
+    summary.write_text(summary_markdown(results, paths, plots, notes))
     return [*plots, summary]
 
 

@@ -56,7 +56,9 @@ class Results:
     technology : dict
         Scalar inputs of the technology models and notes (strings, numbers).
     section : dict
-        The section plane in the part's 3-D frame: origin (3,), axis_x (3,), axis_y (3,), mm.
+        The section plane in the part's 3-D frame: origin (3,), axis_x (3,), axis_y (3,), mm; a
+        part's segment midpoint (x, y), its scene placement undone, is at
+        origin + x axis_x + y axis_y (:mod:`vibro_openmm.technology.sections`).
     """
 
     scene_toml: str

@@ -16,7 +16,8 @@ scheduler; with ``execution.batch_sections`` the sections of a regime run togeth
 fingerprint is not run again; a task that fails writes ``error.txt`` and its message goes to
 ``study.log`` and ``summary.md`` while the others go on. The results are merged into
 ``OUT/study.h5`` (atomically): each task's tables, per regime the part's parameters interpolated
-across the section planes (:func:`vibro_openmm.technology.sections.interpolate_surface`), a
+across the section planes on every contour of the part
+(:func:`vibro_openmm.technology.sections.surface_maps`, in the tasks' section planes), a
 comparison table of the regimes, with plots and ``summary.md``. Units: mm, ms, g (so m/s, MPa,
 W/mm^2).
 
@@ -387,10 +388,19 @@ def _apply_regime(doc, study, values):
     return doc
 
 
-def _plane(section):
+def _plane(section, doc, k_part):
+    """The task's section plane. A part cut from an STL lies in the plane of its scene's shape:
+    :func:`~vibro_openmm.technology.sections.section_plane`, the one ``run_job`` writes into
+    results.h5. Any other shape has no plane in the scene: the section's origin_mm, normal and
+    u_axis give it."""
     from .geometry.stl import plane_axes
-    n = np.asarray(section["normal"], float)
-    u, v = plane_axes(n / np.linalg.norm(n), section["u_axis"])
+    from .technology.sections import section_plane
+    if (doc["bodies"][k_part].get("shape") or {}).get("type") == "stl":
+        return section_plane(doc, k_part)
+    if not np.linalg.norm(np.asarray(section["normal"], float)) > 0:
+        raise UserError(f"sections ({section['name']}).normal = {section['normal']}: give a "
+                        "non-zero 3-vector")
+    u, v = plane_axes(section["normal"], section["u_axis"])
     return {"origin": np.asarray(section["origin_mm"], float), "axis_x": u, "axis_y": v}
 
 
@@ -451,7 +461,8 @@ def expand_study(study):
             text = scene.to_toml()
             digest = hashlib.sha256(text.encode()).hexdigest()[:10]
             tasks.append(Task(f"{_slug(section['name'])}.{_slug(label)}.{digest}",
-                              section["name"], label, text, _plane(section), values))
+                              section["name"], label, text, _plane(section, doc, k_part),
+                              values))
     return tasks
 
 
@@ -947,69 +958,6 @@ def _part_rows(res, body):
     return rows[np.argsort(seg["segment"][rows])]
 
 
-def _part_contours(task, res, body):
-    """The part's contours in the task's section plane.
-
-    Segments come contour by contour, each contour's arc length s starting again from 0; a drop
-    of s marks the next contour.
-
-    Returns
-    -------
-    list of (rows (M,), xy (M, 2) in plane coordinates mm, s (M,) mm)
-    """
-    seg = res.segments
-    rows = _part_rows(res, body)
-    doc = tomllib.loads(task.scene_toml)["bodies"][body]
-    pos = np.asarray(doc.get("position_mm", [0.0, 0.0]), float)
-    a = -math.radians(doc.get("angle_deg", 0.0))
-    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-    xy = (np.column_stack([seg["x"][rows], seg["y"][rows]]) - pos) @ rot.T
-    cuts = np.flatnonzero(np.diff(seg["s"][rows]) < 0) + 1
-    return [(r, p, seg["s"][r]) for r, p in zip(np.split(rows, cuts), np.split(xy, cuts))]
-
-
-def _matched_contours(tasks, results, body):
-    """Each task's part contours ordered as the first task's (nearest centroid), or None when the
-    sections have different numbers of contours."""
-    per_task = [_part_contours(t, results[t.id], body) for t in tasks]
-    if len({len(c) for c in per_task}) != 1:
-        return None
-    first = [xy.mean(axis=0) for _, xy, _ in per_task[0]]
-    out = []
-    for contours in per_task:
-        centres = np.array([xy.mean(axis=0) for _, xy, _ in contours])
-        order, free = [], list(range(len(contours)))
-        for c in first:
-            k = min(free, key=lambda j: float(np.linalg.norm(centres[j] - c)))
-            order.append(k)
-            free.remove(k)
-        out.append([contours[k] for k in order])
-    return out
-
-
-def _surfaces(tasks, results, body, columns, n_u, n_between):
-    """Per contour of the part: points (K, n_u, 3) and each column (K, n_u) across the sections,
-    or None when the sections' contours do not match up."""
-    from .technology.sections import SectionSurface, interpolate_surface
-    matched = _matched_contours(tasks, results, body)
-    if matched is None:
-        return None
-    maps = []
-    for k in range(len(matched[0])):
-        out = {}
-        for col in columns:
-            sections = []
-            for t, contours in zip(tasks, matched):
-                rows, xy, s = contours[k]
-                seg = results[t.id].segments
-                sections.append(SectionSurface(
-                    t.plane["origin"], t.plane["axis_x"], t.plane["axis_y"], xy, s,
-                    float(seg["length"][rows].sum()), np.asarray(seg[col], float)[rows]))
-            out["points"], out[col] = interpolate_surface(sections, n_u, n_between)
-        maps.append(out)
-    return maps
-
-
 def _comparison(labels, tasks, records, results, body):
     rows = {k: [] for k in COMPARISON_UNITS}
     for label in labels:
@@ -1075,7 +1023,9 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
         Wall time of the run, s.
     """
     import h5py
+    from .report import plot_surface_3d
     from .results import read_results
+    from .technology.sections import surface_maps
     out = Path(out_dir)
     body = _part_index(study)
     results = {t.id: read_results(out / "tasks" / t.id / "results.h5")
@@ -1094,12 +1044,12 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
                          "failed")
             continue
         cols = [c for c in SURFACE_COLUMNS if all(c in results[t.id].segments for t in done)]
-        maps = _surfaces(done, results, body, cols, ex["surface_samples"], ex["surface_rows"])
-        if maps is None:
-            notes.append(f"regime {label}: no 3-D map, the sections cut the part into different "
-                         "numbers of contours")
-            continue
-        surfaces[label] = maps
+        try:
+            surfaces[label] = surface_maps([results[t.id] for t in done], body, cols,
+                                           ex["surface_samples"], ex["surface_rows"],
+                                           planes=[t.plane for t in done])
+        except UserError as err:
+            notes.append(f"regime {label}: no 3-D map, {err}")
     path = out / "study.h5"
     tmp = out / f".study.h5.{os.getpid()}.tmp"
     try:
@@ -1143,7 +1093,10 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
                 r.attrs["tasks"] = [t.id for t in tasks if t.regime == label]
                 for k, maps in enumerate(surfaces.get(label, [])):
                     g_map = r.create_group(f"surface/{k}")
+                    g_map.attrs["closed"] = maps["closed"]
                     for name, arr in maps.items():
+                        if name == "closed":
+                            continue
                         ds = g_map.create_dataset(name, data=arr, compression="gzip")
                         ds.attrs["unit"] = "mm" if name == "points" else \
                             results[next(iter(results))].units.get(name, "")
@@ -1161,8 +1114,8 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
     for label, maps in surfaces.items():
         for c in ("coverage", "intensity", "residual_stress"):
             if c in maps[0]:
-                plots.append(plot_surface(maps, c, out / f"surface_{_slug(label)}_{c}.png",
-                                          label))
+                plots.append(plot_surface_3d(maps, c, out / f"surface_{_slug(label)}_{c}.png",
+                                             f"regime {label}"))
     summary = out / "summary.md"
     _atomic_text(summary, summary_markdown(study, tasks, records, comparison, plots, notes,
                                            wall_time))
@@ -1211,44 +1164,6 @@ def plot_comparison(comparison, path):
     fig.tight_layout()
     fig.savefig(path, dpi=fig.dpi)
     return [path]
-
-
-def plot_surface(maps, column, path, regime):
-    """One parameter on the part's surface between the section planes (3-D), every contour.
-
-    Parameters
-    ----------
-    maps : list of dict
-        Per contour: ``points`` (K, n_u, 3) mm and ``column`` (K, n_u), stored units.
-    column : str
-    path : Path
-    regime : str
-    """
-    from matplotlib import colormaps
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
-    from matplotlib.figure import Figure
-    from .report import DISPLAY
-    label, factor, unit = DISPLAY.get(column, (column, 1.0, ""))
-    finite = np.concatenate([factor * np.ravel(m[column]) for m in maps])
-    finite = finite[np.isfinite(finite)]
-    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
-    cmap = colormaps["viridis"]
-    fig = Figure(figsize=(8, 7), dpi=100)
-    ax = fig.add_subplot(projection="3d")
-    for m in maps:
-        val = factor * np.concatenate([m[column], m[column][:, :1]], axis=1)   # close the loop
-        pts = np.concatenate([m["points"], m["points"][:, :1]], axis=1)
-        face = 0.25 * (val[1:, 1:] + val[:-1, 1:] + val[1:, :-1] + val[:-1, :-1])
-        ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], facecolors=cmap(norm(face)),
-                        shade=False, rstride=1, cstride=1, linewidth=0)
-    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7)
-    ax.set_xlabel("x, mm")
-    ax.set_ylabel("y, mm")
-    ax.set_zlabel("z, mm")
-    ax.set_title(f"{label}, regime {regime}")
-    fig.savefig(path, dpi=fig.dpi)
-    return path
 
 
 def _fmt(v, factor=1.0):

@@ -196,6 +196,8 @@ class Segments:
         Bump height felt by the smallest media ball on a flat stretch, mm.
     media_radius : float
         The media radius R the pseudo-particles were sized for, mm.
+    closed : tuple of bool
+        Whether each of the body's contours is closed (indexed by ``contour``).
     """
 
     body: int
@@ -208,6 +210,7 @@ class Segments:
     radius: np.ndarray
     bump: np.ndarray
     media_radius: float
+    closed: tuple = ()
 
     @property
     def count(self):
@@ -370,7 +373,8 @@ def segment_body(body, media_radius, segment_length=None, *, body_id=0, first_se
         body=int(body_id), contour=contour, segment=first_segment + np.arange(m),
         arc_position=np.concatenate([c.middle for _, c, _, _ in parts]), length=length,
         midpoint=midpoint, normal=normal, radius=radius,
-        bump=bump_height(length, R, radius, kappa), media_radius=R)
+        bump=bump_height(length, R, radius, kappa), media_radius=R,
+        closed=tuple(bool(cv.closed) for cv in curves))
 
 
 def segment_bodies(bodies, media_radius, segment_length=None, **options):

@@ -28,6 +28,11 @@ class SegmentTable:
         Arc-length position of the midpoint along its body's contour, mm.
     length : ndarray (M,)
         Segment length, mm (> 0).
+    contour : ndarray of int (M,) or None
+        Index of the segment's contour within its body (a part's outer contour and each hole);
+        None where unknown.
+    closed : ndarray of bool (M,) or None
+        Whether the segment's contour is closed; None where unknown.
     """
 
     segment: np.ndarray
@@ -36,6 +41,8 @@ class SegmentTable:
     normal: np.ndarray
     s: np.ndarray
     length: np.ndarray
+    contour: np.ndarray | None = None
+    closed: np.ndarray | None = None
 
     def __post_init__(self):
         self.segment = np.asarray(self.segment, dtype=np.int64).reshape(-1)
@@ -45,6 +52,10 @@ class SegmentTable:
         self.normal = np.asarray(self.normal, dtype=float).reshape(m, 2)
         self.s = np.asarray(self.s, dtype=float).reshape(m)
         self.length = np.asarray(self.length, dtype=float).reshape(m)
+        if self.contour is not None:
+            self.contour = np.asarray(self.contour, dtype=np.int64).reshape(m)
+        if self.closed is not None:
+            self.closed = np.asarray(self.closed, dtype=bool).reshape(m)
         if len(np.unique(self.segment)) != m:
             raise UserError("segments: segment ids are not unique; give each segment its own id")
         if m and not np.all(self.length > 0):
@@ -58,7 +69,7 @@ class SegmentTable:
         Parameters
         ----------
         segments : iterable of vibro_openmm.geometry.segments.Segments
-            Uses their body, segment, midpoint, normal, arc_position and length.
+            Uses their body, contour, closed, segment, midpoint, normal, arc_position and length.
         """
         segments = list(segments)
         return cls(
@@ -67,7 +78,9 @@ class SegmentTable:
             midpoint=np.concatenate([g.midpoint for g in segments]),
             normal=np.concatenate([g.normal for g in segments]),
             s=np.concatenate([g.arc_position for g in segments]),
-            length=np.concatenate([g.length for g in segments]))
+            length=np.concatenate([g.length for g in segments]),
+            contour=np.concatenate([g.contour for g in segments]),
+            closed=np.concatenate([np.asarray(g.closed, bool)[g.contour] for g in segments]))
 
     def __len__(self):
         return len(self.segment)

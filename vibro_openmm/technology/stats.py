@@ -331,13 +331,17 @@ class SegmentStatistics:
         Returns
         -------
         dict of ndarray (M,)
-            Geometry (segment, body, x, y, nx, ny, s, length) and the statistics; units in
-            :func:`column_units`.
+            Geometry (segment, body, x, y, nx, ny, s, length; contour and closed where the
+            segment table knows them) and the statistics; units in :func:`column_units`.
         """
         seg = self.segments
         cols = {"segment": seg.segment, "body": seg.body, "x": seg.midpoint[:, 0],
                 "y": seg.midpoint[:, 1], "nx": seg.normal[:, 0], "ny": seg.normal[:, 1],
                 "s": seg.s, "length": seg.length}
+        if seg.contour is not None:
+            cols["contour"] = seg.contour
+        if seg.closed is not None:
+            cols["closed"] = seg.closed
         cols.update(self._summary(self.count, self.contacts, self.sums, self.histograms,
                                   self.low, self.high, seg.length))
         return cols
@@ -383,7 +387,8 @@ class SegmentStatistics:
 
 #: Units of the statistics columns (prefixes mean_, median_, p90_, max_ take the quantity's unit).
 _UNITS = {
-    "segment": "", "body": "", "x": "mm", "y": "mm", "nx": "", "ny": "", "s": "mm", "length": "mm",
+    "segment": "", "body": "", "contour": "", "closed": "", "x": "mm", "y": "mm", "nx": "",
+    "ny": "", "s": "mm", "length": "mm",
     "contacts": "", "count": "", "rate": "1/ms", "rate_density": "1/(ms mm)",
     "energy_flux": "mJ/(ms mm) = W/mm", "normal_work": "mJ", "slip_work": "mJ",
     "slip_power_density": "W/mm", "sum_dent_area_moment": "mm^(1/2) mJ^(1/2)",

@@ -1,5 +1,6 @@
 """The main job end to end: results, plots, trajectory, clear errors, exact resume after SIGKILL."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -160,3 +161,28 @@ def test_sigkill_and_resume_equals_uninterrupted_run(scene_file, tmp_path):
     ta, tb = mdtraj.load(str(whole / "trajectory.h5")), mdtraj.load(str(cut / "trajectory.h5"))
     assert ta.n_frames == tb.n_frames
     np.testing.assert_array_equal(ta.xyz, tb.xyz)
+
+
+def test_settle_softening_keeps_the_overlap_of_soft_media_small(tmp_path):
+    """The softened Hertz law (through contact.pair_forces) carries the settling load estimate
+    m g H / R at an overlap of 1% R once the softening is raised; steel keeps 1e-3."""
+    from vibro_openmm.contact import pair_forces
+    from vibro_openmm.job import SETTLE_OVERLAP, settle_softening, softened_table
+    from vibro_openmm.scene import load_scene
+    from vibro_openmm.section import build_section
+    path = tmp_path / "box.toml"
+    path.write_text(BOX)
+    system = build_section(load_scene(path)).system
+    factor = settle_softening(system, 1e-3)
+    assert 1e-3 < factor < 1.0                      # 50 MPa media: softened less than asked
+    n = system.n_media
+    r, m = system.radius[:n].mean(), system.mass[:n].mean()
+    load = m * np.linalg.norm(system.gravity) * (np.ptp(system.positions[:n, 1]) + 2 * r) / r
+    soft = softened_table(system.table, factor)
+    gap = 2 * r - SETTLE_OVERLAP * r                # two media at the allowed overlap, at rest
+    p = pair_forces(soft, [gap], [0.0], [0.0], [0.0], [0.0], [0.0], [r], [r], [1 / m], [1 / m],
+                    [0], [0])
+    assert p.fn[0] == pytest.approx(load, rel=1e-9)
+    steel = dataclasses.replace(system, table=dataclasses.replace(
+        system.table, e_star=system.table.e_star * 4e3))
+    assert settle_softening(steel, 1e-3) == 1e-3

@@ -615,7 +615,7 @@ def settle_packed(sections, opts, scheme, dt, names=None):
     start = _time.perf_counter()
     systems = [sections[k].system for k in todo]
     packed, layout = pack_sections(systems, names=[names[k] for k in todo])
-    softening = runs[0]["settle_softening"]
+    softening = max(J.settle_softening(s, runs[0]["settle_softening"]) for s in systems)
     table = J.softened_table(packed.table, softening)
     soft_dt = dt * np.nanmin(table.contact_time) / np.nanmin(packed.table.contact_time)
     n = packed.n_media

@@ -198,6 +198,49 @@ def softened_table(table, factor):
                                contact_time=table.contact_time * stretch)
 
 
+#: Largest static overlap of settling, as a fraction of the media radius, that the softening allows.
+SETTLE_OVERLAP = 0.01
+
+
+def settle_softening(system, requested, overlap=SETTLE_OVERLAP):
+    """The modulus factor of settling: ``requested``, raised where it would let the bed's weight
+    press media into each other deeper than ``overlap`` R.
+
+    The deepest ball of a bed of height H carries about the weight of the column above it,
+    F = m g H / (2 R), doubled for the dynamics of settling; a Hertz contact of two balls
+    (R* = R/2) carries F at the overlap delta = (3 F / (4 E* sqrt(R*)))^(2/3), a linear one at
+    delta = F / k_n. The factor keeps delta <= overlap R with the smallest media-media E*
+    (or k_n), so soft media (polymers, E of a few GPa) are not softened into runaway overlaps
+    while steel keeps the 16-times longer time step of 1e-3.
+
+    Parameters
+    ----------
+    system : DEMSystem
+        Placed media (their spread in y gives H), masses (g), radii (mm), gravity (mm/ms^2).
+    requested : float
+        The scene's ``run.settle_softening``.
+    overlap : float
+        Allowed static overlap over the mean radius.
+
+    Returns
+    -------
+    float
+        The factor used, in [requested, 1].
+    """
+    n = system.n_media
+    r, m = float(np.mean(system.radius[:n])), float(np.mean(system.mass[:n]))
+    height = float(np.ptp(system.positions[:n, 1])) + 2.0 * r
+    force = 2.0 * m * float(np.linalg.norm(system.gravity)) * height / (2.0 * r)
+    types = np.unique(system.type[:n])
+    delta = overlap * r
+    if system.table.model.normal == "linear":
+        needed = force / delta / float(np.min(system.table.k_n[np.ix_(types, types)]))
+    else:
+        e_star = float(np.min(system.table.e_star[np.ix_(types, types)]))
+        needed = 3.0 * force / (4.0 * np.sqrt(0.5 * r) * delta ** 1.5) / e_star
+    return float(min(1.0, max(requested, needed)))
+
+
 def _settle(section, opts, scheme, dt):
     """Settle placed media (bodies at rest); return the settled system and the settle record."""
     scene = section.scene
@@ -205,13 +248,15 @@ def _settle(section, opts, scheme, dt):
     system = section.system
     if not run["settle"] or section.placement.method == "explicit" or system.n_media == 0:
         return system, None
-    soft = dataclasses.replace(system, table=softened_table(system.table,
-                                                            run["settle_softening"]))
+    factor = settle_softening(system, run["settle_softening"])
+    soft = dataclasses.replace(system, table=softened_table(system.table, factor))
     soft_dt = dt * np.nanmin(soft.table.contact_time) / np.nanmin(system.table.contact_time)
-    _say(opts, {"phase": "settle", "media": system.n_media, "softening": run["settle_softening"],
+    _say(opts, {"phase": "settle", "media": system.n_media, "softening": factor,
                 "dt_ms": soft_dt, "max_ms": run["settle_max_ms"]},
-         f"settling {system.n_media} media under gravity (bodies at rest, moduli x "
-         f"{run['settle_softening']:g}, dt {soft_dt * 1e3:.3g} us)...")
+         f"settling {system.n_media} media under gravity (bodies at rest, moduli x {factor:.3g}"
+         + (f", raised from run.settle_softening = {run['settle_softening']:g} to keep the "
+            f"settling overlap below {SETTLE_OVERLAP:g} R" if factor > run["settle_softening"]
+            else "") + f", dt {soft_dt * 1e3:.3g} us)...")
     result = loading.settle(soft, section.bodies,
                             lambda s: _make_engine(s, scheme, soft_dt, opts),
                             max_time=run["settle_max_ms"])

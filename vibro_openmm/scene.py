@@ -199,7 +199,9 @@ SCENE_SCHEMA = {
         "settle_softening": Key("float", 1e-3, "factor on the effective Young's moduli while "
                                 "settling (a standard DEM device: 1e-3 makes the contact time and "
                                 "the time step 16 times longer; the packing of stiff balls under "
-                                "gravity does not depend on it; 1: no softening)", **FRACTION),
+                                "gravity does not depend on it; 1: no softening); raised where the "
+                                "bed's weight would press soft media deeper than 1% of R "
+                                "(vibro_openmm.job.settle_softening)", **FRACTION),
         "settle_max_ms": Key("float", None, "longest settling time, ms (default: 30 free-fall "
                              "times over the bed height)", **POSITIVE),
     }, "what to run"),

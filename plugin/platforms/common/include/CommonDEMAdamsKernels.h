@@ -30,7 +30,8 @@ namespace VibroOpenMM {
  * The boundary motion laws are evaluated on the device at the stage time (double where the device
  * has it). Per-atom arrays are in the context's atom order and are permuted by a ReorderListener
  * when the context reorders atoms (the kernel calls ComputeContext::reorderAtoms after each step,
- * as OpenMM's integrators do).
+ * as OpenMM's integrators do); the permutation runs on the device, from an uploaded map of old
+ * indices.
  */
 class CommonIntegrateDEMAdamsStepKernel : public IntegrateDEMAdamsStepKernel {
 public:
@@ -60,6 +61,8 @@ private:
     void createKernels();
     /** Upload the constant per-atom data (masses, drag, body frames) in the current atom order. */
     void uploadParticleData();
+    /** Permute every per-atom array from the order lastOrder into the context's current one. */
+    void permuteToAtomOrder();
     /** Download the history ring and phi into System-order host arrays (9 arrays of 3 per particle). */
     void downloadState(const std::vector<int>& order, std::vector<std::vector<double> >& state);
     /** Upload System-order state arrays (see downloadState) in the given atom order. */
@@ -94,7 +97,9 @@ private:
     std::vector<int> bodyData;
     std::vector<int> lastOrder;
     OpenMM::ComputeArray dofInfo, kinInfo, bodyOf, laws, lawCounts, history, phi, xk, vk;
+    OpenMM::ComputeArray scratch, scratchInt, permuteMap;
     OpenMM::ComputeKernel halfKernel, fullKernel, predictKernel, correctKernel;
+    OpenMM::ComputeKernel gatherKernel, copyBackKernel, gatherIntKernel, copyBackIntKernel;
 };
 
 } // namespace VibroOpenMM

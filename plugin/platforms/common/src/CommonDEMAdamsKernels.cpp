@@ -23,28 +23,16 @@ const int NumStateArrays = 9;
 
 } // namespace
 
-/** Permutes the history and phi, and re-uploads the constant per-atom data, in the new atom order. */
+/**
+ * Permutes every per-atom array (history, phi, the saved state a pending PEC corrector reads, the
+ * constants) into the new atom order, on the device: only the map of old indices is uploaded.
+ */
 class CommonIntegrateDEMAdamsStepKernel::ReorderListener : public ComputeContext::ReorderListener {
 public:
     explicit ReorderListener(CommonIntegrateDEMAdamsStepKernel& owner) : owner(owner) {
     }
     void execute() {
-        vector<vector<double> > state;
-        owner.downloadState(owner.lastOrder, state);
-        const vector<int> previous = owner.lastOrder;
-        owner.lastOrder = owner.cc.getAtomIndex();
-        owner.uploadState(owner.lastOrder, state);
-        owner.uploadParticleData();
-        // the saved state, which a pending PEC corrector reads
-        for (ComputeArray* array : {&owner.xk, &owner.vk}) {
-            vector<mm_double4> before, after(array->getSize(), mm_double4(0, 0, 0, 0)), bySystem(owner.numParticles);
-            array->download(before, true);
-            for (int s = 0; s < owner.numParticles; s++)
-                bySystem[previous[s]] = before[s];
-            for (int s = 0; s < owner.numParticles; s++)
-                after[s] = bySystem[owner.lastOrder[s]];
-            array->upload(after, true);
-        }
+        owner.permuteToAtomOrder();
     }
 private:
     CommonIntegrateDEMAdamsStepKernel& owner;
@@ -105,6 +93,9 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
     phi.initialize(cc, padded, mixed4Size, "demAdamsPhi");
     xk.initialize(cc, padded, mixed4Size, "demAdamsXk");
     vk.initialize(cc, padded, mixed4Size, "demAdamsVk");
+    scratch.initialize(cc, 8 * padded, mixed4Size, "demAdamsScratch");
+    scratchInt.initialize<int>(cc, padded, "demAdamsScratchInt");
+    permuteMap.initialize<int>(cc, padded, "demAdamsPermuteMap");
 
     vector<double> table(laws.getSize(), 0.0);
     vector<mm_int2> counts(lawCounts.getSize(), mm_int2(0, 0));
@@ -136,6 +127,30 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
     nstep = 0;
     createKernels();
     cc.addReorderListener(new ReorderListener(*this));
+}
+
+void CommonIntegrateDEMAdamsStepKernel::permuteToAtomOrder() {
+    const vector<int>& order = cc.getAtomIndex();
+    if (numParticles == 0)
+        return;
+    vector<int> oldIndex(numParticles), map(cc.getPaddedNumAtoms(), 0);
+    for (int s = 0; s < numParticles; s++)
+        oldIndex[lastOrder[s]] = s;
+    for (int s = 0; s < numParticles; s++)
+        map[s] = oldIndex[order[s]];
+    permuteMap.upload(map);
+    for (ComputeArray* array : {&history, &phi, &xk, &vk, &dofInfo, &kinInfo}) {
+        const int slots = (int) (array->getSize() / cc.getPaddedNumAtoms());
+        gatherKernel->setArg(0, *array);
+        gatherKernel->setArg(3, slots);
+        gatherKernel->execute(slots * numParticles);
+        copyBackKernel->setArg(1, *array);
+        copyBackKernel->setArg(2, slots);
+        copyBackKernel->execute(slots * numParticles);
+    }
+    gatherIntKernel->execute(numParticles);
+    copyBackIntKernel->execute(numParticles);
+    lastOrder = order;
 }
 
 void CommonIntegrateDEMAdamsStepKernel::uploadParticleData() {
@@ -205,6 +220,10 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     fullKernel = program->createKernel("adamsStartupFull");
     predictKernel = program->createKernel("adamsPredict");
     correctKernel = program->createKernel("adamsCorrect");
+    gatherKernel = program->createKernel("adamsGather");
+    copyBackKernel = program->createKernel("adamsCopyBack");
+    gatherIntKernel = program->createKernel("adamsGatherInt");
+    copyBackIntKernel = program->createKernel("adamsCopyBackInt");
     ArrayInterface& posq = cc.getPosq();
     ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
     ArrayInterface& velm = cc.getVelm();
@@ -266,6 +285,19 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     correctKernel->addArg(); // 11: head
     correctKernel->addArg(); // 12: dt
     correctKernel->addArg(bodyOf);
+
+    gatherKernel->addArg(history); // 0: the array permuted
+    gatherKernel->addArg(scratch);
+    gatherKernel->addArg(permuteMap);
+    gatherKernel->addArg(); // 3: slots
+    copyBackKernel->addArg(scratch);
+    copyBackKernel->addArg(history); // 1: the array permuted
+    copyBackKernel->addArg(); // 2: slots
+    gatherIntKernel->addArg(bodyOf);
+    gatherIntKernel->addArg(scratchInt);
+    gatherIntKernel->addArg(permuteMap);
+    copyBackIntKernel->addArg(scratchInt);
+    copyBackIntKernel->addArg(bodyOf);
 }
 
 void CommonIntegrateDEMAdamsStepKernel::addMixedArg(ComputeKernel& kernel, double value) {
@@ -390,6 +422,11 @@ void CommonIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMA
     ContextSelector selector(cc);
     dt = integrator.getStepSize();
     groups = integrator.getIntegrationForceGroups();
+    if (numParticles == 0) {
+        nstep++;
+        time = t0 + (double) nstep * dt;
+        return;
+    }
     if (nstep < DEMAdamsIntegrator::NumStartupSteps)
         startupStep(context, time);
     else

@@ -340,3 +340,33 @@ KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         velm[i] = v;
     }
 }
+
+/**
+ * Reordering of atoms, on the device: dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + map[i]]
+ * for the slots k < slots, where map[i] is the old index of the atom now at index i.
+ */
+KERNEL void adamsGather(GLOBAL const mixed4* RESTRICT src, GLOBAL mixed4* RESTRICT dst, GLOBAL const int* RESTRICT map, int slots) {
+    for (int j = GLOBAL_ID; j < slots*NUM_ATOMS; j += GLOBAL_SIZE) {
+        const int k = j/NUM_ATOMS, i = j - k*NUM_ATOMS;
+        dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + map[i]];
+    }
+}
+
+/** Copy the atom rows of the slots k < slots back after adamsGather. */
+KERNEL void adamsCopyBack(GLOBAL const mixed4* RESTRICT src, GLOBAL mixed4* RESTRICT dst, int slots) {
+    for (int j = GLOBAL_ID; j < slots*NUM_ATOMS; j += GLOBAL_SIZE) {
+        const int k = j/NUM_ATOMS, i = j - k*NUM_ATOMS;
+        dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + i];
+    }
+}
+
+/** adamsGather and adamsCopyBack of an int array (one slot), in one launch each. */
+KERNEL void adamsGatherInt(GLOBAL const int* RESTRICT src, GLOBAL int* RESTRICT dst, GLOBAL const int* RESTRICT map) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE)
+        dst[i] = src[map[i]];
+}
+
+KERNEL void adamsCopyBackInt(GLOBAL const int* RESTRICT src, GLOBAL int* RESTRICT dst) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE)
+        dst[i] = src[i];
+}

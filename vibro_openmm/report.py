@@ -281,15 +281,20 @@ def plot_surface_3d(maps, column, path, title):
     cmap = colormaps["viridis"]
     fig = Figure(figsize=(8, 7), dpi=100)
     ax = fig.add_subplot(projection="3d")
+    alpha = 0.6 if len(maps) > 1 else 1.0              # holes show through the outer surface
     for m in maps:
         pts, val = m["points"], factor * np.asarray(m[column], float)
         if m["closed"]:                                       # close the loop
             pts = np.concatenate([pts, pts[:, :1]], axis=1)
             val = np.concatenate([val, val[:, :1]], axis=1)
         face = 0.25 * (val[1:, 1:] + val[:-1, 1:] + val[1:, :-1] + val[:-1, :-1])
-        ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], facecolors=cmap(norm(face)),
-                        shade=False, rstride=1, cstride=1, linewidth=0)
-    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7)
+        ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2],
+                        facecolors=cmap(norm(face), alpha=alpha), shade=False, rstride=1,
+                        cstride=1, linewidth=0)
+    span = np.ptp(np.concatenate([m["points"].reshape(-1, 3) for m in maps]), axis=0)
+    ax.set_box_aspect(np.maximum(span, 0.05 * span.max()))      # true proportions of the part
+    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7,
+                 pad=0.12)
     ax.set_xlabel("x, mm")
     ax.set_ylabel("y, mm")
     ax.set_zlabel("z, mm")

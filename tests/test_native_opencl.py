@@ -22,7 +22,7 @@ import numpy as np
 import openmm
 import pytest
 
-from test_native import STATE, _relative, rocking_box, shaken_part
+from test_native import STATE, _relative, elastic_bed, rocking_box, shaken_part
 from vibro_openmm.engine import OpenMMEngine
 from vibro_openmm.engine.runner import load_checkpoint, save_checkpoint
 
@@ -118,6 +118,22 @@ def test_native_gpu_drag_two_harmonics_and_a_fixed_part():
     for name in STATE:
         assert _relative(getattr(native, name), getattr(reference, name)) <= 1e-13, name
     _step((reference, native, custom), 197)
+    for name in STATE:
+        a, b, c = (getattr(e, name) for e in (native, custom, reference))
+        assert _relative(a, c) <= 2.0 * _relative(b, c) + 1e-13, name
+        assert _relative(a, c) <= 1e-6, name
+
+
+@pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
+def test_native_gpu_without_plugin_force(scheme):
+    """Elastic bed of the CustomNonbondedForce alone: no bodies, no sample parameter, no spins."""
+    reference, native, custom = _engines(elastic_bed(), scheme, "double")
+    assert native.force is None
+    _step((reference, native, custom), 3)
+    for name in STATE:
+        assert _relative(getattr(native, name), getattr(reference, name)) <= 1e-13, name
+    _step((reference, native, custom), STEPS - 3)
+    assert native.elastic_energy() > 0
     for name in STATE:
         a, b, c = (getattr(e, name) for e in (native, custom, reference))
         assert _relative(a, c) <= 2.0 * _relative(b, c) + 1e-13, name

@@ -99,7 +99,7 @@ private:
     OpenMM::ComputeArray dofInfo, kinInfo, bodyOf, laws, lawCounts, history, phi, xk, vk;
     OpenMM::ComputeArray scratch, scratchInt, permuteMap;
     OpenMM::ComputeKernel halfKernel, fullKernel, predictKernel, correctKernel;
-    OpenMM::ComputeKernel gatherKernel, copyBackKernel, gatherIntKernel, copyBackIntKernel;
+    OpenMM::ComputeKernel gatherKernel, copyBackKernel, gather2Kernel, copyBack2Kernel, gatherIntKernel, copyBackIntKernel;
 };
 
 } // namespace VibroOpenMM

@@ -89,11 +89,11 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
     bodyOf.initialize<int>(cc, padded, "demAdamsBody");
     laws.initialize(cc, max(1, (int) bodies.size() * lawStride), lawSize, "demAdamsLaws");
     lawCounts.initialize<mm_int2>(cc, max((size_t) 1, bodies.size()), "demAdamsLawCounts");
-    history.initialize(cc, 8 * padded, mixed4Size, "demAdamsHistory");
+    history.initialize(cc, 12 * padded, mixed4Size / 2, "demAdamsHistory"); // 4 slots of 3 mixed2 rows
     phi.initialize(cc, padded, mixed4Size, "demAdamsPhi");
     xk.initialize(cc, padded, mixed4Size, "demAdamsXk");
     vk.initialize(cc, padded, mixed4Size, "demAdamsVk");
-    scratch.initialize(cc, 8 * padded, mixed4Size, "demAdamsScratch");
+    scratch.initialize(cc, 6 * padded, mixed4Size, "demAdamsScratch"); // the size of the history
     scratchInt.initialize<int>(cc, padded, "demAdamsScratchInt");
     permuteMap.initialize<int>(cc, padded, "demAdamsPermuteMap");
 
@@ -139,14 +139,13 @@ void CommonIntegrateDEMAdamsStepKernel::permuteToAtomOrder() {
     for (int s = 0; s < numParticles; s++)
         map[s] = oldIndex[order[s]];
     permuteMap.upload(map);
-    for (ComputeArray* array : {&history, &phi, &xk, &vk, &dofInfo, &kinInfo}) {
-        const int slots = (int) (array->getSize() / cc.getPaddedNumAtoms());
+    gather2Kernel->execute(12 * numParticles);
+    copyBack2Kernel->execute(12 * numParticles);
+    for (ComputeArray* array : {&phi, &xk, &vk, &dofInfo, &kinInfo}) {
         gatherKernel->setArg(0, *array);
-        gatherKernel->setArg(3, slots);
-        gatherKernel->execute(slots * numParticles);
+        gatherKernel->execute(numParticles);
         copyBackKernel->setArg(1, *array);
-        copyBackKernel->setArg(2, slots);
-        copyBackKernel->execute(slots * numParticles);
+        copyBackKernel->execute(numParticles);
     }
     gatherIntKernel->execute(numParticles);
     copyBackIntKernel->execute(numParticles);
@@ -170,31 +169,50 @@ void CommonIntegrateDEMAdamsStepKernel::uploadParticleData() {
 
 void CommonIntegrateDEMAdamsStepKernel::downloadState(const vector<int>& order, vector<vector<double> >& state) {
     const int padded = cc.getPaddedNumAtoms();
-    vector<mm_double4> h, p;
+    vector<mm_double2> h;
+    vector<mm_double4> p;
     history.download(h, true);
     phi.download(p, true);
     state.assign(NumStateArrays, vector<double>(3 * numParticles, 0.0));
-    for (int k = 0; k < NumStateArrays; k++) {
-        // a_k is at ring slot (head + k) mod 4, u_k at 4 + (head + k) mod 4
-        const mm_double4* source = (k == 8 ? p.data() : h.data() + padded * (k < 4 ? (head + k) & 3 : 4 + ((head + k - 4) & 3)));
+    for (int k = 0; k < 4; k++) {
+        // a_k and u_k are in ring slot (head + k) mod 4: rows (ax, ay), (az, ux), (uy, uz)
+        const mm_double2* row = h.data() + 3 * padded * ((head + k) & 3);
         for (int s = 0; s < numParticles; s++) {
-            double* d = &state[k][3 * order[s]];
-            d[0] = source[s].x;
-            d[1] = source[s].y;
-            d[2] = source[s].z;
+            double* a = &state[k][3 * order[s]];
+            double* u = &state[4 + k][3 * order[s]];
+            a[0] = row[s].x;
+            a[1] = row[s].y;
+            a[2] = row[padded + s].x;
+            u[0] = row[padded + s].y;
+            u[1] = row[2 * padded + s].x;
+            u[2] = row[2 * padded + s].y;
         }
+    }
+    for (int s = 0; s < numParticles; s++) {
+        double* d = &state[8][3 * order[s]];
+        d[0] = p[s].x;
+        d[1] = p[s].y;
+        d[2] = p[s].z;
     }
 }
 
 void CommonIntegrateDEMAdamsStepKernel::uploadState(const vector<int>& order, const vector<vector<double> >& state) {
     const int padded = cc.getPaddedNumAtoms();
-    vector<mm_double4> h(8 * padded, mm_double4(0, 0, 0, 0)), p(padded, mm_double4(0, 0, 0, 0));
-    for (int k = 0; k < NumStateArrays; k++) {
-        mm_double4* target = (k == 8 ? p.data() : h.data() + padded * k);
+    vector<mm_double2> h(12 * padded, mm_double2(0, 0));
+    vector<mm_double4> p(padded, mm_double4(0, 0, 0, 0));
+    for (int k = 0; k < 4; k++) {
+        mm_double2* row = h.data() + 3 * padded * k;
         for (int s = 0; s < numParticles; s++) {
-            const double* d = &state[k][3 * order[s]];
-            target[s] = mm_double4(d[0], d[1], d[2], 0.0);
+            const double* a = &state[k][3 * order[s]];
+            const double* u = &state[4 + k][3 * order[s]];
+            row[s] = mm_double2(a[0], a[1]);
+            row[padded + s] = mm_double2(a[2], u[0]);
+            row[2 * padded + s] = mm_double2(u[1], u[2]);
         }
+    }
+    for (int s = 0; s < numParticles; s++) {
+        const double* d = &state[8][3 * order[s]];
+        p[s] = mm_double4(d[0], d[1], d[2], 0.0);
     }
     head = 0;
     history.upload(h, true);
@@ -222,6 +240,8 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     correctKernel = program->createKernel("adamsCorrect");
     gatherKernel = program->createKernel("adamsGather");
     copyBackKernel = program->createKernel("adamsCopyBack");
+    gather2Kernel = program->createKernel("adamsGather2");
+    copyBack2Kernel = program->createKernel("adamsCopyBack2");
     gatherIntKernel = program->createKernel("adamsGatherInt");
     copyBackIntKernel = program->createKernel("adamsCopyBackInt");
     ArrayInterface& posq = cc.getPosq();
@@ -286,13 +306,20 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     correctKernel->addArg(); // 12: dt
     correctKernel->addArg(bodyOf);
 
-    gatherKernel->addArg(history); // 0: the array permuted
+    gatherKernel->addArg(phi); // 0: the array permuted
     gatherKernel->addArg(scratch);
     gatherKernel->addArg(permuteMap);
-    gatherKernel->addArg(); // 3: slots
+    gatherKernel->addArg(1);
     copyBackKernel->addArg(scratch);
-    copyBackKernel->addArg(history); // 1: the array permuted
-    copyBackKernel->addArg(); // 2: slots
+    copyBackKernel->addArg(phi); // 1: the array permuted
+    copyBackKernel->addArg(1);
+    gather2Kernel->addArg(history);
+    gather2Kernel->addArg(scratch);
+    gather2Kernel->addArg(permuteMap);
+    gather2Kernel->addArg(12);
+    copyBack2Kernel->addArg(scratch);
+    copyBack2Kernel->addArg(history);
+    copyBack2Kernel->addArg(12);
     gatherIntKernel->addArg(bodyOf);
     gatherIntKernel->addArg(scratchInt);
     gatherIntKernel->addArg(permuteMap);

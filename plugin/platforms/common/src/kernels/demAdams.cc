@@ -9,9 +9,10 @@
  * velocity from their body's harmonic motion law at the stage time ts.
  *
  * Atoms are in the context's (sorted) order; every per-atom array here follows it (the host permutes
- * them when the context reorders atoms). The Adams history is a ring of 4 slots of accelerations
- * (history[slot*PADDED_NUM_ATOMS + i]) and 4 of rates (slot 4 + k); the host passes the slot of a0
- * (head); a new front is written at the slot of the old a3, so a shift moves no data.
+ * them when the context reorders atoms). The Adams history is a ring of 4 slots, each the
+ * accelerations (ax, ay, az) and rates (ux, uy, uz) of every atom as three mixed2 rows (6 values,
+ * not two mixed4 with unused w: a quarter less traffic); the host passes the slot of a0 (head); a
+ * new front is written at the slot of the old a3, so a shift moves no data.
  *
  * Launches: adamsStartupHalf and adamsStartupFull (start-up steps), adamsPredict (every Adams step;
  * it first does what the previous evaluation owes: the PECE history push or the PEC corrector) and
@@ -139,16 +140,30 @@ inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const la
     *vel = make_mixed4((mixed) vx, (mixed) vy, (mixed) omega, (*vel).w);
 }
 
+/** Slot k of the history of atom i: accelerations a and rates u (x, y, z). */
+inline DEVICE void adamsLoadSlot(GLOBAL const mixed2* RESTRICT history, int k, int i, mixed4* a, mixed4* u) {
+    const mixed2 p = history[3*k*PADDED_NUM_ATOMS + i];
+    const mixed2 q = history[(3*k+1)*PADDED_NUM_ATOMS + i];
+    const mixed2 r = history[(3*k+2)*PADDED_NUM_ATOMS + i];
+    *a = make_mixed4(p.x, p.y, q.x, 0);
+    *u = make_mixed4(q.y, r.x, r.y, 0);
+}
+
+inline DEVICE void adamsStoreSlot(GLOBAL mixed2* RESTRICT history, int k, int i, mixed4 a, mixed4 u) {
+    history[3*k*PADDED_NUM_ATOMS + i] = make_mixed2(a.x, a.y);
+    history[(3*k+1)*PADDED_NUM_ATOMS + i] = make_mixed2(a.z, u.x);
+    history[(3*k+2)*PADDED_NUM_ATOMS + i] = make_mixed2(u.y, u.z);
+}
+
 /**
  * Put (acceleration, rate) of atom i at its state v and forces in front of the history, at slot
  * front; they are also returned in *a, *u.
  */
-inline DEVICE void adamsPush(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed4* RESTRICT history,
+inline DEVICE void adamsPush(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, GLOBAL mixed2* RESTRICT history,
         int front, mixed gx, mixed gy, int i, bool media, mixed4 v, mixed4* a, mixed4* u) {
     *a = adamsAcceleration(force, i, v, dofInfo[i], media ? gx : (mixed) 0, media ? gy : (mixed) 0);
     *u = make_mixed4(v.x, v.y, v.z, 0);
-    history[front*PADDED_NUM_ATOMS + i] = *a;
-    history[(4+front)*PADDED_NUM_ATOMS + i] = *u;
+    adamsStoreSlot(history, front, i, *a, *u);
 }
 
 /**
@@ -156,7 +171,7 @@ inline DEVICE void adamsPush(GLOBAL const mm_long* RESTRICT force, GLOBAL const 
  * half step with a0 (media), the motion law at ts (boundary).
  */
 KERNEL void adamsStartupHalf(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
-        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT history, int head,
+        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed2* RESTRICT history, int head,
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
         GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy) {
@@ -249,14 +264,12 @@ inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL
  * same bits, whether or not a predictor follows.
  */
 KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
-        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT history, int head,
+        GLOBAL mixed4* RESTRICT xk, GLOBAL mixed4* RESTRICT vk, GLOBAL mixed2* RESTRICT history, int head,
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
         GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy, int push,
         GLOBAL mixed4* RESTRICT phi, int correctHead, int predict) {
-    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS;
-    const int s2 = ((head+2)&3)*PADDED_NUM_ATOMS, s3 = ((head+3)&3)*PADDED_NUM_ATOMS;
-    const int u = 4*PADDED_NUM_ATOMS;
+    const int k1 = (head+1)&3, k2 = (head+2)&3, k3 = (head+3)&3;
     const bool owed = (correctHead >= 0 || push);
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         const int b = bodyOf[i];
@@ -264,10 +277,9 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         if (b >= 0) {
             // boundary atom: the owed part is the history push (the corrector keeps its state)
             mixed4 x = adamsLoadPos(posq, posqCorrection, i);
-            if (owed) {
-                history[s0+i] = adamsAcceleration(force, i, v, dofInfo[i], (mixed) 0, (mixed) 0);
-                history[u+s0+i] = make_mixed4(v.x, v.y, v.z, 0);
-            }
+            if (owed)
+                adamsStoreSlot(history, head, i, adamsAcceleration(force, i, v, dofInfo[i], (mixed) 0, (mixed) 0),
+                        make_mixed4(v.x, v.y, v.z, 0));
             if (!predict)
                 continue;
             xk[i] = x;
@@ -277,11 +289,12 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
             velm[i] = v;
             continue;
         }
-        // medium atom. Slots s1..s3 hold a1..a3 after the front is written at s0 (and a0..a2 of a
+        // medium atom. Slots k1..k3 hold a1..a3 after the front is written at head (and a0..a2 of a
         // corrector with head correctHead); with an owed part a0, u0 are the front this launch writes.
-        const mixed4 a1 = history[s1+i], a2 = history[s2+i], a3 = history[s3+i];
-        const mixed4 u1 = history[u+s1+i], u2 = history[u+s2+i], u3 = history[u+s3+i];
-        mixed4 a0, u0, x;
+        mixed4 a0, a1, a2, a3, u0, u1, u2, u3, x;
+        adamsLoadSlot(history, k1, i, &a1, &u1);
+        adamsLoadSlot(history, k2, i, &a2, &u2);
+        adamsLoadSlot(history, k3, i, &a3, &u3);
         if (correctHead >= 0) {
             // the corrector gives the position from the saved state
             adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, a1, a2, a3, u1, u2, u3, &x, &v, &a0, &u0);
@@ -293,14 +306,10 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
             a0 = adamsAcceleration(force, i, v, dofInfo[i], gx, gy);
             u0 = make_mixed4(v.x, v.y, v.z, 0);
         }
-        if (owed) {
-            history[s0+i] = a0;
-            history[u+s0+i] = u0;
-        }
-        else {
-            a0 = history[s0+i];
-            u0 = history[u+s0+i];
-        }
+        if (owed)
+            adamsStoreSlot(history, head, i, a0, u0);
+        else
+            adamsLoadSlot(history, head, i, &a0, &u0);
         if (!predict) {
             if (correctHead >= 0) {
                 adamsStorePos(posq, posqCorrection, i, x);
@@ -327,15 +336,15 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
 KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
         GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
-        GLOBAL const mixed4* RESTRICT history, int head, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
-    const int s0 = head*PADDED_NUM_ATOMS, s1 = ((head+1)&3)*PADDED_NUM_ATOMS, s2 = ((head+2)&3)*PADDED_NUM_ATOMS;
-    const int u = 4*PADDED_NUM_ATOMS;
+        GLOBAL const mixed2* RESTRICT history, int head, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         if (bodyOf[i] >= 0)
             continue; // boundary atoms keep the motion-law state the predictor gave them
-        mixed4 x, v = velm[i], ap, up;
-        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, history[s0+i], history[s1+i], history[s2+i],
-                history[u+s0+i], history[u+s1+i], history[u+s2+i], &x, &v, &ap, &up);
+        mixed4 x, v = velm[i], ap, up, a0, a1, a2, u0, u1, u2;
+        adamsLoadSlot(history, head, i, &a0, &u0);
+        adamsLoadSlot(history, (head+1)&3, i, &a1, &u1);
+        adamsLoadSlot(history, (head+2)&3, i, &a2, &u2);
+        adamsCorrectAtom(force, dofInfo, gx, gy, xk, vk, phi, dt, i, a0, a1, a2, u0, u1, u2, &x, &v, &ap, &up);
         adamsStorePos(posq, posqCorrection, i, x);
         velm[i] = v;
     }
@@ -354,6 +363,21 @@ KERNEL void adamsGather(GLOBAL const mixed4* RESTRICT src, GLOBAL mixed4* RESTRI
 
 /** Copy the atom rows of the slots k < slots back after adamsGather. */
 KERNEL void adamsCopyBack(GLOBAL const mixed4* RESTRICT src, GLOBAL mixed4* RESTRICT dst, int slots) {
+    for (int j = GLOBAL_ID; j < slots*NUM_ATOMS; j += GLOBAL_SIZE) {
+        const int k = j/NUM_ATOMS, i = j - k*NUM_ATOMS;
+        dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + i];
+    }
+}
+
+/** adamsGather and adamsCopyBack of a mixed2 array (the history: 12 rows per atom). */
+KERNEL void adamsGather2(GLOBAL const mixed2* RESTRICT src, GLOBAL mixed2* RESTRICT dst, GLOBAL const int* RESTRICT map, int slots) {
+    for (int j = GLOBAL_ID; j < slots*NUM_ATOMS; j += GLOBAL_SIZE) {
+        const int k = j/NUM_ATOMS, i = j - k*NUM_ATOMS;
+        dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + map[i]];
+    }
+}
+
+KERNEL void adamsCopyBack2(GLOBAL const mixed2* RESTRICT src, GLOBAL mixed2* RESTRICT dst, int slots) {
     for (int j = GLOBAL_ID; j < slots*NUM_ATOMS; j += GLOBAL_SIZE) {
         const int k = j/NUM_ATOMS, i = j - k*NUM_ATOMS;
         dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + i];

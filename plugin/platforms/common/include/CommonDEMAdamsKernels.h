@@ -95,11 +95,14 @@ private:
     // Per particle, System order: (mass, z mass, linear drag, angular drag), (X - c, c), body.
     std::vector<OpenMM::mm_double4> dofData, kinData;
     std::vector<int> bodyData;
+    /** x and y of phi per particle, System order: set through setPerDofValues or checkpoints, no step changes them. */
+    std::vector<double> phiXY;
     std::vector<int> lastOrder;
     OpenMM::ComputeArray dofInfo, kinInfo, bodyOf, laws, lawCounts, history, phi, xk, vk;
     OpenMM::ComputeArray scratch, scratchInt, permuteMap;
     OpenMM::ComputeKernel halfKernel, fullKernel, predictKernel, correctKernel;
-    OpenMM::ComputeKernel gatherKernel, copyBackKernel, gather2Kernel, copyBack2Kernel, gatherIntKernel, copyBackIntKernel;
+    OpenMM::ComputeKernel gatherKernel, copyBackKernel, gather2Kernel, copyBack2Kernel, gather1Kernel, copyBack1Kernel;
+    OpenMM::ComputeKernel gatherIntKernel, copyBackIntKernel;
 };
 
 } // namespace VibroOpenMM

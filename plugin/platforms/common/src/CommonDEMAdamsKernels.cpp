@@ -90,7 +90,7 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
     laws.initialize(cc, max(1, (int) bodies.size() * lawStride), lawSize, "demAdamsLaws");
     lawCounts.initialize<mm_int2>(cc, max((size_t) 1, bodies.size()), "demAdamsLawCounts");
     history.initialize(cc, 12 * padded, mixed4Size / 2, "demAdamsHistory"); // 4 slots of 3 mixed2 rows
-    phi.initialize(cc, padded, mixed4Size, "demAdamsPhi");
+    phi.initialize(cc, padded, mixed4Size / 4, "demAdamsPhi"); // the z angle; x, y in phiXY
     xk.initialize(cc, padded, mixed4Size, "demAdamsXk");
     vk.initialize(cc, padded, mixed4Size, "demAdamsVk");
     scratch.initialize(cc, 6 * padded, mixed4Size, "demAdamsScratch"); // the size of the history
@@ -141,7 +141,9 @@ void CommonIntegrateDEMAdamsStepKernel::permuteToAtomOrder() {
     permuteMap.upload(map);
     gather2Kernel->execute(12 * numParticles);
     copyBack2Kernel->execute(12 * numParticles);
-    for (ComputeArray* array : {&phi, &xk, &vk, &dofInfo, &kinInfo}) {
+    gather1Kernel->execute(numParticles);
+    copyBack1Kernel->execute(numParticles);
+    for (ComputeArray* array : {&xk, &vk, &dofInfo, &kinInfo}) {
         gatherKernel->setArg(0, *array);
         gatherKernel->execute(numParticles);
         copyBackKernel->setArg(1, *array);
@@ -170,7 +172,7 @@ void CommonIntegrateDEMAdamsStepKernel::uploadParticleData() {
 void CommonIntegrateDEMAdamsStepKernel::downloadState(const vector<int>& order, vector<vector<double> >& state) {
     const int padded = cc.getPaddedNumAtoms();
     vector<mm_double2> h;
-    vector<mm_double4> p;
+    vector<double> p;
     history.download(h, true);
     phi.download(p, true);
     state.assign(NumStateArrays, vector<double>(3 * numParticles, 0.0));
@@ -188,18 +190,18 @@ void CommonIntegrateDEMAdamsStepKernel::downloadState(const vector<int>& order, 
             u[2] = row[2 * padded + s].y;
         }
     }
-    for (int s = 0; s < numParticles; s++) {
-        double* d = &state[8][3 * order[s]];
-        d[0] = p[s].x;
-        d[1] = p[s].y;
-        d[2] = p[s].z;
+    for (int i = 0; i < numParticles; i++) {
+        state[8][3 * i] = phiXY[2 * i];
+        state[8][3 * i + 1] = phiXY[2 * i + 1];
     }
+    for (int s = 0; s < numParticles; s++)
+        state[8][3 * order[s] + 2] = p[s];
 }
 
 void CommonIntegrateDEMAdamsStepKernel::uploadState(const vector<int>& order, const vector<vector<double> >& state) {
     const int padded = cc.getPaddedNumAtoms();
     vector<mm_double2> h(12 * padded, mm_double2(0, 0));
-    vector<mm_double4> p(padded, mm_double4(0, 0, 0, 0));
+    vector<double> p(padded, 0.0);
     for (int k = 0; k < 4; k++) {
         mm_double2* row = h.data() + 3 * padded * k;
         for (int s = 0; s < numParticles; s++) {
@@ -210,10 +212,13 @@ void CommonIntegrateDEMAdamsStepKernel::uploadState(const vector<int>& order, co
             row[2 * padded + s] = mm_double2(u[1], u[2]);
         }
     }
-    for (int s = 0; s < numParticles; s++) {
-        const double* d = &state[8][3 * order[s]];
-        p[s] = mm_double4(d[0], d[1], d[2], 0.0);
+    phiXY.resize(2 * numParticles);
+    for (int i = 0; i < numParticles; i++) {
+        phiXY[2 * i] = state[8][3 * i];
+        phiXY[2 * i + 1] = state[8][3 * i + 1];
     }
+    for (int s = 0; s < numParticles; s++)
+        p[s] = state[8][3 * order[s] + 2];
     head = 0;
     history.upload(h, true);
     phi.upload(p, true);
@@ -242,6 +247,8 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     copyBackKernel = program->createKernel("adamsCopyBack");
     gather2Kernel = program->createKernel("adamsGather2");
     copyBack2Kernel = program->createKernel("adamsCopyBack2");
+    gather1Kernel = program->createKernel("adamsGather1");
+    copyBack1Kernel = program->createKernel("adamsCopyBack1");
     gatherIntKernel = program->createKernel("adamsGatherInt");
     copyBackIntKernel = program->createKernel("adamsCopyBackInt");
     ArrayInterface& posq = cc.getPosq();
@@ -306,13 +313,18 @@ void CommonIntegrateDEMAdamsStepKernel::createKernels() {
     correctKernel->addArg(); // 12: dt
     correctKernel->addArg(bodyOf);
 
-    gatherKernel->addArg(phi); // 0: the array permuted
+    gatherKernel->addArg(xk); // 0: the array permuted
     gatherKernel->addArg(scratch);
     gatherKernel->addArg(permuteMap);
     gatherKernel->addArg(1);
     copyBackKernel->addArg(scratch);
-    copyBackKernel->addArg(phi); // 1: the array permuted
+    copyBackKernel->addArg(xk); // 1: the array permuted
     copyBackKernel->addArg(1);
+    gather1Kernel->addArg(phi);
+    gather1Kernel->addArg(scratch);
+    gather1Kernel->addArg(permuteMap);
+    copyBack1Kernel->addArg(scratch);
+    copyBack1Kernel->addArg(phi);
     gather2Kernel->addArg(history);
     gather2Kernel->addArg(scratch);
     gather2Kernel->addArg(permuteMap);

@@ -5,7 +5,8 @@
  *
  * Units: mm, ms, g. DOF convention: x, y of media translate; the z velocity is the angular velocity
  * omega, the z force the torque, the z "mass" the moment of inertia; the z position never moves and
- * the angle accumulates in phi.z. Boundary pseudo-particles (body >= 0) are kinematic: position and
+ * the angle accumulates in phi (its z component; x and y, which no step changes, stay on the
+ * host). Boundary pseudo-particles (body >= 0) are kinematic: position and
  * velocity from their body's harmonic motion law at the stage time ts.
  *
  * Atoms are in the context's (sorted) order; every per-atom array here follows it (the host permutes
@@ -201,7 +202,7 @@ KERNEL void adamsStartupHalf(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
 /** Start-up, second half: the full step with the midpoint velocity and acceleration; phi += dt omega. */
 KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
-        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed* RESTRICT phi,
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
         GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts) {
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
@@ -213,10 +214,10 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
         else {
             const mixed4 ap = adamsAcceleration(force, i, v, dofInfo[i], gx, gy);
             const mixed4 x0 = xk[i], v0 = vk[i], vm = v;
-            mixed4 p = phi[i];
+            mixed p = phi[i];
             x.x = x0.x + dt*vm.x*(mixed) 1;
             x.y = x0.y + dt*vm.y*(mixed) 1;
-            p.z = p.z + dt*vm.z*(mixed) RMASK;
+            p = p + dt*vm.z*(mixed) RMASK;
             v.x = v0.x + dt*ap.x;
             v.y = v0.y + dt*ap.y;
             v.z = v0.z + dt*ap.z;
@@ -234,20 +235,20 @@ KERNEL void adamsStartupFull(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT
  * predictor gave them.
  */
 inline DEVICE void adamsCorrectAtom(GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
-        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi, mixed dt, int i,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed* RESTRICT phi, mixed dt, int i,
         mixed4 a0, mixed4 a1, mixed4 a2, mixed4 u0, mixed4 u1, mixed4 u2, mixed4* x, mixed4* v, mixed4* ap, mixed4* up) {
     const mixed4 vp = *v;
     *ap = adamsAcceleration(force, i, vp, dofInfo[i], gx, gy);
     *up = make_mixed4(vp.x, vp.y, vp.z, 0);
     const mixed4 x0 = xk[i], v0 = vk[i];
-    mixed4 p = phi[i];
+    mixed p = phi[i];
     const mixed cux = AM0*(*up).x + AM1*u0.x + AM2*u1.x + AM3*u2.x;
     const mixed cuy = AM0*(*up).y + AM1*u0.y + AM2*u1.y + AM3*u2.y;
     const mixed cuz = AM0*(*up).z + AM1*u0.z + AM2*u1.z + AM3*u2.z;
     *x = x0; // z and w are those of the saved state
     (*x).x = x0.x + dt*cux*(mixed) 1;
     (*x).y = x0.y + dt*cuy*(mixed) 1;
-    p.z = p.z + dt*cuz*(mixed) RMASK;
+    p = p + dt*cuz*(mixed) RMASK;
     (*v).x = v0.x + dt*(AM0*(*ap).x + AM1*a0.x + AM2*a1.x + AM3*a2.x);
     (*v).y = v0.y + dt*(AM0*(*ap).y + AM1*a0.y + AM2*a1.y + AM3*a2.y);
     (*v).z = v0.z + dt*(AM0*(*ap).z + AM1*a0.z + AM2*a1.z + AM3*a2.z);
@@ -268,7 +269,7 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
         mixed dt, lawreal ts, GLOBAL const mixed4* RESTRICT kinInfo, GLOBAL const int* RESTRICT bodyOf,
         GLOBAL const lawreal* RESTRICT laws, GLOBAL const int2* RESTRICT lawCounts,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy, int push,
-        GLOBAL mixed4* RESTRICT phi, int correctHead, int predict) {
+        GLOBAL mixed* RESTRICT phi, int correctHead, int predict) {
     const int k1 = (head+1)&3, k2 = (head+2)&3, k3 = (head+3)&3;
     const bool owed = (correctHead >= 0 || push);
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
@@ -335,7 +336,7 @@ KERNEL void adamsPredict(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT pos
 /** The PECE corrector (its evaluation at the predicted state is not kept in the history). */
 KERNEL void adamsCorrect(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm,
         GLOBAL const mm_long* RESTRICT force, GLOBAL const mixed4* RESTRICT dofInfo, mixed gx, mixed gy,
-        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed4* RESTRICT phi,
+        GLOBAL const mixed4* RESTRICT xk, GLOBAL const mixed4* RESTRICT vk, GLOBAL mixed* RESTRICT phi,
         GLOBAL const mixed2* RESTRICT history, int head, mixed dt, GLOBAL const int* RESTRICT bodyOf) {
     for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
         if (bodyOf[i] >= 0)
@@ -382,6 +383,17 @@ KERNEL void adamsCopyBack2(GLOBAL const mixed2* RESTRICT src, GLOBAL mixed2* RES
         const int k = j/NUM_ATOMS, i = j - k*NUM_ATOMS;
         dst[k*PADDED_NUM_ATOMS + i] = src[k*PADDED_NUM_ATOMS + i];
     }
+}
+
+/** adamsGather and adamsCopyBack of a mixed array (phi: one row). */
+KERNEL void adamsGather1(GLOBAL const mixed* RESTRICT src, GLOBAL mixed* RESTRICT dst, GLOBAL const int* RESTRICT map) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE)
+        dst[i] = src[map[i]];
+}
+
+KERNEL void adamsCopyBack1(GLOBAL const mixed* RESTRICT src, GLOBAL mixed* RESTRICT dst) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE)
+        dst[i] = src[i];
 }
 
 /** adamsGather and adamsCopyBack of an int array (one slot), in one launch each. */

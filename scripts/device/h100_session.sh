@@ -11,8 +11,9 @@
 #       the CustomIntegrator at 1e4 and 1e6 media, the force evaluation against the elastic-only
 #       CustomNonbondedForce, 20 sections batched against one at a time, the demo on CUDA.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
-#       important first (for when only one call can be had): the CUDA tests, validation in double,
-#       native against custom at 1e4, the demo, 20 sections batched, native at 1e6.
+#       important first (for when only one call can be had): the GPU-kernel tests, native against
+#       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
+#       native at 1e6.
 #
 # Each step runs under its own time limit so that a stage ends inside the 600 s of a call
 # (about 90 s of setup, then at most 480 s of limits). Every step writes its own files into
@@ -63,17 +64,17 @@ speed)
 all)
     step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 60 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
-    step 110 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
-        --platform CUDA --precision double
     step 50 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
         --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    step 60 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
     step 90 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
         --progress jsonl --out /tmp/demo
     cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
     step 70 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
         --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
         --tag _h100 --out "$OUT"
+    step 110 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision double
     step 120 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;

@@ -186,3 +186,17 @@ def test_settle_softening_keeps_the_overlap_of_soft_media_small(tmp_path):
     steel = dataclasses.replace(system, table=dataclasses.replace(
         system.table, e_star=system.table.e_star * 4e3))
     assert settle_softening(steel, 1e-3) == 1e-3
+
+
+def test_custom_integrator_on_request(scene_file, tmp_path):
+    """--integrator-impl custom runs the CustomIntegrator (the default is the native one), and
+    the two give the same impacts on the same scene."""
+    counts = {}
+    for impl in ("native", "custom"):
+        out = tmp_path / impl
+        assert main(["run", str(scene_file), "--platform", "CPU", "--out", str(out), "--duration",
+                     "2ms", "--progress", "quiet", "--integrator-impl", impl]) == 0
+        res = read_results(out / "results.h5")
+        assert bool(res.provenance["native_integrator"]) == (impl == "native")
+        counts[impl] = res.segments["count"]
+    np.testing.assert_allclose(counts["custom"].sum(), counts["native"].sum(), rtol=0.1)

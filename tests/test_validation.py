@@ -105,3 +105,12 @@ def test_validation_cases_pass_on_the_openmm_engine(platform):
     failed = [c.as_dict() for c in checks if not c.passed]
     assert not failed, failed
     assert len(checks) >= 25
+
+
+def test_cases_run_with_the_custom_integrator():
+    """validate --integrator-impl custom: the CustomIntegrator passes the same cases."""
+    pytest.importorskip("vibro_openmm.engine.runner")
+    assert_all_pass(run_cases(["hertz_impact", "oblique_impact"], engine="openmm",
+                              platform="CPU", integrator_impl="custom"))
+    with pytest.raises(UserError, match="--integrator-impl go with --engine openmm"):
+        run_cases(["hertz_impact"], engine="serial", integrator_impl="custom")

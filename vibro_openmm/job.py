@@ -67,6 +67,10 @@ class JobOptions:
     device_index : int, optional
         The GPU to run on (OpenMM's ``DeviceIndex`` on CUDA and OpenCL; ignored, with a note in
         the provenance's ``reasons``, on CPU and Reference and by the serial engine).
+    integrator_impl : {"native", "custom"}
+        The OpenMM engine's integrator: the plugin's DEMAdamsIntegrator (default; the
+        CustomIntegrator where a scheme has no native kernel) or the CustomIntegrator, the
+        readable definition of the scheme (docs/native.md).
     """
 
     engine: str = "openmm"
@@ -78,6 +82,7 @@ class JobOptions:
     trajectory_interval: int | None = None
     force: bool = False
     device_index: int | None = None
+    integrator_impl: str = "native"
 
 
 @dataclasses.dataclass
@@ -114,11 +119,13 @@ def _make_engine(system, scheme, dt, opts):
         return SerialEngine(system, scheme, dt, allow_unstable=opts.force)
     from .engine.runner import OpenMMEngine
     return OpenMMEngine(system, scheme, dt, platform=opts.platform, precision=opts.precision,
-                        allow_unstable=opts.force, device_index=opts.device_index)
+                        allow_unstable=opts.force, device_index=opts.device_index,
+                        integrator_impl=opts.integrator_impl)
 
 
 def _fingerprint(scene_toml, opts, duration):
-    key = json.dumps([scene_toml, opts.engine, opts.platform, opts.precision, duration])
+    key = json.dumps([scene_toml, opts.engine, opts.platform, opts.precision, duration,
+                      opts.integrator_impl])
     return hashlib.sha256(key.encode()).hexdigest()
 
 
@@ -440,11 +447,13 @@ def job_statistics(section, system, total_steps, dt):
 
 def engine_provenance(engine, opts, scheme, dt, steps, wall, settle_record=None):
     """Provenance of a run (results.h5): platform, precision, integrator, dt (ms), simulated and
-    wall time (ms, s), engine, steps, the builder's reasons and the settle record."""
+    wall time (ms, s), engine, steps, whether the native integrator ran, the builder's reasons and
+    the settle record."""
     provenance = {"platform": getattr(engine, "platform_name", "serial"),
                   "precision": getattr(engine, "precision", "double"), "integrator": scheme,
                   "dt": dt, "simulated_time": engine.time, "wall_time": wall,
                   "engine": opts.engine, "steps": steps,
+                  "native_integrator": bool(getattr(engine, "native", False)),
                   "reasons": "; ".join(getattr(engine, "reasons", []))}
     if settle_record:
         provenance.update(settle_record)
@@ -552,6 +561,8 @@ def _add_run_options(p):
     p.add_argument("--device", type=int, default=None, metavar="INDEX",
                    help="GPU index on CUDA or OpenCL (OpenMM's DeviceIndex; default: the "
                         "platform's choice)")
+    p.add_argument("--integrator-impl", default="native", choices=("native", "custom"),
+                   help="the plugin's native ABM4 integrator (default) or the CustomIntegrator")
 
 
 def _options(args):
@@ -559,7 +570,7 @@ def _options(args):
                       duration=None if args.duration is None else parse_duration(args.duration),
                       resume=args.resume, progress=args.progress,
                       trajectory_interval=args.trajectory, force=args.force,
-                      device_index=args.device)
+                      device_index=args.device, integrator_impl=args.integrator_impl)
 
 
 def _print_summary(summary, quiet):

@@ -48,14 +48,15 @@ FLAT_WALL_RADII = 1.0e4
 
 
 
-def _openmm_engine(system, integrator, dt, platform=None, precision=None, allow_unstable=False):
+def _openmm_engine(system, integrator, dt, platform=None, precision=None, allow_unstable=False,
+                   integrator_impl="native"):
     try:
         from .engine.runner import OpenMMEngine
     except ImportError as error:
         raise UserError(f"--engine = 'openmm' is not available here ({error}); install the package "
                         f"with its compiled plugin (pip install .) or use --engine serial") from error
     return OpenMMEngine(system, integrator, dt, platform=platform, precision=precision,
-                        allow_unstable=allow_unstable)
+                        allow_unstable=allow_unstable, integrator_impl=integrator_impl)
 
 
 #: Engines a case can run on: name -> factory(system, integrator, dt) of an object with the
@@ -585,10 +586,11 @@ CASES = {
 }
 
 
-def run_cases(names=None, engine="serial", platform=None, precision=None):
+def run_cases(names=None, engine="serial", platform=None, precision=None, integrator_impl="native"):
     """Run the named cases (default all) and return their checks.
 
-    ``platform`` and ``precision`` choose the OpenMM platform of ``engine="openmm"``.
+    ``platform``, ``precision`` and ``integrator_impl`` ("native" or "custom") choose the OpenMM
+    platform and integrator of ``engine="openmm"``.
     """
     names = list(CASES) if not names else list(names)
     for name in names:
@@ -596,10 +598,11 @@ def run_cases(names=None, engine="serial", platform=None, precision=None):
             raise UserError(f"--case = {name!r} is not a validation case; use one of {list(CASES)}")
     if engine not in ENGINES:
         raise UserError(f"--engine = {engine!r} is not available; use one of {list(ENGINES)}")
-    if engine != "openmm" and (platform or precision):
-        raise UserError("--platform and --precision go with --engine openmm")
+    if engine != "openmm" and (platform or precision or integrator_impl != "native"):
+        raise UserError("--platform, --precision and --integrator-impl go with --engine openmm")
     checks = []
-    ENGINES["openmm"] = functools.partial(_openmm_engine, platform=platform, precision=precision)
+    ENGINES["openmm"] = functools.partial(_openmm_engine, platform=platform, precision=precision,
+                                          integrator_impl=integrator_impl)
     try:
         for name in names:
             checks += CASES[name](engine=engine)
@@ -620,7 +623,8 @@ def format_table(checks):
 
 
 def _command(args):
-    checks = run_cases(args.case, args.engine, args.platform, args.precision)
+    checks = run_cases(args.case, args.engine, args.platform, args.precision,
+                       args.integrator_impl)
     if args.json:
         json.dump([c.as_dict() for c in checks], sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -641,5 +645,8 @@ def register(subparsers):
                    help="OpenMM platform of --engine openmm: CUDA, OpenCL, CPU or Reference")
     p.add_argument("--precision", default=None, choices=("single", "mixed", "double"),
                    help="precision of --engine openmm on CUDA/OpenCL")
+    p.add_argument("--integrator-impl", default="native", choices=("native", "custom"),
+                   help="integrator of --engine openmm: the plugin's native ABM4 (default) or "
+                        "the CustomIntegrator")
     p.add_argument("--json", action="store_true", help="print the checks as JSON")
     p.set_defaults(func=_command)

@@ -6,6 +6,7 @@ results file intact (and at worst a stale ``.NAME.PID.tmp`` file beside it).
 Units: mm, ms, g, N, mJ, MPa, m/s; each dataset carries a ``unit`` attribute.
 """
 
+import contextlib
 import os
 import platform as _platform
 import sys
@@ -130,19 +131,18 @@ def _write(f, res):
     _write_attrs(f.create_group("technology"), res.technology)
 
 
-def write_results(path, results):
-    """Write ``results`` to ``path`` atomically (temporary file, fsync, ``os.replace``).
+@contextlib.contextmanager
+def atomic_h5(path):
+    """An h5py.File open for writing that replaces ``path`` only when the block completes.
 
-    Parameters
-    ----------
-    path : str or Path
-    results : Results
+    The file is built as ``.NAME.PID.tmp`` beside ``path``, fsynced and renamed over it with
+    ``os.replace``; on an exception it is removed and ``path`` is left as it was.
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with h5py.File(tmp, "w") as f:
-            _write(f, results)
+            yield f
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)
@@ -152,6 +152,18 @@ def write_results(path, results):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_results(path, results):
+    """Write ``results`` to ``path`` atomically (temporary file, fsync, ``os.replace``).
+
+    Parameters
+    ----------
+    path : str or Path
+    results : Results
+    """
+    with atomic_h5(path) as f:
+        _write(f, results)
 
 
 def _str(value):

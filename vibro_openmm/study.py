@@ -1024,7 +1024,7 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
     """
     import h5py
     from .report import plot_surface_3d
-    from .results import read_results
+    from .results import atomic_h5, read_results
     from .technology.sections import surface_maps
     out = Path(out_dir)
     body = _part_index(study)
@@ -1051,65 +1051,54 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
         except UserError as err:
             notes.append(f"regime {label}: no 3-D map, {err}")
     path = out / "study.h5"
-    tmp = out / f".study.h5.{os.getpid()}.tmp"
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"], f.attrs["format_version"] = STUDY_FORMAT, STUDY_FORMAT_VERSION
-            f.attrs["name"] = study.data["study"]["name"]
-            f.attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-            f.attrs["wall_time"] = float(wall_time)
-            if study.source != "<dict>" and Path(study.source).is_file():
-                f.create_dataset("study", data=Path(study.source).read_text(),
-                                 dtype=h5py.string_dtype())
-            index = {"id": [t.id for t in tasks], "section": [t.section for t in tasks],
-                     "regime": [t.regime for t in tasks],
-                     "status": [r["status"] for r in records],
-                     "error": [r.get("error", "") for r in records],
-                     "wall_time": [float(r.get("wall_time", 0.0)) for r in records],
-                     "device_index": [-1 if r.get("device_index") is None else
-                                      int(r["device_index"]) for r in records],
-                     "worker": [str(r.get("worker")) for r in records],
-                     "origin": [t.plane["origin"] for t in tasks],
-                     "axis_x": [t.plane["axis_x"] for t in tasks],
-                     "axis_y": [t.plane["axis_y"] for t in tasks]}
-            _write_table(f.create_group("task_index"), index,
-                         {"wall_time": "s", "origin": "mm", "axis_x": "", "axis_y": ""})
-            g = f.create_group("tasks")
-            for t in tasks:
-                if t.id not in results:
-                    continue
-                dst = g.create_group(t.id)
-                dst.attrs["section"], dst.attrs["regime"] = t.section, t.regime
-                with h5py.File(out / "tasks" / t.id / "results.h5", "r") as src:
-                    for name in src:
-                        src.copy(src[name], dst, name=name)
-                    for key, value in src.attrs.items():
-                        dst.attrs[key] = value
-            reg = f.create_group("regimes")
-            for label, values in [(lbl, v) for lbl, v in _regimes(study) if lbl in labels]:
-                r = reg.create_group(label)
-                for key, value in values.items():
-                    r.attrs[key] = value
-                r.attrs["tasks"] = [t.id for t in tasks if t.regime == label]
-                for k, maps in enumerate(surfaces.get(label, [])):
-                    g_map = r.create_group(f"surface/{k}")
-                    g_map.attrs["closed"] = maps["closed"]
-                    for name, arr in maps.items():
-                        if name == "closed":
-                            continue
-                        ds = g_map.create_dataset(name, data=arr, compression="gzip")
-                        ds.attrs["unit"] = "mm" if name == "points" else \
-                            results[next(iter(results))].units.get(name, "")
-            _write_table(f.create_group("comparison"), comparison, COMPARISON_UNITS)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_h5(path) as f:
+        f.attrs["format"], f.attrs["format_version"] = STUDY_FORMAT, STUDY_FORMAT_VERSION
+        f.attrs["name"] = study.data["study"]["name"]
+        f.attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        f.attrs["wall_time"] = float(wall_time)
+        if study.source != "<dict>" and Path(study.source).is_file():
+            f.create_dataset("study", data=Path(study.source).read_text(),
+                             dtype=h5py.string_dtype())
+        index = {"id": [t.id for t in tasks], "section": [t.section for t in tasks],
+                 "regime": [t.regime for t in tasks],
+                 "status": [r["status"] for r in records],
+                 "error": [r.get("error", "") for r in records],
+                 "wall_time": [float(r.get("wall_time", 0.0)) for r in records],
+                 "device_index": [-1 if r.get("device_index") is None else
+                                  int(r["device_index"]) for r in records],
+                 "worker": [str(r.get("worker")) for r in records],
+                 "origin": [t.plane["origin"] for t in tasks],
+                 "axis_x": [t.plane["axis_x"] for t in tasks],
+                 "axis_y": [t.plane["axis_y"] for t in tasks]}
+        _write_table(f.create_group("task_index"), index,
+                     {"wall_time": "s", "origin": "mm", "axis_x": "", "axis_y": ""})
+        g = f.create_group("tasks")
+        for t in tasks:
+            if t.id not in results:
+                continue
+            dst = g.create_group(t.id)
+            dst.attrs["section"], dst.attrs["regime"] = t.section, t.regime
+            with h5py.File(out / "tasks" / t.id / "results.h5", "r") as src:
+                for name in src:
+                    src.copy(src[name], dst, name=name)
+                for key, value in src.attrs.items():
+                    dst.attrs[key] = value
+        reg = f.create_group("regimes")
+        for label, values in [(lbl, v) for lbl, v in _regimes(study) if lbl in labels]:
+            r = reg.create_group(label)
+            for key, value in values.items():
+                r.attrs[key] = value
+            r.attrs["tasks"] = [t.id for t in tasks if t.regime == label]
+            for k, maps in enumerate(surfaces.get(label, [])):
+                g_map = r.create_group(f"surface/{k}")
+                g_map.attrs["closed"] = maps["closed"]
+                for name, arr in maps.items():
+                    if name == "closed":
+                        continue
+                    ds = g_map.create_dataset(name, data=arr, compression="gzip")
+                    ds.attrs["unit"] = "mm" if name == "points" else \
+                        results[next(iter(results))].units.get(name, "")
+        _write_table(f.create_group("comparison"), comparison, COMPARISON_UNITS)
     plots = plot_comparison(comparison, out / "comparison.png") if results else []
     for label, maps in surfaces.items():
         for c in ("coverage", "intensity", "residual_stress"):

@@ -200,3 +200,14 @@ def test_custom_integrator_on_request(scene_file, tmp_path):
         assert bool(res.provenance["native_integrator"]) == (impl == "native")
         counts[impl] = res.segments["count"]
     np.testing.assert_allclose(counts["custom"].sum(), counts["native"].sum(), rtol=0.1)
+
+
+def test_json_lines_are_strict_json():
+    """jsonl and quiet output parse with a strict parser: undefined numbers are null."""
+    from vibro_openmm.job import json_line
+
+    def strict(text):
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+
+    assert strict(json_line({"packing_fraction": float("nan"), "eta_s": float("inf"),
+                             "steps": 3})) == {"packing_fraction": None, "eta_s": None, "steps": 3}

@@ -19,6 +19,7 @@ Output directory::
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import pickle
 import sys
@@ -173,9 +174,9 @@ class _Progress:
             self.bar.update(done - self.bar.n)
             self.bar.set_postfix_str(f"t={sim_time:.2f} ms, {self.events / wall:.0f} events/s")
         elif self.mode == "jsonl":
-            print(json.dumps({"sim_time_ms": sim_time, "steps": done, "total_steps": self.total,
-                              "steps_per_s": rate, "events": self.events,
-                              "events_per_s": self.events / wall, "eta_s": left}), flush=True)
+            print(json_line({"sim_time_ms": sim_time, "steps": done, "total_steps": self.total,
+                             "steps_per_s": rate, "events": self.events,
+                             "events_per_s": self.events / wall, "eta_s": left}), flush=True)
 
     def close(self):
         if self.bar is not None:
@@ -187,7 +188,14 @@ def _say(opts, record, text):
     if opts.progress == "bar":
         print(text, file=sys.stderr, flush=True)
     elif opts.progress == "jsonl":
-        print(json.dumps(record), flush=True)
+        print(json_line(record), flush=True)
+
+
+def json_line(record):
+    """One line of strict JSON (RFC 8259) for the jsonl and quiet modes: a non-finite number
+    (an undefined mean, a bed too shallow for a bulk packing fraction) becomes null."""
+    return json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v
+                       for k, v in record.items()}, allow_nan=False)
 
 
 def softened_table(table, factor):
@@ -588,7 +596,7 @@ def _print_summary(summary, quiet):
         "unconfirmed: too few impacts)",
     ]
     if quiet:
-        print(json.dumps({"results": str(summary.results), **h}))
+        print(json_line({"results": str(summary.results), **h}))
     else:
         print("\n".join(lines))
 

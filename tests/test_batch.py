@@ -106,7 +106,7 @@ def test_packing_renumbers_and_maps_back():
         np.testing.assert_allclose(p_packed - slot.offset, s.boundary_state(0.7)[0], atol=1e-12)
     # the boxes the sections' particles stay in while the escape guard holds are farther apart
     # than the contact search's cutoff (any direction: the larger of the x and y gaps)
-    from vibro_openmm.batch import _cell_region
+    from vibro_openmm.batch.region import _cell_region
     from vibro_openmm.engine.builder import design_overlap
     from vibro_openmm.plugin import default_cutoff
     cutoff = default_cutoff(packed, design_overlap(packed))

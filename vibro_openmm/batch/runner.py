@@ -1,0 +1,247 @@
+"""The batched job: :func:`run_batched` checks, settles, packs and vibrates sections of one regime
+in one engine, checkpoints the batch and writes each section's output directory as ``run_job``
+would.
+
+Units: mm, ms, g; m/s.
+"""
+
+import hashlib
+import json
+import time as _time
+from pathlib import Path
+
+from .. import __version__
+from ..errors import UserError
+from .compatibility import check_batchable
+from .packing import pack_sections
+from .precision import check_precision
+from .settling import settle_packed
+from .split import split_events
+
+#: Batch checkpoint, in the first member's output directory.
+BATCH_CHECKPOINT = "batch_checkpoint.pkl"
+#: Every member's record of its batch (members, index, checkpoint), written at the start.
+BATCH_MEMBER = "batch.json"
+
+
+def _member_record(out_dirs, k, fingerprint, checkpoint):
+    """Member ``k``'s :data:`BATCH_MEMBER` record: the batch's directories, its index, the batch's
+    fingerprint and checkpoint path, the package version."""
+    return {"members": [str(d) for d in out_dirs], "index": k, "fingerprint": fingerprint,
+            "checkpoint": str(checkpoint), "version": __version__}
+
+#: How :func:`run_batched` settles: each section alone (as its own run), or packed together.
+SETTLE_MODES = ("each", "packed")
+
+
+def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
+    """Run sections of one regime together in one engine; write each one's output directory.
+
+    Each scene is checked and built as :func:`vibro_openmm.job.run_job` does (``prepare_job``) and
+    settled alone (``settle="each"``: the same settled state as its own run) or together
+    (``settle="packed"``, :func:`settle_packed`: one engine, each section stopped by its own rest
+    criterion; statistically the same state, not the same numbers); then the settled sections are
+    packed (:func:`pack_sections`) and vibrated together for the common duration in blocks (the same
+    blocks as ``run_job`` where the scenes' output intervals agree); every block's events are
+    split back to the sections' statistics. Each output directory gets what ``run_job`` writes
+    (``scene.toml``, ``results.h5``, plots, ``summary.md``, ``trajectory.h5`` when asked) with
+    the provenance attributes ``batch_size``, ``batch_index``, ``batch_members`` (the output
+    directories, ``;``-separated), ``batch_offset_mm``, ``batch_max_coordinate_mm`` and
+    ``batch_position_resolution_mm``; ``wall_time`` is the batch's. Instead of ``checkpoint.pkl``
+    each directory holds ``batch.json`` (the batch's members) and the first one the batch
+    checkpoint ``batch_checkpoint.pkl``: ``opts.resume`` continues the whole batch.
+
+    Parameters
+    ----------
+    scenes : sequence of Scene
+    out_dirs : sequence of str or Path
+        One new (or empty) directory per scene; with ``opts.resume`` the batch's directories.
+    opts : JobOptions, optional
+        As for ``run_job``; ``opts.duration`` (or the scenes' common run.duration_ms) applies to
+        all.
+    settle : {"each", "packed"}
+        Settle the sections one by one (default) or packed in one engine.
+
+    Returns
+    -------
+    list of JobSummary
+        In scene order.
+
+    Raises
+    ------
+    UserError
+        Anything ``run_job`` refuses, and sections that cannot be batched (:func:`check_batchable`:
+        the field is named) or durations that differ.
+    """
+    from .. import job as J
+    from ..engine.runner import GuardError
+    from ..trajectory import TrajectoryWriter
+
+    opts = opts or J.JobOptions()
+    if settle not in SETTLE_MODES:
+        raise UserError(f"run_batched: settle = {settle!r}; use one of {', '.join(SETTLE_MODES)}")
+    scenes, out_dirs = list(scenes), [Path(d) for d in out_dirs]
+    if len(scenes) != len(out_dirs):
+        raise UserError(f"run_batched: {len(scenes)} scenes but {len(out_dirs)} output "
+                        "directories; give one directory per scene")
+    if not scenes:
+        raise UserError("run_batched: no scenes; give at least one scene to run")
+    if len({d.resolve() for d in out_dirs}) != len(out_dirs):
+        raise UserError("run_batched: output directories repeat; give each scene its own")
+    jobs = [J.prepare_job(scene, d, opts, checkpoint_name=BATCH_MEMBER)
+            for scene, d in zip(scenes, out_dirs)]
+    names = [f"scene {k} ({scene.data['scene']['name']!r})" for k, scene in enumerate(scenes)]
+    check_batchable([j["section"].system for j in jobs], dt=[j["dt"] for j in jobs],
+                    scheme=[j["scheme"] for j in jobs], names=names)
+    for k, j in enumerate(jobs):
+        if j["duration"] != jobs[0]["duration"] or j["total_steps"] != jobs[0]["total_steps"]:
+            raise UserError(f"{names[k]}: run.duration_ms = {j['duration']} ms differs from "
+                            f"{names[0]}'s {jobs[0]['duration']} ms; batch only runs of one "
+                            "duration (or give --duration)")
+    scheme, dt, total = jobs[0]["scheme"], jobs[0]["dt"], jobs[0]["total_steps"]
+    if opts.engine == "serial":
+        precision = "double"
+    else:
+        from ..engine.platforms import choose_platform
+        precision = choose_platform(opts.platform, opts.precision)[2]
+    fingerprint = hashlib.sha256(json.dumps([j["fingerprint"] for j in jobs]).encode()).hexdigest()
+    ckpt_path = out_dirs[0] / BATCH_CHECKPOINT
+    traj_every = [opts.trajectory_interval if opts.trajectory_interval is not None else
+                  s.data["output"]["trajectory_interval_steps"] for s in scenes]
+    field_every = [max(1, int(round(s.data["output"]["field_interval_ms"] / dt))) for s in scenes]
+    keep_log = [s.data["output"]["event_log"] for s in scenes]
+    interval = min(s.data["output"]["checkpoint_minutes"] for s in scenes) * 60.0
+    wall_start = _time.perf_counter()
+
+    if opts.resume:
+        for k, d in enumerate(out_dirs):
+            record = json.loads((d / BATCH_MEMBER).read_text())
+            if record["fingerprint"] != fingerprint or record["index"] != k:
+                raise UserError(f"--resume: {d / BATCH_MEMBER} belongs to another batch (other "
+                                "scenes, their order or options); resume with the same ones")
+        if not ckpt_path.is_file():
+            raise UserError(f"--resume: no {BATCH_CHECKPOINT} in {str(out_dirs[0])!r}; the batch "
+                            "stopped before its first checkpoint: run it again without --resume "
+                            "in new directories")
+        import pickle
+        with open(ckpt_path, "rb") as handle:
+            saved = pickle.load(handle)
+        if saved["fingerprint"] != fingerprint:
+            raise UserError(f"--resume: {ckpt_path} belongs to another batch; resume with the same "
+                            "scenes, order and options")
+        packed, layout = saved["system"], saved["system"].layout
+        engine = J._make_engine(packed, scheme, dt, opts)
+        engine.set_state(saved["engine"])
+        members, done, wall_before = saved["sections"], saved["steps"], saved["wall_time"]
+    else:
+        # single precision far from the origin is refused before the settling, not after
+        placed, placed_layout = pack_sections([j["section"].system for j in jobs], names=names)
+        check_precision(placed, placed_layout, precision)
+        if settle == "packed":
+            settled = settle_packed([j["section"] for j in jobs], opts, scheme, dt, names)
+        else:
+            settled = [J._settle(j["section"], opts, scheme, dt) for j in jobs]
+        packed, layout = pack_sections([s for s, _ in settled], dt=[dt] * len(jobs),
+                                       scheme=[scheme] * len(jobs), names=names)
+        engine = J._make_engine(packed, scheme, dt, opts)
+        members = []
+        for j, (system, settle_record) in zip(jobs, settled):
+            stats, fields = J.job_statistics(j["section"], system, total, dt)
+            members.append({"stats": stats, "fields": fields, "settle": settle_record,
+                            "events": [], "trajectory_frames": 0})
+        done, wall_before = 0, 0.0
+    coordinate, resolution = check_precision(packed, layout, precision)
+    if not opts.resume:
+        for k, (scene, d) in enumerate(zip(scenes, out_dirs)):
+            d.mkdir(parents=True, exist_ok=True)
+            J._atomic_text(d / "scene.toml", scene.to_toml())
+            J._atomic_text(d / BATCH_MEMBER,
+                           json.dumps(_member_record(out_dirs, k, fingerprint, ckpt_path),
+                                      indent=2))
+    J._say(opts, {"phase": "batch", "sections": layout.n_sections, "grid": list(layout.grid),
+                  "pitch_mm": layout.pitch.tolist(), "max_coordinate_mm": coordinate,
+                  "position_resolution_mm": resolution},
+           f"batch of {layout.n_sections} sections in one engine: grid {layout.grid[0]} x "
+           f"{layout.grid[1]}, cells {layout.pitch[0]:g} x {layout.pitch[1]:g} mm, coordinates "
+           f"up to {coordinate:.4g} mm (position resolution {resolution:.2g} mm)")
+    systems = layout.systems
+    trajs = []
+    for k, (d, every) in enumerate(zip(out_dirs, traj_every)):
+        trajs.append(TrajectoryWriter(d / "trajectory.h5", systems[k],
+                                      keep_frames=members[k]["trajectory_frames"]
+                                      if opts.resume else None) if every else None)
+    last_ckpt = _time.perf_counter()
+    progress = J._Progress(opts.progress, total, dt, done)
+
+    def save():
+        for m, traj in zip(members, trajs):
+            if traj is not None:
+                traj.flush()
+                m["trajectory_frames"] = traj.frames
+        J._atomic_pickle(ckpt_path, {
+            "fingerprint": fingerprint, "system": packed, "engine": engine.get_state(),
+            "sections": members, "steps": done,
+            "wall_time": wall_before + _time.perf_counter() - wall_start, "version": __version__})
+
+    def write_frames(every_ok):
+        positions, angle, velocities = engine.positions, engine.angle, engine.velocities
+        for k, traj in enumerate(trajs):
+            if traj is not None and every_ok(k):
+                traj.write(engine.time, layout.section_positions(k, positions),
+                           layout.section_rows(k, angle)[:systems[k].n_media],
+                           layout.section_rows(k, velocities))
+
+    try:
+        if done == 0:
+            write_frames(lambda k: True)
+        while done < total:
+            stops = [total, done + J.MAX_BLOCK_STEPS]
+            stops += [(done // f + 1) * f for f in field_every]
+            stops += [(done // t + 1) * t for t in traj_every if t]
+            steps = min(stops) - done
+            try:
+                engine.step(steps)
+            except GuardError as error:
+                ranges = ", ".join(f"{names[k]}: {s.media[0]}-{s.media[1] - 1}"
+                                   for k, s in enumerate(layout.slots))
+                raise GuardError(f"{error} (batched run; packed media of the sections: "
+                                 f"{ranges})") from error
+            done += steps
+            events = engine.drain_events()
+            per_section = split_events(events, layout)
+            field_due = [done % f == 0 for f in field_every]
+            if any(field_due):
+                positions, velocities = engine.positions, engine.velocities
+            for k, (m, ev) in enumerate(zip(members, per_section)):
+                m["stats"].update(ev, engine.time)
+                if keep_log[k] and len(ev):
+                    m["events"].append(ev)
+                if field_due[k]:
+                    s, n = systems[k], systems[k].n_media
+                    m["fields"].add(layout.section_positions(k, positions)[:n],
+                                    layout.section_rows(k, velocities)[:n], s.mass[:n],
+                                    s.radius[:n])
+            if any(t and done % t == 0 for t in traj_every):
+                write_frames(lambda k: traj_every[k] and done % traj_every[k] == 0)
+            progress.update(done, len(events), engine.time)
+            if _time.perf_counter() - last_ckpt > interval:
+                save()
+                last_ckpt = _time.perf_counter()
+    finally:
+        progress.close()
+        save()
+
+    wall = wall_before + _time.perf_counter() - wall_start
+    from ..events import concatenate_events
+    summaries = []
+    for k, (scene, d, m) in enumerate(zip(scenes, out_dirs, members)):
+        provenance = J.engine_provenance(engine, opts, scheme, dt, done, wall, m["settle"])
+        provenance.update({
+            "batch_size": layout.n_sections, "batch_index": k,
+            "batch_members": ";".join(str(x) for x in out_dirs),
+            "batch_offset_mm": layout.slots[k].offset.tolist(),
+            "batch_max_coordinate_mm": coordinate, "batch_position_resolution_mm": resolution})
+        summaries.append(J.write_job_outputs(
+            scene, d, systems[k], m["stats"], m["fields"],
+            concatenate_events(m["events"]) if keep_log[k] else None, provenance))
+    return summaries

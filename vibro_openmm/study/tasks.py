@@ -1,0 +1,212 @@
+"""Expanding a study into its tasks: one full scene per section x regime, with a stable id.
+
+:func:`expand_study` merges the study's overrides into the base scene, puts each section's part
+contour and each regime's motion, fill height and duration into it, checks the result as a scene
+and names the :class:`Task` by a hash of its scene text (stable from one run of the study to the
+next). Units: mm, ms, Hz.
+"""
+
+import copy
+import dataclasses
+import hashlib
+import itertools
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from .parsing import _driven_index, _part_index
+from .schema import TRAJECTORIES
+
+
+#: Regime axes in grid order, with the unit shown in regime labels.
+REGIME_AXES = (("frequency_hz", "hz"), ("amplitude_mm", "mm"), ("trajectory", ""),
+               ("fill_height_mm", "mm-fill"), ("duration_ms", "ms"))
+
+
+@dataclasses.dataclass
+class Task:
+    """One section x regime: a full scene and where it runs.
+
+    Attributes
+    ----------
+    id : str
+        ``<section>.<regime>.<hash>``, the hash from the task's scene text (stable).
+    section, regime : str
+        Section name and regime label.
+    scene_toml : str
+        The checked task scene (defaults filled in), as ``scene.toml`` holds it.
+    plane : dict
+        origin (3,), axis_x (3,), axis_y (3,) of the section plane, part frame, mm.
+    regime_values : dict
+        The regime's axis values (only the axes the grid gives).
+    """
+
+    id: str
+    section: str
+    regime: str
+    scene_toml: str
+    plane: dict
+    regime_values: dict
+
+
+def _merge(base, extra, where):
+    """``extra`` merged into ``base`` (both TOML dicts); bodies by name."""
+    out = copy.deepcopy(base)
+    for key, value in extra.items():
+        if key == "bodies" and where == "overrides":
+            if not isinstance(value, dict):
+                raise UserError("overrides.bodies: give a table by body name, e.g. "
+                                "[overrides.bodies.box]")
+            names = [b["name"] for b in out.get("bodies", [])]
+            for name, part in value.items():
+                if name not in names:
+                    raise UserError(f"overrides.bodies.{name}: the base scene has no such body; "
+                                    f"use one of {', '.join(names)}")
+                k = names.index(name)
+                out["bodies"][k] = _merge(out["bodies"][k], part, f"{where}.bodies.{name}")
+        elif isinstance(value, dict) and isinstance(out.get(key), dict) and key != "shape":
+            out[key] = _merge(out[key], value, f"{where}.{key}")
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _regimes(study):
+    """(label, values) of every regime of the grid, in grid order."""
+    reg = study.data["regimes"]
+    axes = [(name, unit, reg[name]) for name, unit in REGIME_AXES if reg[name] is not None]
+    if not axes:
+        return [("base", {})]
+    out = []
+    for combo in itertools.product(*[values for _, _, values in axes]):
+        values = {name: v for (name, _, _), v in zip(axes, combo)}
+        label = "_".join(f"{v:g}{unit}" if not isinstance(v, str) else v
+                         for (_, unit, _), v in zip(axes, combo))
+        out.append((label, values))
+    labels = [label for label, _ in out]
+    twice = sorted({lbl for lbl in labels if labels.count(lbl) > 1})
+    if twice:
+        raise UserError(f"regimes: two regimes are both labelled {twice[0]!r} (values that agree "
+                        "to 6 significant digits, or a value given twice); give distinct values")
+    return out
+
+
+def _apply_regime(doc, study, values):
+    bodies = doc["bodies"]
+    k = _driven_index(study)
+    motion_keys = ("frequency_hz", "amplitude_mm", "trajectory")
+    if k is not None and any(key in values for key in motion_keys):
+        motion = bodies[k].setdefault("motion", {})
+        old = (motion.get("harmonics") or [{}])[0]
+        amp_old = old.get("amplitude_mm", [0.0, 0.0])
+        freq = float(values.get("frequency_hz", old.get("frequency_hz", 0.0)))
+        if not freq > 0:
+            raise UserError(f"regimes: body {bodies[k]['name']!r} has no harmonic to take the "
+                            "frequency from; give regimes.frequency_hz")
+        amp = values.get("amplitude_mm")
+        if "trajectory" in values:
+            (fx, fy), phase = TRAJECTORIES[values["trajectory"]]
+            fy = study.data["regimes"]["ellipse_ratio"] if fy is None else fy
+            a = float(amp) if amp is not None else float(max(abs(amp_old[0]), abs(amp_old[1])))
+            amplitude, phase = [fx * a, fy * a], list(phase)
+        else:
+            phase = list(old.get("phase_deg", [0.0, 0.0]))
+            if amp is None:
+                amplitude = list(amp_old)
+            else:
+                big = max(abs(amp_old[0]), abs(amp_old[1]))
+                amplitude = [float(amp) * x / big for x in amp_old] if big > 0 else \
+                    [float(amp), float(amp)]
+        motion["harmonics"] = [{"frequency_hz": freq, "amplitude_mm": amplitude,
+                                "phase_deg": phase}]
+        motion.pop("same_as", None)
+    if "fill_height_mm" in values:
+        if doc.get("media", {}).get("particles"):
+            raise UserError("regimes.fill_height_mm: the base scene places explicit "
+                            "[[media.particles]]; a fill height needs placed media")
+        doc["media"]["fill_height_mm"] = float(values["fill_height_mm"])
+        doc["media"].pop("count", None)
+    if "duration_ms" in values:
+        doc.setdefault("run", {})["duration_ms"] = float(values["duration_ms"])
+    return doc
+
+
+def _plane(section, doc, k_part):
+    """The task's section plane. A part cut from an STL lies in the plane of its scene's shape:
+    :func:`~vibro_openmm.technology.sections.section_plane`, the one ``run_job`` writes into
+    results.h5. Any other shape has no plane in the scene: the section's origin_mm, normal and
+    u_axis give it."""
+    from ..geometry.stl import plane_axes
+    from ..technology.sections import section_plane
+    if (doc["bodies"][k_part].get("shape") or {}).get("type") == "stl":
+        return section_plane(doc, k_part)
+    if not np.linalg.norm(np.asarray(section["normal"], float)) > 0:
+        raise UserError(f"sections ({section['name']}).normal = {section['normal']}: give a "
+                        "non-zero 3-vector")
+    u, v = plane_axes(section["normal"], section["u_axis"])
+    return {"origin": np.asarray(section["origin_mm"], float), "axis_x": u, "axis_y": v}
+
+
+def _section_shape(study, section):
+    if section["shape"] is not None:
+        shape = dict(section["shape"])
+        if "file" in shape and not Path(shape["file"]).is_absolute():
+            shape["file"] = str((study.root / shape["file"]).resolve())
+        return shape
+    shape = {"type": "stl", "file": str((study.root / study.data["part"]["stl"]).resolve()),
+             "origin_mm": [float(x) for x in section["origin_mm"]],
+             "normal": [float(x) for x in section["normal"]]}
+    if section["u_axis"] is not None:
+        shape["u_axis"] = [float(x) for x in section["u_axis"]]
+    if study.data["part"]["scale"] != 1.0:
+        shape["scale"] = study.data["part"]["scale"]
+    return shape
+
+
+def _slug(text):
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-.") or "x"
+
+
+def expand_study(study):
+    """The tasks of a study: every section x regime, in order (sections outer).
+
+    Returns
+    -------
+    list of Task
+
+    Raises
+    ------
+    UserError
+        When a task's scene is not a valid scene (named by section and regime).
+    """
+    from ..scene import parse_scene
+    base = tomllib.loads(study.base.to_toml())
+    if study.data["overrides"] is not None:
+        base = _merge(base, study.data["overrides"], "overrides")
+    k_part = _part_index(study)
+    sections = study.data["sections"] or [{"name": "base", "origin_mm": [0.0, 0.0, 0.0],
+                                          "normal": [0.0, 0.0, 1.0], "u_axis": None,
+                                          "shape": None}]
+    tasks = []
+    for section in sections:
+        for label, values in _regimes(study):
+            doc = copy.deepcopy(base)
+            if study.data["sections"]:
+                doc["bodies"][k_part]["shape"] = _section_shape(study, section)
+            doc = _apply_regime(doc, study, values)
+            doc.setdefault("scene", {})["name"] = \
+                f"{study.data['study']['name']}: {section['name']}, {label}"
+            where = f"study task (section {section['name']!r}, regime {label!r})"
+            try:
+                scene = parse_scene(doc, where)
+            except UserError as err:
+                raise UserError(f"{where}: {err}") from None
+            text = scene.to_toml()
+            digest = hashlib.sha256(text.encode()).hexdigest()[:10]
+            tasks.append(Task(f"{_slug(section['name'])}.{_slug(label)}.{digest}",
+                              section["name"], label, text, _plane(section, doc, k_part),
+                              values))
+    return tasks

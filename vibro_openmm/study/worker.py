@@ -1,0 +1,146 @@
+"""Running one task, or one regime's sections batched, on a dask worker.
+
+:func:`run_task` and :func:`run_batch_task` are what the study ships to its workers (by this
+module's path): each runs the main job (:func:`vibro_openmm.job.run_job`, or
+:func:`vibro_openmm.batch.run_batched`) into the task's directory on the worker's device, writes
+``task.json`` (or ``error.txt`` for a failure) and returns the task records; they never raise for
+a task's own failure. Times in s.
+"""
+
+import json
+import os
+import shutil
+import time as _time
+import tomllib
+import traceback
+from pathlib import Path
+
+from ..errors import UserError
+from .cluster import _worker_name, worker_device
+
+
+def _atomic_text(path, text):
+    tmp = Path(f"{path}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _new_record(spec, device):
+    return {"id": spec["id"], "status": "failed", "error": "", "wall_time": 0.0, "steps": 0,
+            "events": 0, "device_index": device, "worker": _worker_name(),
+            "fingerprint": spec["fingerprint"]}
+
+
+def _message(err):
+    return str(err) if isinstance(err, UserError) else f"{type(err).__name__}: {err}"
+
+
+def _record_failure(spec, record, message):
+    out = Path(spec["out_dir"])
+    record["error"] = message
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "scene.toml").is_file():
+        _atomic_text(out / "scene.toml", spec["scene_toml"])
+    _atomic_text(out / "error.txt", message + "\n\n" + traceback.format_exc())
+
+
+def _write_record(spec, record):
+    _atomic_text(Path(spec["out_dir"]) / "task.json",
+                 json.dumps(record, indent=1, default=str) + "\n")
+
+
+def run_task(spec, device_map=None):
+    """Run one task into its directory; never raises for a task's own failure.
+
+    Parameters
+    ----------
+    spec : dict
+        id, scene_toml, out_dir, options (JobOptions fields), fingerprint.
+    device_map : dict, optional
+        See :func:`~vibro_openmm.study.worker_device`.
+
+    Returns
+    -------
+    list of dict
+        One record: id, status ("done" or "failed"), error (message or ""), wall_time (s),
+        steps, events, device_index (or None), worker (name or None), fingerprint.
+    """
+    from ..job import CHECKPOINT, RESULTS, JobOptions, run_job
+    from ..scene import parse_scene
+    out = Path(spec["out_dir"])
+    device = worker_device(device_map)
+    record = _new_record(spec, device)
+    start = _time.perf_counter()
+    try:
+        resume = (out / CHECKPOINT).is_file() and not (out / RESULTS).is_file() and \
+            _checkpoint_fingerprint(out / CHECKPOINT) == spec["fingerprint"]
+        if out.exists() and not resume:
+            shutil.rmtree(out)
+        scene = parse_scene(tomllib.loads(spec["scene_toml"]), f"task {spec['id']}")
+        opts = JobOptions(**spec["options"], progress="quiet", resume=resume,
+                          device_index=device)
+        summary = run_job(scene, out, opts)
+        record.update(status="done", steps=summary.steps, events=summary.events,
+                      headline=summary.headline, resumed=resume)
+    except Exception as err:  # noqa: BLE001 - a failed task is reported, the study goes on
+        _record_failure(spec, record, _message(err))
+    record["wall_time"] = _time.perf_counter() - start
+    _write_record(spec, record)
+    return [record]
+
+
+def run_batch_task(specs, device_map=None):
+    """Run the tasks of one regime's sections together (:func:`vibro_openmm.batch.run_batched`).
+
+    The sections share one engine (one OpenMM Context on the worker's device); each task's
+    directory gets what :func:`run_task` would give it. A batch that fails fails each of its
+    tasks with the batch's message; an interrupted batch starts again.
+
+    Parameters
+    ----------
+    specs : list of dict
+        See :func:`run_task`; the same options in all.
+    device_map : dict, optional
+
+    Returns
+    -------
+    list of dict
+        One record per task (see :func:`run_task`), ``batch`` naming the batch's task ids;
+        ``wall_time`` is the batch's.
+    """
+    from ..batch import run_batched
+    from ..job import JobOptions
+    from ..scene import parse_scene
+    device = worker_device(device_map)
+    records = [_new_record(spec, device) for spec in specs]
+    ids = [spec["id"] for spec in specs]
+    start = _time.perf_counter()
+    try:
+        for spec in specs:
+            if Path(spec["out_dir"]).exists():
+                shutil.rmtree(spec["out_dir"])
+        scenes = [parse_scene(tomllib.loads(spec["scene_toml"]), f"task {spec['id']}")
+                  for spec in specs]
+        opts = JobOptions(**specs[0]["options"], progress="quiet", device_index=device)
+        summaries = run_batched(scenes, [spec["out_dir"] for spec in specs], opts)
+        for record, summary in zip(records, summaries):
+            record.update(status="done", steps=summary.steps, events=summary.events,
+                          headline=summary.headline)
+    except Exception as err:  # noqa: BLE001 - a failed batch is reported, the study goes on
+        message = f"batch of {len(specs)} sections: {_message(err)}"
+        for spec, record in zip(specs, records):
+            _record_failure(spec, record, message)
+    wall = _time.perf_counter() - start
+    for spec, record in zip(specs, records):
+        record.update(wall_time=wall, batch=ids)
+        _write_record(spec, record)
+    return records
+
+
+def _checkpoint_fingerprint(path):
+    import pickle
+    try:
+        with open(path, "rb") as handle:
+            return pickle.load(handle).get("fingerprint")
+    except Exception:  # noqa: BLE001 - an unreadable checkpoint is not resumed
+        return None

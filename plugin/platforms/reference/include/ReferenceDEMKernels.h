@@ -22,10 +22,11 @@ namespace VibroOpenMM {
  * and masses), so the pair loop does no division except the normal's.
  *
  * Particles are gathered at every evaluation into an array in cell order (the order of the last
- * build). The rows are split among the members of the Context's DEMThreadTeam (1 on the Reference
- * platform, the CPU platform's thread count on CPU) in contiguous ranges of about equal numbers of
- * entries; each member accumulates into its own force buffer over the index range its rows touch, and
- * the buffers are summed in member order, so results are reproducible for a given thread count.
+ * build). The rows are split into one contiguous range per member of the Context's DEMThreadTeam (1
+ * on the Reference platform, the CPU platform's thread count on CPU) of about equal numbers of
+ * entries, each a task of the team (run by whichever member claims it); a range accumulates into its
+ * own force buffer over the index range its rows touch, and the buffers are summed in range order,
+ * so results are reproducible for a given thread count.
  */
 class ReferenceCalcDEMContactForceKernel : public CalcDEMContactForceKernel {
 public:
@@ -67,7 +68,7 @@ private:
     struct Entry {
         int j, c;
     };
-    /** What one team member does: rows [rowBegin, rowEnd), force buffer over [bufferBegin, bufferEnd). */
+    /** One task of the team: rows [rowBegin, rowEnd), force buffer over [bufferBegin, bufferEnd). */
     struct Range {
         int rowBegin, rowEnd, bufferBegin, bufferEnd;
     };
@@ -100,9 +101,9 @@ private:
     std::vector<double> boundaryNormalX, boundaryNormalY;
     std::vector<int> boundarySlot;
     std::vector<Range> ranges;
-    // per-member outputs
+    // per-range outputs
     std::shared_ptr<DEMThreadTeam> team;
-    std::vector<std::vector<double> > threadForces; // 3 per particle of the member's buffer range
+    std::vector<std::vector<double> > threadForces; // 3 per particle of the range's buffer range
     std::vector<double> threadEnergy;
     std::vector<char> threadMoved;
     std::vector<std::vector<BoundaryContact> > threadContacts;

@@ -476,30 +476,27 @@ double ReferenceCalcDEMContactForceKernel::execute(ContextImpl& context, bool in
     if (rebuild)
         buildList(pos, vel);
     vector<Vec3>& forces = extractForces(context);
-    runTeam([&](int thread) {
-        computeRows(thread);
-        if (!includeForces)
-            return;
-        if (team)
-            team->barrier();
-        // Sum the buffers that cover each particle of this member's rows, in member order.
-        for (int s = ranges[thread].rowBegin; s < ranges[thread].rowEnd; s++) {
-            double f[3] = {0.0, 0.0, 0.0};
-            for (int t = 0; t < numThreads; t++) {
-                const Range& r = ranges[t];
-                if (s >= r.bufferBegin && s < r.bufferEnd) {
-                    const double* b = &threadForces[t][3 * (size_t) (s - r.bufferBegin)];
-                    f[0] += b[0];
-                    f[1] += b[1];
-                    f[2] += b[2];
+    runTeam([&](int range) { computeRows(range); });
+    if (includeForces)
+        runTeam([&](int range) {
+            // Sum the buffers that cover each particle of this range's rows, in range order.
+            for (int s = ranges[range].rowBegin; s < ranges[range].rowEnd; s++) {
+                double f[3] = {0.0, 0.0, 0.0};
+                for (int t = 0; t < numThreads; t++) {
+                    const Range& r = ranges[t];
+                    if (s >= r.bufferBegin && s < r.bufferEnd) {
+                        const double* b = &threadForces[t][3 * (size_t) (s - r.bufferBegin)];
+                        f[0] += b[0];
+                        f[1] += b[1];
+                        f[2] += b[2];
+                    }
                 }
+                Vec3& out = forces[order[s]];
+                out[0] += f[0];
+                out[1] += f[1];
+                out[2] += f[2];
             }
-            Vec3& out = forces[order[s]];
-            out[0] += f[0];
-            out[1] += f[1];
-            out[2] += f[2];
-        }
-    });
+        });
     if (wantContacts)
         sample(sampleTime);
     double energy = 0.0;

@@ -14,18 +14,21 @@ using namespace std;
 
 namespace {
 
-/** How long an idle worker spins for the next task before it blocks. */
+/** How long an idle worker polls for the next task before it blocks. */
 const chrono::microseconds IdleSpin(500);
-/** How long a member spins at a barrier, or member 0 for the end of a task, before it blocks. */
+/** How long member 0 polls for the end of the tasks that other members claimed before it blocks. */
 const chrono::microseconds SyncSpin(50);
+/** Pause instructions between two polls of a wait (a few microseconds), each followed by a yield. */
+const int PausesPerPoll = 64;
 
 } // namespace
 
 DEMThreadTeam::DEMThreadTeam(int numThreads)
     : numThreads(numThreads > 0 ? numThreads : max(1, (int) thread::hardware_concurrency())), task(nullptr),
-      generation(0), barrierGeneration(0), remaining(0), barrierCount(0), sleepers(0), stop(false) {
+      state((uint64_t) this->numThreads), done(0), sleepers(0), stop(false) {
+    // state: run 0 with every task claimed, so the workers wait for the first run
     for (int t = 1; t < this->numThreads; t++)
-        workers.emplace_back(&DEMThreadTeam::work, this, t);
+        workers.emplace_back(&DEMThreadTeam::work, this);
 }
 
 DEMThreadTeam::~DEMThreadTeam() {
@@ -37,18 +40,21 @@ DEMThreadTeam::~DEMThreadTeam() {
 
 template <class Pred>
 void DEMThreadTeam::waitFor(Pred pred, chrono::microseconds spin) {
-    // Spin first (the other members are usually about to arrive), then block: on a loaded machine
-    // a member that is not running gets the core instead of a spinning one.
+    // Poll first (the awaited change usually comes within microseconds), yielding the core between
+    // polls so that a runnable member waiting for this core gets it; then block.
     const auto start = chrono::steady_clock::now();
     for (int k = 1; !pred(); k++) {
         VIBRO_PAUSE();
-        if ((k & 63) == 0 && chrono::steady_clock::now() - start > spin) {
+        if (k % PausesPerPoll != 0)
+            continue;
+        if (chrono::steady_clock::now() - start > spin) {
             unique_lock<mutex> guard(lock);
             sleepers++;
             wake.wait(guard, pred);
             sleepers--;
             return;
         }
+        this_thread::yield();
     }
 }
 
@@ -61,16 +67,37 @@ void DEMThreadTeam::notify() {
     }
 }
 
-void DEMThreadTeam::work(int thread) {
-    unsigned seen = 0;
+void DEMThreadTeam::runTasks(uint32_t generation) {
+    // A claim succeeds only while the state still names this run, so a member that reads the task
+    // of a later run never calls it with a claim of this one (and vice versa): run() publishes a new
+    // task only after every task of the previous run is done.
+    const function<void(int)>* f = task.load();
+    uint64_t s = state.load();
+    while ((uint32_t) (s >> 32) == generation && (int) (uint32_t) s < numThreads) {
+        if (!state.compare_exchange_weak(s, s + 1))
+            continue; // s now holds the current state
+        try {
+            (*f)((int) (uint32_t) s);
+        }
+        catch (...) {
+            lock_guard<mutex> guard(errorLock);
+            if (!error)
+                error = current_exception();
+        }
+        if (done.fetch_add(1) + 1 == numThreads)
+            notify();
+        s = state.load();
+    }
+}
+
+void DEMThreadTeam::work() {
+    uint32_t seen = 0;
     while (true) {
-        waitFor([&] { return generation.load() != seen || stop.load(); }, IdleSpin);
+        waitFor([&] { return (uint32_t) (state.load() >> 32) != seen || stop.load(); }, IdleSpin);
         if (stop.load())
             return;
-        seen = generation.load();
-        (*task)(thread);
-        if (remaining.fetch_sub(1) == 1)
-            notify();
+        seen = (uint32_t) (state.load() >> 32);
+        runTasks(seen);
     }
 }
 
@@ -79,34 +106,16 @@ void DEMThreadTeam::run(const function<void(int)>& f) {
         f(0);
         return;
     }
-    task = &f;
-    remaining.store(numThreads - 1);
-    generation.fetch_add(1);
+    error = nullptr;
+    done.store(0);
+    task.store(&f);
+    const uint32_t generation = (uint32_t) (state.load() >> 32) + 1;
+    state.store((uint64_t) generation << 32);
     notify();
-    // Member 0's exception waits for the workers (their task reads f) before it leaves run().
-    exception_ptr error;
-    try {
-        f(0);
-    }
-    catch (...) {
-        error = current_exception();
-    }
-    waitFor([&] { return remaining.load() == 0; }, SyncSpin);
+    runTasks(generation);
+    waitFor([&] { return done.load() == numThreads; }, SyncSpin);
     if (error)
         rethrow_exception(error);
-}
-
-void DEMThreadTeam::barrier() {
-    if (numThreads == 1)
-        return;
-    const unsigned g = barrierGeneration.load();
-    if (barrierCount.fetch_add(1) == numThreads - 1) {
-        barrierCount.store(0);
-        barrierGeneration.fetch_add(1);
-        notify();
-    }
-    else
-        waitFor([&] { return barrierGeneration.load() != g; }, SyncSpin);
 }
 
 shared_ptr<DEMThreadTeam> DEMThreadTeam::sharedTeam(OpenMM::ContextImpl& context, int numThreads) {

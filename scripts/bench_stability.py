@@ -45,7 +45,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import benchlib  # noqa: E402
 
 import vibro_openmm.serial.engine as serial_engine  # noqa: E402
-from vibro_openmm.serial.integrators import STABILITY_LIMIT  # noqa: E402
+from vibro_openmm.timestep import STABILITY_LIMIT  # noqa: E402
 from vibro_openmm.contact import NORMAL_LAWS, ContactModel, PairProperties  # noqa: E402
 from vibro_openmm.errors import UserError  # noqa: E402
 from vibro_openmm.serial import INTEGRATORS, SerialEngine  # noqa: E402

@@ -3,10 +3,9 @@
 import math
 import tomllib
 
-import numpy as np
 import pytest
 
-from vibro_openmm import contact, units
+from vibro_openmm import units
 from vibro_openmm.errors import UserError
 from vibro_openmm.scene import load_scene, parse_scene, scene_reference
 

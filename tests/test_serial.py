@@ -8,8 +8,8 @@ from vibro_openmm.events import EVENT_DTYPE
 from vibro_openmm.motion import Harmonic, MotionLaw, RotationHarmonic
 from vibro_openmm.serial import INTEGRATORS, SerialEngine, compute_forces
 from vibro_openmm.errors import UserError
-from vibro_openmm.serial.integrators import (LINEAR_STABILITY, AdamsBashforthMoulton4,
-                                             VelocityVerlet, make_integrator)
+from vibro_openmm.serial.integrators import AdamsBashforthMoulton4, VelocityVerlet, make_integrator
+from vibro_openmm.timestep import LINEAR_STABILITY
 from vibro_openmm.serial.neighbours import NeighbourList
 from vibro_openmm.validation import box_walls, lattice_bed, make_system
 

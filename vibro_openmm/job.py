@@ -20,7 +20,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 import pickle
 import sys
 import time as _time
@@ -28,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, loading
+from . import __version__, atomic, loading
 from .errors import UserError
 from .events import concatenate_events
 from .section import build_section, check_start
@@ -135,21 +134,6 @@ def _part_material(scene):
     parts = [b for b in bodies if b["role"] == "part"] or bodies
     return scene.material(parts[0]["material"]) if parts else scene.material(
         scene.data["media"]["material"])
-
-
-def _atomic_pickle(path, obj):
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as handle:
-        pickle.dump(obj, handle, protocol=pickle.HIGHEST_PROTOCOL)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-
-
-def _atomic_text(path, text):
-    tmp = f"{path}.tmp"
-    Path(tmp).write_text(text)
-    os.replace(tmp, path)
 
 
 class _Progress:
@@ -374,7 +358,7 @@ def run_job(scene, out_dir, opts=None):
         stats, fields = job_statistics(section, system, total, dt)
         done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
         out_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_text(out_dir / "scene.toml", scene.to_toml())
+        atomic.write_text(out_dir / "scene.toml", scene.to_toml())
 
     traj = None
     if traj_every:
@@ -390,7 +374,7 @@ def run_job(scene, out_dir, opts=None):
     def save():
         if traj is not None:
             traj.flush()
-        _atomic_pickle(ckpt_path, {
+        atomic.write_pickle(ckpt_path, {
             "fingerprint": job["fingerprint"], "system": system, "engine": engine.get_state(),
             "stats": stats, "fields": fields, "steps": done, "settle": settle_record,
             "events": all_events, "wall_time": wall_before + _time.perf_counter() - wall_start,

@@ -6,8 +6,6 @@ results file intact (and at worst a stale ``.NAME.PID.tmp`` file beside it).
 Units: mm, ms, g, N, mJ, MPa, m/s; each dataset carries a ``unit`` attribute.
 """
 
-import contextlib
-import os
 import platform as _platform
 import sys
 from dataclasses import dataclass, field
@@ -18,6 +16,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .atomic import h5_file
 from .errors import UserError
 
 #: Value of the root attribute ``format``.
@@ -131,29 +130,6 @@ def _write(f, res):
     _write_attrs(f.create_group("technology"), res.technology)
 
 
-@contextlib.contextmanager
-def atomic_h5(path):
-    """An h5py.File open for writing that replaces ``path`` only when the block completes.
-
-    The file is built as ``.NAME.PID.tmp`` beside ``path``, fsynced and renamed over it with
-    ``os.replace``; on an exception it is removed and ``path`` is left as it was.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            yield f
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def write_results(path, results):
     """Write ``results`` to ``path`` atomically (temporary file, fsync, ``os.replace``).
 
@@ -162,7 +138,7 @@ def write_results(path, results):
     path : str or Path
     results : Results
     """
-    with atomic_h5(path) as f:
+    with h5_file(path) as f:
         _write(f, results)
 
 

@@ -16,8 +16,6 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
-
 from . import contact, units
 from .errors import UserError
 from .motion import Harmonic, MotionLaw, RotationHarmonic

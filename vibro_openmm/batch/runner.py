@@ -10,7 +10,7 @@ import json
 import time as _time
 from pathlib import Path
 
-from .. import __version__
+from .. import __version__, atomic
 from ..errors import UserError
 from .compatibility import check_batchable
 from .packing import pack_sections
@@ -154,8 +154,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     if not opts.resume:
         for k, (scene, d) in enumerate(zip(scenes, out_dirs)):
             d.mkdir(parents=True, exist_ok=True)
-            J._atomic_text(d / "scene.toml", scene.to_toml())
-            J._atomic_text(d / BATCH_MEMBER,
+            atomic.write_text(d / "scene.toml", scene.to_toml())
+            atomic.write_text(d / BATCH_MEMBER,
                            json.dumps(_member_record(out_dirs, k, fingerprint, ckpt_path),
                                       indent=2))
     J._say(opts, {"phase": "batch", "sections": layout.n_sections, "grid": list(layout.grid),
@@ -178,7 +178,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             if traj is not None:
                 traj.flush()
                 m["trajectory_frames"] = traj.frames
-        J._atomic_pickle(ckpt_path, {
+        atomic.write_pickle(ckpt_path, {
             "fingerprint": fingerprint, "system": packed, "engine": engine.get_state(),
             "sections": members, "steps": done,
             "wall_time": wall_before + _time.perf_counter() - wall_start, "version": __version__})

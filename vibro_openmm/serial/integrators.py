@@ -17,9 +17,6 @@ import numpy as np
 
 INTEGRATORS = ("abm4_pece", "abm4_pec", "verlet")
 
-#: Stability limits, dt / t_c (defined with the time-step rules).
-from ..timestep import LINEAR_STABILITY, STABILITY_LIMIT  # noqa: E402,F401
-
 #: Number of explicit midpoint steps before the Adams scheme takes over.
 STARTUP_STEPS = 3
 

@@ -18,7 +18,7 @@ from ..errors import UserError
 from .parsing import _part_index
 from .summary import plot_comparison, summary_markdown
 from .tasks import _regimes, _slug
-from .worker import _atomic_text
+from ..atomic import h5_file, write_text
 
 
 #: Segment columns interpolated onto the part's surface in study.h5 (those the results carry).
@@ -137,7 +137,7 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
     """
     import h5py
     from ..report import plot_surface_3d
-    from ..results import atomic_h5, read_results
+    from ..results import read_results
     from ..technology.sections import surface_maps
     out = Path(out_dir)
     body = _part_index(study)
@@ -164,7 +164,7 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
         except UserError as err:
             notes.append(f"regime {label}: no 3-D map, {err}")
     path = out / "study.h5"
-    with atomic_h5(path) as f:
+    with h5_file(path) as f:
         f.attrs["format"], f.attrs["format_version"] = STUDY_FORMAT, STUDY_FORMAT_VERSION
         f.attrs["name"] = study.data["study"]["name"]
         f.attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -219,7 +219,7 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
                 plots.append(plot_surface_3d(maps, c, out / f"surface_{_slug(label)}_{c}.png",
                                              f"regime {label}"))
     summary = out / "summary.md"
-    _atomic_text(summary, summary_markdown(study, tasks, records, comparison, plots, notes,
+    write_text(summary, summary_markdown(study, tasks, records, comparison, plots, notes,
                                            wall_time))
     return StudySummary(out, path, summary, records, comparison, plots, wall_time)
 

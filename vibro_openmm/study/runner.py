@@ -14,12 +14,13 @@ import tomllib
 from datetime import datetime, timezone
 from pathlib import Path
 
+from ..atomic import write_text
 from ..errors import UserError
 from .cluster import _dask, start_cluster
 from .merge import merge_study
 from .parsing import _canonical_platform
 from .tasks import expand_study
-from .worker import (_atomic_text, _new_record, _record_failure, _write_record, run_batch_task,
+from .worker import (_new_record, _record_failure, _write_record, run_batch_task,
                      run_task)
 
 
@@ -110,7 +111,7 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
     out = Path(out_dir)
     (out / "tasks").mkdir(parents=True, exist_ok=True)
     if study.source != "<dict>" and Path(study.source).is_file():
-        _atomic_text(out / "study.toml", Path(study.source).read_text())
+        write_text(out / "study.toml", Path(study.source).read_text())
     log = _Log(out / "study.log", progress)
     specs = [{"id": t.id, "regime": t.regime, "scene_toml": t.scene_toml,
               "out_dir": str(out / "tasks" / t.id), "options": options,

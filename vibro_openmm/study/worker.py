@@ -8,21 +8,15 @@ a task's own failure. Times in s.
 """
 
 import json
-import os
 import shutil
 import time as _time
 import tomllib
 import traceback
 from pathlib import Path
 
+from ..atomic import write_text
 from ..errors import UserError
 from .cluster import _worker_name, worker_device
-
-
-def _atomic_text(path, text):
-    tmp = Path(f"{path}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _new_record(spec, device):
@@ -40,12 +34,12 @@ def _record_failure(spec, record, message):
     record["error"] = message
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "scene.toml").is_file():
-        _atomic_text(out / "scene.toml", spec["scene_toml"])
-    _atomic_text(out / "error.txt", message + "\n\n" + traceback.format_exc())
+        write_text(out / "scene.toml", spec["scene_toml"])
+    write_text(out / "error.txt", message + "\n\n" + traceback.format_exc())
 
 
 def _write_record(spec, record):
-    _atomic_text(Path(spec["out_dir"]) / "task.json",
+    write_text(Path(spec["out_dir"]) / "task.json",
                  json.dumps(record, indent=1, default=str) + "\n")
 
 

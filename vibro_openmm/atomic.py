@@ -1,0 +1,52 @@
+"""Files written whole or not at all.
+
+Each writer builds its file under a temporary name beside the target (``.NAME.PID.tmp``), flushes
+it to disk (fsync) and renames it over the target with ``os.replace``, an atomic step on POSIX
+file systems; on an exception the temporary file is removed and the target is left as it was. A
+run killed mid-write therefore leaves the previous file intact (and at most a stale
+``.NAME.PID.tmp``, safe to delete).
+"""
+
+import contextlib
+import os
+import pickle
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def _replacing(path):
+    """Yield the temporary path of ``path``; rename it over ``path`` when the block completes."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path, text):
+    """Write ``text`` (str) to ``path``."""
+    with _replacing(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_pickle(path, obj):
+    """Pickle ``obj`` (highest protocol) to ``path``."""
+    with _replacing(path) as tmp, open(tmp, "wb") as handle:
+        pickle.dump(obj, handle, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+@contextlib.contextmanager
+def h5_file(path):
+    """An ``h5py.File`` open for writing that becomes ``path`` when the block completes."""
+    import h5py
+    with _replacing(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            yield f

@@ -19,9 +19,10 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
+from . import atomic
+from .errors import UserError
 from .results import read_results
 from .technology.models import PROBLEM_BITS
-from .errors import UserError
 from .technology.sections import surface_maps
 
 #: column -> (label, factor from the stored unit, display unit).
@@ -429,7 +430,7 @@ def make_report(paths, out):
             plots.append(plot_surface_3d(maps, c, out / f"surface_{c}.png",
                                          f"body {body} between {len(results)} sections"))
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(results, paths, plots, notes))
+    atomic.write_text(summary, summary_markdown(results, paths, plots, notes))
     return [*plots, summary]
 
 

@@ -608,13 +608,14 @@ def _demo(args):
     return _run(args, settle_max_ms=DEMO_SETTLE_MS["gpu" if gpu else "cpu"])
 
 
-#: Simulated vibration time of ``vibro-openmm demo``, ms: about 1 minute on two CPU cores with the
-#: native integrator (about 400 steps/s at 10,000 balls, benchmarks/README.md), a few minutes on
+#: Simulated vibration time of ``vibro-openmm demo``, ms: about 80 s on two CPU cores with the
+#: native integrator (about 1,400 steps/s at 10,000 balls, benchmarks/README.md), a few minutes on
 #: a GPU.
-DEMO_DURATION_MS = {"cpu": 5.0, "gpu": 200.0}
-#: Longest (softened) settling of the demo, ms: the grid placement is close to a packing; on a GPU
-#: the bed settles fully (the free-fall time over the bed is about 240 ms).
-DEMO_SETTLE_MS = {"cpu": 50.0, "gpu": 300.0}
+DEMO_DURATION_MS = {"cpu": 20.0, "gpu": 200.0}
+#: Longest (softened) settling of the demo, ms: the grid placement is close to a packing (150 ms:
+#: about 70 s on two CPU cores, bulk packing 0.85); on a GPU the bed settles fully (the free-fall
+#: time over the bed is about 240 ms).
+DEMO_SETTLE_MS = {"cpu": 150.0, "gpu": 300.0}
 
 
 def register(subparsers):

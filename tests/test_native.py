@@ -111,14 +111,17 @@ def test_native_matches_custom_on_cpu(scheme):
     assert len(native.drain_events()) == len(custom.drain_events())
 
 
-@pytest.mark.parametrize("scheme", SCHEMES)
-def test_native_resume_is_exact_on_reference(scheme, tmp_path):
+def check_resume_is_exact(scheme, tmp_path, steps, **engine_options):
+    """A run of ``steps`` against one checkpointed inside the start-up (and set back there),
+    saved at step 100 and resumed in a new engine: state and events bit-identical.
+
+    Returns the resumed and the uninterrupted engines."""
     system = rocking_box()
-    whole = OpenMMEngine(system, scheme, platform="Reference")
+    whole = OpenMMEngine(system, scheme, **engine_options)
     assert whole.native
-    whole.step(250)
+    whole.step(steps)
     events_whole = whole.drain_events()
-    first = OpenMMEngine(system, scheme, platform="Reference")
+    first = OpenMMEngine(system, scheme, **engine_options)
     first.step(2)  # inside the start-up
     inside = first.get_state()
     first.step(5)
@@ -127,10 +130,10 @@ def test_native_resume_is_exact_on_reference(scheme, tmp_path):
     path = tmp_path / "state.pkl"
     save_checkpoint(path, first.get_state())
     events = [first.drain_events()]
-    resumed = OpenMMEngine(system, scheme, platform="Reference")
+    resumed = OpenMMEngine(system, scheme, **engine_options)
     resumed.set_state(load_checkpoint(path))
     assert resumed.n_steps == 100
-    resumed.step(150)
+    resumed.step(steps - 100)
     events = np.concatenate(events + [resumed.drain_events()])
     assert resumed.time == whole.time
     for name in STATE:
@@ -138,6 +141,12 @@ def test_native_resume_is_exact_on_reference(scheme, tmp_path):
     assert len(events) == len(events_whole) > 0
     for name in events.dtype.names:
         assert np.array_equal(np.sort(events[name]), np.sort(events_whole[name])), name
+    return resumed, whole
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_native_resume_is_exact_on_reference(scheme, tmp_path):
+    check_resume_is_exact(scheme, tmp_path, 250, platform="Reference")
 
 
 def test_impl_choice_fallback_and_state_mismatch():

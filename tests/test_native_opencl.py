@@ -22,9 +22,9 @@ import numpy as np
 import openmm
 import pytest
 
-from test_native import STATE, _relative, elastic_bed, rocking_box, shaken_part
+from test_native import (STATE, _relative, check_resume_is_exact, elastic_bed, rocking_box,
+                         shaken_part)
 from vibro_openmm.engine import OpenMMEngine
-from vibro_openmm.engine.runner import load_checkpoint, save_checkpoint
 
 PLATFORM_NAMES = [openmm.Platform.getPlatform(k).getName()
                   for k in range(openmm.Platform.getNumPlatforms())]
@@ -143,31 +143,8 @@ def test_native_gpu_without_plugin_force(scheme):
 @pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
 def test_native_gpu_resume_is_exact(scheme, tmp_path):
     """Checkpoint inside the start-up and after it; the resumed run passes a reordering."""
-    system = rocking_box()
-    whole = OpenMMEngine(system, scheme, platform=GPU, precision="mixed")
-    assert whole.native
-    whole.step(STEPS)
-    events_whole = whole.drain_events()
-    first = OpenMMEngine(system, scheme, platform=GPU, precision="mixed")
-    first.step(2)  # inside the start-up
-    inside = first.get_state()
-    first.step(5)
-    first.set_state(inside)  # back into the start-up, then on past it
-    first.step(98)
-    path = tmp_path / "state.pkl"
-    save_checkpoint(path, first.get_state())
-    events = [first.drain_events()]
-    resumed = OpenMMEngine(system, scheme, platform=GPU, precision="mixed")
-    resumed.set_state(load_checkpoint(path))
-    assert resumed.n_steps == 100
-    resumed.step(STEPS - 100)
-    events = np.concatenate(events + [resumed.drain_events()])
-    assert resumed.time == whole.time
-    for name in STATE:
-        assert np.array_equal(getattr(resumed, name), getattr(whole, name)), name
+    resumed, whole = check_resume_is_exact(scheme, tmp_path, STEPS, platform=GPU,
+                                           precision="mixed")
     for name in ("a0", "u3", "phi"):
         assert np.array_equal(resumed.integrator.getPerDofVariableByName(name),
                               whole.integrator.getPerDofVariableByName(name)), name
-    assert len(events) == len(events_whole) > 0
-    for name in events.dtype.names:
-        assert np.array_equal(np.sort(events[name]), np.sort(events_whole[name])), name

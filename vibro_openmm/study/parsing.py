@@ -92,15 +92,23 @@ def load_study(path):
     return parse_study(doc, str(path), path.parent)
 
 
+def _named_body(study, key):
+    """Index of the base-scene body that ``study.<key>`` names, or None where it names none."""
+    names = [b["name"] for b in study.base.data["bodies"]]
+    want = study.data["study"][key]
+    if want is None:
+        return None
+    if want not in names:
+        raise UserError(f"study.{key} = {want!r}: the base scene has no such body; use "
+                        f"one of {', '.join(names)}")
+    return names.index(want)
+
+
 def _part_index(study):
+    named = _named_body(study, "part_body")
+    if named is not None:
+        return named
     bodies = study.base.data["bodies"]
-    names = [b["name"] for b in bodies]
-    want = study.data["study"]["part_body"]
-    if want is not None:
-        if want not in names:
-            raise UserError(f"study.part_body = {want!r}: the base scene has no such body; use "
-                            f"one of {', '.join(names)}")
-        return names.index(want)
     parts = [k for k, b in enumerate(bodies) if b["role"] == "part"]
     if not parts:
         raise UserError("the base scene has no body with role = \"part\"; give one, or name the "
@@ -109,14 +117,11 @@ def _part_index(study):
 
 
 def _driven_index(study):
+    named = _named_body(study, "driven_body")
+    if named is not None:
+        return named
     bodies = study.base.data["bodies"]
     names = [b["name"] for b in bodies]
-    want = study.data["study"]["driven_body"]
-    if want is not None:
-        if want not in names:
-            raise UserError(f"study.driven_body = {want!r}: the base scene has no such body; use "
-                            f"one of {', '.join(names)}")
-        return names.index(want)
     same = bodies[_part_index(study)]["motion"]["same_as"]
     if same in names:
         return names.index(same)

@@ -3,14 +3,21 @@
 # ../shared/scripts/device-wheels.sh put in .whl/ (carried with the working tree).
 # Source it from the repository root:   source scripts/device/setup.sh
 # It installs the wheels into /tmp/site, builds and installs the package into /tmp/vo, and exports
-# PYTHONPATH and PATH for both. Build log: $OUT/build.log.
+# PYTHONPATH and PATH for both. Build log: $OUT/build.log. On a machine still warm from a call
+# that built the same snapshot (the file SNAPSHOT, written beside the sources by whoever made the
+# snapshot, equal to /tmp/vo/SNAPSHOT) the install and build are skipped.
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
-python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site PATH=/tmp/site/bin:$PATH
-if ! python3 -m pip install --no-build-isolation --no-deps --target /tmp/vo . >"$OUT/build.log" 2>&1; then
-    tail -60 "$OUT/build.log"
-    return 1 2>/dev/null || exit 1
+if [ -s SNAPSHOT ] && cmp -s SNAPSHOT /tmp/vo/SNAPSHOT; then
+    echo "setup: snapshot $(cat SNAPSHOT) already built in /tmp/vo"
+else
+    python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl
+    export PYTHONPATH=/tmp/site PATH=/tmp/site/bin:$PATH
+    if ! python3 -m pip install --no-build-isolation --no-deps --target /tmp/vo . >"$OUT/build.log" 2>&1; then
+        tail -60 "$OUT/build.log"
+        return 1 2>/dev/null || exit 1
+    fi
+    [ -s SNAPSHOT ] && cp SNAPSHOT /tmp/vo/SNAPSHOT
 fi
 export PYTHONPATH=/tmp/vo:/tmp/site PATH=/tmp/vo/bin:/tmp/site/bin:$PATH
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"

@@ -61,10 +61,10 @@ def atom_order(engine):
     raise AssertionError("no atom index array found in the checkpoint")
 
 
-def _engines(system, scheme, precision):
+def _engines(system, scheme, precision, fused=None):
     reference = OpenMMEngine(system, scheme, platform="Reference")
-    native = OpenMMEngine(system, scheme, platform=GPU, precision=precision)
-    custom = OpenMMEngine(system, scheme, platform=GPU, precision=precision,
+    native = OpenMMEngine(system, scheme, platform=GPU, precision=precision, fused=fused)
+    custom = OpenMMEngine(system, scheme, platform=GPU, precision=precision, fused=fused,
                           integrator_impl="custom")
     assert reference.native and native.native and not custom.native, native.reasons
     return reference, native, custom
@@ -75,11 +75,15 @@ def _step(engines, n):
         engine.step(n)
 
 
-@pytest.mark.parametrize("precision", ["double", "mixed"])
+@pytest.mark.parametrize("precision, fused", [("double", False), ("mixed", True)])
 @pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
-def test_native_gpu_matches_reference_and_custom(scheme, precision):
+def test_native_gpu_matches_reference_and_custom(scheme, precision, fused):
+    """In split mode (double precision here, where the CustomNonbondedForce's elastic term has
+    double positions) its CustomNonbondedForce asks OpenMM for a neighbour list, so OpenMM reorders
+    the atoms during the run and the Adams history must follow; the fused force keeps its own cell
+    list, and nothing reorders."""
     system = rocking_box()
-    reference, native, custom = _engines(system, scheme, precision)
+    reference, native, custom = _engines(system, scheme, precision, fused=fused)
     first_order = atom_order(native)
     _step((reference, native, custom), 3)
     for name in STATE:
@@ -88,7 +92,7 @@ def test_native_gpu_matches_reference_and_custom(scheme, precision):
     _step((reference, native, custom), STEPS - 3)
     assert native.n_steps == STEPS and native.time == pytest.approx(reference.time, rel=1e-15)
     order = atom_order(native)
-    assert not np.array_equal(order, first_order)  # OpenMM reordered the atoms during the run
+    assert np.array_equal(order, first_order) == fused  # OpenMM reordered the atoms (split mode)
     n = system.n_media
     assert np.max(np.abs(native.omega[:n] - system.omega[:n])) > 0.05  # friction spun the balls
     for name in STATE:
@@ -101,12 +105,14 @@ def test_native_gpu_matches_reference_and_custom(scheme, precision):
     scale = abs(reference.kinetic_energy())
     assert abs(native.kinetic_energy() - reference.kinetic_energy()) <= \
         2.0 * abs(custom.kinetic_energy() - reference.kinetic_energy()) + 1e-13 * scale
-    # the Adams history, in System order whatever the atom order
+    # the Adams history, in System order whatever the atom order (a history out of order would be
+    # O(1) off; 1e-6: in mixed precision the accelerations carry the ~1e-8 velocity differences of
+    # the two integrators through the stiff contact damping, 9e-8 here for a0)
     for name in ("a0", "u0", "a3", "phi"):
         a = np.asarray(native.integrator.getPerDofVariableByName(name))
         b = np.asarray(custom.integrator.getPerDofVariableByName(name))
         c = np.asarray(reference.integrator.getPerDofVariableByName(name))
-        assert _relative(a, c) <= 2.0 * _relative(b, c) + 1e-13, name
+        assert _relative(a, c) <= 2.0 * _relative(b, c) + 1e-6, name
     events = [e.drain_events() for e in (native, custom, reference)]
     assert len(events[0]) == len(events[1]) == len(events[2]) > 0
 

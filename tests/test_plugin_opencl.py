@@ -409,31 +409,36 @@ def test_full_event_buffer_loses_nothing():
     np.testing.assert_allclose(events["delta_max"], 1e-3, rtol=1e-6)
 
 
-def test_split_mode_force_groups():
-    """A CustomNonbondedForce of another cutoff must sit in another force group on OpenCL/CUDA
-    (one neighbour-list cutoff per group): a clear error, and correct forces once it does."""
+@pytest.mark.parametrize("group", [0, 1])
+def test_split_mode_other_cutoff(group):
+    """The force keeps its own cell list: a CustomNonbondedForce of another cutoff may share its
+    force group (OpenMM's neighbour list allows one cutoff per group, which bound the force while
+    it walked that list) or sit in another, with the same forces."""
     table = make_table("hertz", "coulomb", "none")
     scene = random_scene(8, 6, seed=2)
     forces, torques, _, pairs = numpy_forces(scene, table)
     cutoff = contact_cutoff(scene, pairs)
     cnb = elastic_force(scene, table, 2.3)
-    with pytest.raises(openmm.OpenMMException, match="force group"):
-        make_context(scene, [make_force(scene, table, cutoff, False), cnb], MIXED)
-    cnb = elastic_force(scene, table, 2.3)
-    cnb.setForceGroup(1)
+    cnb.setForceGroup(group)
     context = make_context(scene, [make_force(scene, table, cutoff, False), cnb], MIXED)
     f, t, _ = evaluate(context)
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
 
 
-def test_neighbour_list_overflow_samples_once():
-    """A cutoff far larger than the contacts overflows the context's first neighbour list; OpenMM
-    enlarges it and repeats the evaluation: the forces are right and the sample is taken once."""
+def test_repeated_evaluation_samples_once():
+    """Another force's neighbour list overflows (a CustomNonbondedForce of zero energy and a cutoff
+    far larger than the contacts); OpenMM enlarges it and repeats the whole evaluation: the forces
+    are right and the sample is taken once."""
     table = make_table("hertz_kuwabara_kono", "coulomb", "none")
     scene = random_scene(40, 40, seed=8)
     forces, torques, _, pairs = numpy_forces(scene, table)
-    force = make_force(scene, table, 60.0)
-    context = make_context(scene, [force], MIXED)
+    force = make_force(scene, table, contact_cutoff(scene, pairs))
+    wide = openmm.CustomNonbondedForce("0*r")
+    for _ in scene["radius"]:
+        wide.addParticle([])
+    wide.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
+    wide.setCutoffDistance(60.0)
+    context = make_context(scene, [force, wide], MIXED)
     context.setParameter(DEMContactForce.sampleTimeParameter(), 1.0)
     f, t, _ = evaluate(context)
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5

@@ -20,13 +20,16 @@ namespace VibroOpenMM {
  * DEM contact forces, torques and boundary contact events on a ComputeContext (docs/model.md
  * sections 2-5, 7).
  *
- * One pair kernel walks the context's neighbour list (requested from its NonbondedUtilities with the
- * force's cutoff), like OpenMM's DPD integrator: the fixed tiles, then the listed tiles. Geometry and
- * force law are evaluated in the context's `mixed` precision. Per-particle data follow the atom
- * reordering through a ReorderListener; the open-contact state is indexed by System particle index
- * and needs none. Events are sampled when the global parameter DEMContactForce::sampleTimeParameter()
- * changes; a device-side key of the last sample makes a repeated evaluation (a neighbour-list
- * overflow) sample once only. Finished events stay on the device until drainEvents().
+ * Each evaluation builds a cell list of its own (hashed linked lists of square cells at least as wide
+ * as the longest contact reach; no NonbondedUtilities neighbour list, so the context neither sorts
+ * tiles nor waits for their count, and does not reorder atoms unless another force asks for a
+ * cutoff), then one pair kernel gives every atom a thread that computes all its contacts from its
+ * own side. Geometry and force law are evaluated in the context's `mixed` precision. Per-particle
+ * data follow atom reordering (where another force causes it) through a ReorderListener; the
+ * open-contact state is indexed by System particle index and needs none. Events are sampled when
+ * the global parameter DEMContactForce::sampleTimeParameter() changes; a device-side key of the last
+ * sample makes a repeated evaluation (another force's neighbour-list overflow) sample once only.
+ * Finished events stay on the device until drainEvents().
  */
 class CommonCalcDEMContactForceKernel : public CalcDEMContactForceKernel {
 public:
@@ -46,37 +49,37 @@ public:
 private:
     class ForceInfo;
     class ReorderListener;
-    class SampleCheck;
     void readParameters(const DEMContactForce& force);
     void uploadParticles();
     void uploadPairTable(const DEMContactForce& force);
     void createKernels(OpenMM::ContextImpl& context);
-    void setListArgs(OpenMM::ComputeKernel& kernel, int countIndex);
     /** Set a kernel argument of the `mixed` type (double in mixed and double precision). */
     void setMixedArg(OpenMM::ComputeKernel& kernel, int index, double value);
     void uploadMixed(OpenMM::ComputeArray& array, const std::vector<double>& values);
     void downloadMixed(OpenMM::ComputeArray& array, std::vector<double>& values);
     OpenMM::ComputeContext& cc;
     bool hasInitializedKernels, useDouble, includeElastic;
-    int numParticles, numTypes, normalLaw, tangentialLaw, rollingLaw, eventCapacity, threads, blockSize;
-    double cutoff, listCutoff;
+    int numParticles, numTypes, normalLaw, tangentialLaw, rollingLaw, eventCapacity, threads, blockSize, numCells;
+    // cutoff (mm); candidateReach: the quick test's distance for boundary pairs; cellSize: the side
+    // of a cell of the cell list (both mm, from readParameters)
+    double cutoff, candidateReach, cellSize;
     // Per particle, System order.
     std::vector<double> radius, normalX, normalY;
     std::vector<int> type, role, body, segment, rotationSlot;
     std::vector<int> rotatingBodies;
     std::vector<double> angles;
-    // Sample bookkeeping on the host: the last sample launched, and the one before it (restored if
-    // the context repeats the evaluation).
-    double lastSampleTime, previousSampleTime;
-    bool hasSampled, previousHasSampled, sampledThisEvaluation;
+    // Sample bookkeeping on the host: the last sample launched (the device's key of the last sample
+    // taken keeps an evaluation that the context repeats from taking it again).
+    double lastSampleTime;
+    bool hasSampled;
     ForceInfo* info;
     OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams, sampleState;
     OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose;
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
-    OpenMM::ComputeKernel pairKernel, closeKernel, commitKernel, rotationKernel;
-    friend class SampleCheck;
+    OpenMM::ComputeArray cellHead, cellNext, cellOf; // cell list: first atom per list, next atom, cell (ix, iy)
+    OpenMM::ComputeKernel clearCellsKernel, linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
 };
 
 } // namespace VibroOpenMM

@@ -1,13 +1,10 @@
 #include "CommonDEMKernels.h"
 #include "CommonDEMKernelSources.h"
 #include "internal/DEMContactForceImpl.h"
-#include "openmm/CustomNonbondedForce.h"
-#include "openmm/NonbondedForce.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/common/ComputeForceInfo.h"
 #include "openmm/common/ComputeVectorTypes.h"
 #include "openmm/common/ContextSelector.h"
-#include "openmm/common/NonbondedUtilities.h"
 #include "openmm/internal/ContextImpl.h"
 #include <algorithm>
 #include <cmath>
@@ -57,32 +54,11 @@ private:
     CommonCalcDEMContactForceKernel& owner;
 };
 
-/**
- * Runs after every force evaluation: if the context will repeat it (forces invalid, e.g. the
- * neighbour list overflowed), the host's record of the last sample goes back one sample, so that the
- * repeated evaluation requests it again (the device key keeps it from being taken twice).
- */
-class CommonCalcDEMContactForceKernel::SampleCheck : public ComputeContext::ForcePostComputation {
-public:
-    explicit SampleCheck(CommonCalcDEMContactForceKernel& owner) : owner(owner) {
-    }
-    double computeForceAndEnergy(bool includeForces, bool includeEnergy, int groups) {
-        if (owner.sampledThisEvaluation && !owner.cc.getForcesValid()) {
-            owner.lastSampleTime = owner.previousSampleTime;
-            owner.hasSampled = owner.previousHasSampled;
-        }
-        owner.sampledThisEvaluation = false;
-        return 0.0;
-    }
-private:
-    CommonCalcDEMContactForceKernel& owner;
-};
-
 CommonCalcDEMContactForceKernel::CommonCalcDEMContactForceKernel(string name, const Platform& platform, ComputeContext& cc)
     : CalcDEMContactForceKernel(name, platform), cc(cc), hasInitializedKernels(false), useDouble(false),
       includeElastic(true), numParticles(0), numTypes(0), normalLaw(0), tangentialLaw(0), rollingLaw(0),
-      eventCapacity(0), threads(0), blockSize(0), cutoff(0), listCutoff(0), lastSampleTime(-1.0),
-      previousSampleTime(-1.0), hasSampled(false), previousHasSampled(false), sampledThisEvaluation(false),
+      eventCapacity(0), threads(0), blockSize(0), numCells(0), cutoff(0), candidateReach(0), cellSize(0), lastSampleTime(-1.0),
+      hasSampled(false),
       info(NULL) {
 }
 
@@ -125,6 +101,15 @@ void CommonCalcDEMContactForceKernel::readParameters(const DEMContactForce& forc
     rollingLaw = force.getRollingLaw();
     cutoff = force.getCutoffDistance();
     DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, rotationSlot);
+    // The quick test's reach of a boundary pair: the cutoff with a margin for single-precision
+    // positions; that of a medium pair is 1.001 (R_i + R_j). A cell is 1% wider than the larger,
+    // so that the floor of x / side cannot put two particles in range two cells apart.
+    candidateReach = cutoff * (1.0 + 1e-4) + 1e-4;
+    double largestMedium = 0.0;
+    for (int i = 0; i < numParticles; i++)
+        if (role[i] != DEMContactForce::Boundary)
+            largestMedium = max(largestMedium, radius[i]);
+    cellSize = 1.01 * max(candidateReach, 2.002 * largestMedium);
 }
 
 void CommonCalcDEMContactForceKernel::uploadParticles() {
@@ -163,32 +148,6 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     rotatingBodies = force.getRotatingBodies();
     useDouble = cc.getUseDoublePrecision() || cc.getUseMixedPrecision();
     readParameters(force);
-    listCutoff = cutoff;
-
-    // OpenMM's GPU neighbour lists allow one cutoff per force group: say so before it fails.
-    for (int k = 0; k < system.getNumForces(); k++) {
-        const Force& other = system.getForce(k);
-        double otherCutoff = -1.0;
-        if (const CustomNonbondedForce* f = dynamic_cast<const CustomNonbondedForce*>(&other)) {
-            if (f->getNonbondedMethod() != CustomNonbondedForce::NoCutoff)
-                otherCutoff = f->getCutoffDistance();
-        }
-        else if (const NonbondedForce* f = dynamic_cast<const NonbondedForce*>(&other)) {
-            if (f->getNonbondedMethod() != NonbondedForce::NoCutoff)
-                otherCutoff = f->getCutoffDistance();
-        }
-        if (otherCutoff >= 0.0 && other.getForceGroup() == force.getForceGroup() && otherCutoff != listCutoff)
-            throw OpenMMException("DEMContactForce: force " + to_string(k) + " (" + other.getName() + ") has cutoff " +
-                                  to_string(otherCutoff) + " mm in the same force group " +
-                                  to_string(force.getForceGroup()) + " as the DEMContactForce (cutoff " +
-                                  to_string(listCutoff) + " mm); on the CUDA and OpenCL platforms a force group "
-                                  "has one neighbour-list cutoff: put that force in another force group "
-                                  "(setForceGroup) or give both the same cutoff");
-    }
-    // Ask the NonbondedUtilities for a neighbour list with this cutoff (no kernel source of ours:
-    // the pair kernel below walks the list itself).
-    cc.getNonbondedUtilities().addInteraction(true, false, false, listCutoff, vector<vector<int> >(), "",
-                                              force.getForceGroup());
     info = new ForceInfo(*this);
     cc.addForce(info);
 
@@ -218,6 +177,12 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     eventIds.initialize<mm_int4>(cc, eventCapacity, "demEventIds");
     eventA.initialize(cc, eventCapacity, 4 * mixedSize, "demEventA");
     eventB.initialize(cc, eventCapacity, 4 * mixedSize, "demEventB");
+    numCells = 256;
+    while (numCells < 2 * numParticles)
+        numCells *= 2;
+    cellHead.initialize<int>(cc, numCells, "demCellHead");
+    cellNext.initialize<int>(cc, padded, "demCellNext");
+    cellOf.initialize<mm_int2>(cc, padded, "demCellOf");
 
     uploadParticles();
     uploadPairTable(force);
@@ -235,7 +200,6 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     eventCount.upload(vector<int>(1, 0));
     maxOverlap.upload(vector<int>(1, 0));
     cc.addReorderListener(new ReorderListener(*this));
-    cc.addPostComputation(new SampleCheck(*this));
 }
 
 void CommonCalcDEMContactForceKernel::copyParametersToContext(ContextImpl& context, const DEMContactForce& force) {
@@ -243,11 +207,6 @@ void CommonCalcDEMContactForceKernel::copyParametersToContext(ContextImpl& conte
     if (force.getNumTypes() != numTypes)
         throw OpenMMException("DEMContactForce.updateParametersInContext: the number of types changed; "
                               "build a new Context instead");
-    if (force.getCutoffDistance() > listCutoff)
-        throw OpenMMException("DEMContactForce.updateParametersInContext: cutoff " +
-                              to_string(force.getCutoffDistance()) + " exceeds the neighbour-list cutoff " +
-                              to_string(listCutoff) + " of this Context on a GPU platform; build a new Context "
-                              "to enlarge it");
     ContextSelector selector(cc);
     readParameters(force);
     uploadParticles();
@@ -265,50 +224,40 @@ void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& for
     uploadMixed(pairParams, table);
 }
 
-void CommonCalcDEMContactForceKernel::setListArgs(ComputeKernel& kernel, int countIndex) {
-    NonbondedUtilities& nb = cc.getNonbondedUtilities();
-    kernel->setArg(countIndex, nb.getInteractionCount());
-    kernel->setArg(countIndex + 1, (unsigned int) nb.getInteractingTiles().getSize());
-}
-
 void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
-    NonbondedUtilities& nb = cc.getNonbondedUtilities();
     map<string, string> defines;
-    bool isNvidiaOpenCL = false;
-    try {
-        const string name = context.getPlatform().getPropertyValue(context.getOwner(), "OpenCLPlatformName");
-        isNvidiaOpenCL = (name.rfind("NVIDIA", 0) == 0);
-    }
-    catch (...) {
-        // not the OpenCL platform
-    }
-    blockSize = max(ComputeContext::TileSize, nb.getForceThreadBlockSize());
-    int blocks = nb.getNumForceThreadBlocks();
+    blockSize = 128;
     const int energySize = (int) cc.getEnergyBuffer().getSize();
-    blocks = max(1, min(blocks, energySize / blockSize));
+    const int blocks = max(1, min((cc.getNumAtoms() + blockSize - 1) / blockSize, energySize / blockSize));
     threads = blocks * blockSize;
     defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());
     defines["PADDED_NUM_ATOMS"] = cc.intToString(cc.getPaddedNumAtoms());
-    defines["TILE_SIZE"] = cc.intToString(ComputeContext::TileSize);
     defines["WORK_GROUP_SIZE"] = cc.intToString(blockSize);
     defines["NUM_TYPES"] = cc.intToString(numTypes);
+    defines["NUM_CELLS"] = cc.intToString(numCells);
     defines["SLOTS"] = cc.intToString(SlotsPerParticle);
     if (includeElastic)
         defines["FUSED"] = "1";
     if (cc.getUseMixedPrecision())
         defines["USE_MIXED_PRECISION"] = "1";
-    if (cc.getIsCPU())
-        defines["INTEL_WORKAROUND"] = "1";
-    if (isNvidiaOpenCL)
-        defines["NVIDIA_WORKAROUND"] = "1";
     if (context.getPlatform().getName() == "CUDA")
         defines["DEM_CUDA"] = "1";
     ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContact, defines);
+    clearCellsKernel = program->createKernel("clearDEMCells");
+    linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");
     closeKernel = program->createKernel("closeDEMContacts");
     commitKernel = program->createKernel("commitDEMSample");
     rotationKernel = program->createKernel("setDEMRotations");
     ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
+    clearCellsKernel->addArg(cellHead);
+    clearCellsKernel->addArg(maxOverlap);
+    linkCellsKernel->addArg(cc.getPosq());
+    linkCellsKernel->addArg(correction);
+    linkCellsKernel->addArg(); // 2: invCellSize
+    linkCellsKernel->addArg(cellHead);
+    linkCellsKernel->addArg(cellNext);
+    linkCellsKernel->addArg(cellOf);
     pairKernel->addArg(cc.getLongForceBuffer());
     pairKernel->addArg(cc.getEnergyBuffer());
     pairKernel->addArg(cc.getPosq());
@@ -334,21 +283,16 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(newA);
     pairKernel->addArg(newB);
     pairKernel->addArg(lostCount);
-    pairKernel->addArg(nb.getExclusionTiles());
-    pairKernel->addArg((int) nb.getExclusionTiles().getSize());
-    pairKernel->addArg(nb.getInteractingTiles());
-    pairKernel->addArg(); // 32: interactionCount
-    pairKernel->addArg(); // 33: maxTiles
-    pairKernel->addArg(nb.getInteractingAtoms());
+    pairKernel->addArg(cellHead);
+    pairKernel->addArg(cellNext);
+    pairKernel->addArg(cellOf);
     pairKernel->addArg(radiusRole);
-    pairKernel->addArg(); // 36: checkSquared
+    pairKernel->addArg(); // 33: checkSquared
     pairKernel->addArg(maxOverlap);
 
     for (int i = 0; i < 4; i++)
         closeKernel->addArg(); // 0-3: mode, requestSample, sampleKey, sampleDt
     closeKernel->addArg(sampleState);
-    closeKernel->addArg(); // 5: interactionCount
-    closeKernel->addArg(); // 6: maxTiles
     closeKernel->addArg(slotPartner);
     closeKernel->addArg(slotSeen);
     closeKernel->addArg(slotA);
@@ -368,8 +312,6 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     commitKernel->addArg(); // 0: requestSample
     commitKernel->addArg(); // 1: sampleKey
     commitKernel->addArg(sampleState);
-    commitKernel->addArg(); // 3: interactionCount
-    commitKernel->addArg(); // 4: maxTiles
 
     rotationKernel->addArg(rotations);
     for (int i = 0; i < 2 + 2 * RotationsPerLaunch; i++)
@@ -415,11 +357,8 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     double sampleDt = 0.0;
     if (requestSample) {
         sampleDt = (hasSampled ? sampleTime - lastSampleTime : 0.0);
-        previousSampleTime = lastSampleTime;
-        previousHasSampled = hasSampled;
         lastSampleTime = sampleTime;
         hasSampled = true;
-        sampledThisEvaluation = true;
     }
     if (!includeForces && !includeEnergy && !requestSample)
         return 0.0;
@@ -433,25 +372,23 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     setMixedArg(pairKernel, 12, cutoff * cutoff);
     setMixedArg(pairKernel, 17, sampleTime);
     setMixedArg(pairKernel, 18, sampleDt);
-    setListArgs(pairKernel, 32);
-    // The quick test's cutoff, with a margin for the single-precision positions.
-    const double check = (cutoff * (1.0 + 1e-4) + 1e-4) * (cutoff * (1.0 + 1e-4) + 1e-4);
+    const double check = candidateReach * candidateReach;
     if (cc.getUseDoublePrecision())
-        pairKernel->setArg(36, check);
+        pairKernel->setArg(33, check);
     else
-        pairKernel->setArg(36, (float) check);
-    cc.clearBuffer(maxOverlap);
+        pairKernel->setArg(33, (float) check);
+    setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
+    clearCellsKernel->execute(numCells);
+    linkCellsKernel->execute(numParticles);
     pairKernel->execute(threads, blockSize);
     if (requestSample) {
         closeKernel->setArg(0, 0);
         closeKernel->setArg(1, 1);
         closeKernel->setArg(2, key);
         setMixedArg(closeKernel, 3, sampleDt);
-        setListArgs(closeKernel, 5);
         closeKernel->execute(numParticles);
         commitKernel->setArg(0, 1);
         commitKernel->setArg(1, key);
-        setListArgs(commitKernel, 3);
         commitKernel->execute(1);
     }
     return 0.0;
@@ -501,7 +438,6 @@ void CommonCalcDEMContactForceKernel::drainEvents(ContextImpl& context, vector<d
         closeKernel->setArg(1, 0);
         closeKernel->setArg(2, 0LL);
         setMixedArg(closeKernel, 3, 0.0);
-        setListArgs(closeKernel, 5);
         closeKernel->execute(numParticles);
     }
     vector<int> lost;

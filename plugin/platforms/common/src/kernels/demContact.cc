@@ -6,10 +6,16 @@
  * force the torque about z. Atoms are in the context's (sorted) order; per-contact state is indexed
  * by System particle index (atomIndex maps sorted -> System), so it needs no reordering.
  *
- * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, TILE_SIZE, WORK_GROUP_SIZE, NUM_TYPES,
+ * Neighbours come from a cell list of our own, built at every evaluation (clearDEMCells,
+ * linkDEMCells): square cells, of a side (1/invCellSize, set by the host) at least the largest
+ * distance at which two particles can interact, hashed into NUM_CELLS (a power of two) linked lists. The pair kernel gives each atom one
+ * thread, which visits the 3 x 3 cells around it and computes every contact of its atom from its own
+ * side: no atomics on forces, and Newton's third law holds because the two sides of a pair evaluate
+ * the same antisymmetric arithmetic.
+ *
+ * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS,
  * SLOTS (open-contact slots per medium particle), FUSED (elastic term of medium pairs computed
- * here), USE_MIXED_PRECISION, INTEL_WORKAROUND, NVIDIA_WORKAROUND, DEM_CUDA (the CUDA platform:
- * its atomic and bit-cast functions).
+ * here), USE_MIXED_PRECISION, DEM_CUDA (the CUDA platform: its atomic and bit-cast functions).
  *
  * Geometry and force law are evaluated in `mixed` (double in mixed and double precision, with the
  * mixed-precision position correction; sqrt rather than SQRT, which is single precision in mixed
@@ -24,12 +30,6 @@
 #define TANGENTIAL_COULOMB 1
 #define ROLLING_CONSTANT 1
 #define PAIR_FIELDS 8
-#ifdef NVIDIA_WORKAROUND
-// NVIDIA's OpenCL has no warp synchronisation: use a work-group barrier (as OpenMM's DPD kernel).
-#define DEM_SYNC SYNC_THREADS
-#else
-#define DEM_SYNC SYNC_WARPS
-#endif
 
 /** Keep the largest of non-negative floats in *dest, as the int bits that order like them. */
 inline DEVICE void demAtomicMaxFloat(GLOBAL int* RESTRICT dest, float value) {
@@ -38,6 +38,20 @@ inline DEVICE void demAtomicMaxFloat(GLOBAL int* RESTRICT dest, float value) {
 #else
     atomic_max(dest, as_int(value));
 #endif
+}
+
+/** Put value in *dest and return what was there. */
+inline DEVICE int demAtomicExchange(GLOBAL int* RESTRICT dest, int value) {
+#ifdef DEM_CUDA
+    return atomicExch(dest, value);
+#else
+    return atomic_xchg(dest, value);
+#endif
+}
+
+/** The linked list (0 .. NUM_CELLS - 1) that holds the atoms of cell (ix, iy). */
+inline DEVICE int demCellHash(int ix, int iy) {
+    return (int) ((((unsigned int) ix)*73856093u ^ ((unsigned int) iy)*19349663u) & (unsigned int) (NUM_CELLS-1));
 }
 
 /** Fixed-point (2^-32) conversion of a force component, kept in mixed precision. */
@@ -74,13 +88,14 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
 }
 
 /**
- * Compute one pair (atom1, atom2) (sorted indices) and accumulate its forces and torques: those on
- * atom1 into f1 (x, y, z = torque), those on atom2 atomically into forceBuffers. At a sample, update
- * or open the per-contact state of a boundary contact.
+ * Compute the contact of atom1 (the calling thread's) with atom2 (sorted indices) and add the force
+ * and torque on atom1, in 2^-32 fixed point, to f1 (x, y, z = torque): fixed-point sums do not depend
+ * on the order in which the contacts are visited. Half of the pair's elastic energy goes to
+ * *energy (the other half comes from atom2's side). At a sample, the medium's side of a boundary
+ * contact updates or opens its per-contact state.
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
-        mixed4* f1, mixed* energy, GLOBAL mm_ulong* RESTRICT forceBuffers,
-        GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const int4* RESTRICT particleInfo,
+        mm_long* f1x, mm_long* f1y, mm_long* f1z, mixed* energy, GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
         int doSample, int serial, mixed sampleTime, mixed sampleDt,
@@ -166,12 +181,12 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     }
 #ifdef FUSED
     const mixed fnApplied = fn;
-    *energy += pairEnergy;
+    *energy += 0.5f*pairEnergy;
 #else
     // A CustomNonbondedForce supplies the elastic term of medium pairs.
     const mixed fnApplied = (boundary ? fn : fn-elastic);
     if (boundary)
-        *energy += pairEnergy;
+        *energy += 0.5f*pairEnergy;
 #endif
     const mixed fx = fnApplied*nx+ft*tx, fy = fnApplied*ny+ft*ty;
     mixed mi = -ai*ft, mj = -aj*ft;
@@ -180,15 +195,12 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
         mi += mr;
         mj -= mr;
     }
-    // Force and torque on atom1 (kept by the caller) and atom2 (atomic).
+    // Force and torque on atom1 (f, mi act on the medium i, -f, mj on j).
     const mixed sign1 = (swapped ? (mixed) -1 : (mixed) 1);
-    f1->x += sign1*fx;
-    f1->y += sign1*fy;
-    f1->z += (swapped ? mj : mi);
-    ATOMIC_ADD(&forceBuffers[atom2], demToFixed(-sign1*fx));
-    ATOMIC_ADD(&forceBuffers[atom2+PADDED_NUM_ATOMS], demToFixed(-sign1*fy));
-    ATOMIC_ADD(&forceBuffers[atom2+2*PADDED_NUM_ATOMS], demToFixed(swapped ? mi : mj));
-    if (boundary && doSample) {
+    *f1x += (mm_long) demToFixed(sign1*fx);
+    *f1y += (mm_long) demToFixed(sign1*fy);
+    *f1z += (mm_long) demToFixed(swapped ? mj : mi);
+    if (boundary && doSample && !swapped) {
         const int medium = atomIndex[swapped ? atom2 : atom1], partner = atomIndex[sortedJ];
         const int base = medium*SLOTS;
         int found = -1;
@@ -254,12 +266,38 @@ inline DEVICE bool demCandidate(real4 q1, real4 q2, real checkSquared) {
 }
 
 /**
- * Forces, torques and elastic energy of all contacts, walking the context's neighbour list: first
- * the fixed tiles (the diagonal ones and those holding exclusions of other forces), then the tiles of
- * the neighbour list. Each thread holds one atom of block x and runs over the 32 atoms of the other
- * block, held in local memory as (x, y, radius, role) in real precision; pairs that pass the quick
- * test are computed in mixed precision from global memory. Nothing is done when the list
- * overflowed: the context then rebuilds it and repeats the evaluation.
+ * Start the cell list of this evaluation: empty every list, and zero the largest overlap that the
+ * pair kernel will record.
+ */
+KERNEL void clearDEMCells(GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT maxOverlap) {
+    for (int cell = GLOBAL_ID; cell < NUM_CELLS; cell += GLOBAL_SIZE)
+        cellHead[cell] = -1;
+    if (GLOBAL_ID == 0)
+        maxOverlap[0] = 0;
+}
+
+/**
+ * Put every atom into the list of its cell (ix, iy) = floor((x, y) invCellSize), computed from the
+ * mixed-precision position (so that cells stay exact far from the origin), and record the cell in
+ * cellOf: the pair kernel keeps only the atoms of the cell it asked for from a list that two cells
+ * share.
+ */
+KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
+        mixed invCellSize, GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT cellNext, GLOBAL int2* RESTRICT cellOf) {
+    for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
+        const mixed2 q = demLoadPos(posq, posqCorrection, atom);
+        const int ix = (int) floor(q.x*invCellSize), iy = (int) floor(q.y*invCellSize);
+        cellOf[atom] = make_int2(ix, iy);
+        cellNext[atom] = demAtomicExchange(&cellHead[demCellHash(ix, iy)], atom);
+    }
+}
+
+/**
+ * Forces, torques and elastic energy of all contacts, one thread per atom (grid-stride): the atoms
+ * of the 3 x 3 cells around the thread's atom that pass the quick test in the context's real
+ * precision on (x, y, radius, role) are computed in mixed precision (demProcessPair) and their
+ * forces on this atom summed in fixed point, then added to the force buffer (one thread per atom:
+ * no atomics). Boundary pseudo-particles get their contact forces too (never from each other).
  */
 KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
         GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const mixed4* RESTRICT velm,
@@ -271,80 +309,43 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
         GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
-        GLOBAL const int2* RESTRICT exclusionTiles, int numExclusionTiles, GLOBAL const int* RESTRICT tiles,
-        GLOBAL const unsigned int* RESTRICT interactionCount, unsigned int maxTiles,
-        GLOBAL const int* RESTRICT interactingAtoms, GLOBAL const real2* RESTRICT radiusRole, real checkSquared,
-        GLOBAL int* RESTRICT maxOverlap) {
-    const unsigned int numTiles = interactionCount[0];
-    if (numTiles > maxTiles)
-        return;
-    const int totalWarps = GLOBAL_SIZE/TILE_SIZE;
-    const int warpsPerGroup = LOCAL_SIZE/TILE_SIZE;
-    const int tgx = LOCAL_ID & (TILE_SIZE-1);
-    const int tbx = LOCAL_ID - tgx;
+        GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, GLOBAL const int2* RESTRICT cellOf,
+        GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap) {
     const int doSample = (requestSample && sampleState[0] != sampleKey);
     const int serial = (int) sampleState[1]+1;
     mixed energy = 0, worst = 0;
-    LOCAL real4 localQuick[WORK_GROUP_SIZE];
-    LOCAL int localAtom[WORK_GROUP_SIZE];
     LOCAL float localWorst[WORK_GROUP_SIZE];
-
-    // Fixed tiles first (every pair of the two blocks, each pair once on the diagonal), then the
-    // tiles of the neighbour list (block x against the 32 atoms listed for the tile). Warp w takes
-    // tiles w, w + totalWarps, ...; every thread of a work group makes the same number of passes,
-    // so DEM_SYNC may be a work-group barrier.
-    const int totalTiles = numExclusionTiles+(int) numTiles;
-    for (int first = GROUP_ID*warpsPerGroup; first < totalTiles; first += totalWarps) {
-        const int tile = first+tbx/TILE_SIZE;
-        const bool active = (tile < totalTiles);
-        const bool fixed = (tile < numExclusionTiles);
-        int x = 0, y = -1, atom2 = NUM_ATOMS;
-        if (active && fixed) {
-            const int2 tileIndices = exclusionTiles[tile];
-            x = tileIndices.x;
-            y = tileIndices.y;
-            atom2 = y*TILE_SIZE+tgx;
-        }
-        else if (active) {
-            x = tiles[tile-numExclusionTiles];
-            atom2 = interactingAtoms[(tile-numExclusionTiles)*TILE_SIZE+tgx];
-        }
-        const int atom1 = (active ? x*TILE_SIZE+tgx : NUM_ATOMS);
-        const real4 q1 = demQuick(posq, radiusRole, atom1 < NUM_ATOMS ? atom1 : 0);
-        localQuick[LOCAL_ID] = demQuick(posq, radiusRole, atom2 < NUM_ATOMS ? atom2 : 0);
-        localAtom[LOCAL_ID] = (atom2 < NUM_ATOMS ? atom2 : NUM_ATOMS);
-        DEM_SYNC;
-        mixed4 f1 = make_mixed4(0, 0, 0, 0);
-        if (atom1 < NUM_ATOMS) {
-            bool loaded = false;
-            mixed4 p1, v1;
-            int info1;
-            for (int k = 0; k < TILE_SIZE; k++) {
-#ifdef INTEL_WORKAROUND
-                MEM_FENCE;
-#endif
-                const int other = localAtom[tbx+k];
-                if (other >= NUM_ATOMS || (x == y && other <= atom1) || !demCandidate(q1, localQuick[tbx+k], checkSquared))
-                    continue;
-                if (!loaded) {
-                    demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
-                    loaded = true;
+    for (int atom1 = GLOBAL_ID; atom1 < NUM_ATOMS; atom1 += GLOBAL_SIZE) {
+        const real4 q1 = demQuick(posq, radiusRole, atom1);
+        const int2 cell = cellOf[atom1];
+        bool loaded = false;
+        mixed4 p1, v1;
+        int info1;
+        mm_long fx = 0, fy = 0, fz = 0;
+        for (int cy = cell.y-1; cy <= cell.y+1; cy++)
+            for (int cx = cell.x-1; cx <= cell.x+1; cx++)
+                for (int atom2 = cellHead[demCellHash(cx, cy)]; atom2 >= 0; atom2 = cellNext[atom2]) {
+                    const int2 other = cellOf[atom2];
+                    if (atom2 == atom1 || other.x != cx || other.y != cy ||
+                            !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
+                        continue;
+                    if (!loaded) {
+                        demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
+                        loaded = true;
+                    }
+                    mixed4 p2, v2;
+                    int info2;
+                    demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
+                    demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, &energy,
+                            particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
+                            cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
+                            slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
                 }
-                mixed4 p2, v2;
-                int info2;
-                demLoadAtom(other, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
-                demProcessPair(atom1, other, p1, v1, info1, p2, v2, info2,
-                        &f1, &energy, forceBuffers, particleParams, particleInfo, rotations, pairParams,
-                        normalLaw, tangentialLaw, rollingLaw, cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt,
-                        slotPartner, slotSeen, slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
-            }
-            if (f1.x != 0 || f1.y != 0 || f1.z != 0) {
-                ATOMIC_ADD(&forceBuffers[atom1], demToFixed(f1.x));
-                ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], demToFixed(f1.y));
-                ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], demToFixed(f1.z));
-            }
+        if (fx != 0 || fy != 0 || fz != 0) {
+            forceBuffers[atom1] += (mm_ulong) fx;
+            forceBuffers[atom1+PADDED_NUM_ATOMS] += (mm_ulong) fy;
+            forceBuffers[atom1+2*PADDED_NUM_ATOMS] += (mm_ulong) fz;
         }
-        DEM_SYNC;
     }
     if (includeEnergy)
         energyBuffer[GLOBAL_ID] += energy;
@@ -368,13 +369,12 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
  * pending contacts only.
  */
 KERNEL void closeDEMContacts(int mode, int requestSample, mm_long sampleKey, mixed sampleDt,
-        GLOBAL const mm_long* RESTRICT sampleState, GLOBAL const unsigned int* RESTRICT interactionCount, unsigned int maxTiles,
-        GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
+        GLOBAL const mm_long* RESTRICT sampleState, GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL mixed* RESTRICT slotClose, GLOBAL int* RESTRICT newCount,
         GLOBAL const int* RESTRICT newPartner, GLOBAL const mixed4* RESTRICT newA, GLOBAL const mixed4* RESTRICT newB,
         GLOBAL int* RESTRICT lostCount, GLOBAL int* RESTRICT eventCount, int eventCapacity, GLOBAL int4* RESTRICT eventIds,
         GLOBAL mixed4* RESTRICT eventA, GLOBAL mixed4* RESTRICT eventB) {
-    if (mode == 0 && (!requestSample || interactionCount[0] > maxTiles || sampleState[0] == sampleKey))
+    if (mode == 0 && (!requestSample || sampleState[0] == sampleKey))
         return;
     const int serial = (int) sampleState[1]+1;
     for (int medium = GLOBAL_ID; medium < NUM_ATOMS; medium += GLOBAL_SIZE) {
@@ -421,9 +421,8 @@ KERNEL void closeDEMContacts(int mode, int requestSample, mm_long sampleKey, mix
 }
 
 /** Mark the sample as taken (one thread), after closeDEMContacts. */
-KERNEL void commitDEMSample(int requestSample, mm_long sampleKey, GLOBAL mm_long* RESTRICT sampleState,
-        GLOBAL const unsigned int* RESTRICT interactionCount, unsigned int maxTiles) {
-    if (GLOBAL_ID == 0 && requestSample && interactionCount[0] <= maxTiles && sampleState[0] != sampleKey) {
+KERNEL void commitDEMSample(int requestSample, mm_long sampleKey, GLOBAL mm_long* RESTRICT sampleState) {
+    if (GLOBAL_ID == 0 && requestSample && sampleState[0] != sampleKey) {
         sampleState[0] = sampleKey;
         sampleState[1] += 1;
     }

@@ -106,7 +106,7 @@ def elastic_force(dem):
     force.setCutoffDistance(2.0 * float(dem.radius[media].max()))
     force.setUseSwitchingFunction(False)
     force.setUseLongRangeCorrection(False)
-    # CUDA/OpenCL allow one neighbour-list cutoff per force group: keep it apart from the plugin's
+    # its own group, so that its cost and energy can be read apart from the plugin's
     force.setForceGroup(ELASTIC_FORCE_GROUP)
     return force
 

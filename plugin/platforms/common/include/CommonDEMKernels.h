@@ -59,7 +59,8 @@ private:
     void downloadMixed(OpenMM::ComputeArray& array, std::vector<double>& values);
     OpenMM::ComputeContext& cc;
     bool hasInitializedKernels, useDouble, includeElastic;
-    int numParticles, numTypes, normalLaw, tangentialLaw, rollingLaw, eventCapacity, threads, blockSize, numCells;
+    int numParticles, numTypes, normalLaw, tangentialLaw, rollingLaw, eventCapacity, threads, energyThreads, blockSize,
+        numCells;
     // cutoff (mm); candidateReach: the quick test's distance for boundary pairs; cellSize: the side
     // of a cell of the cell list (both mm, from readParameters)
     double cutoff, candidateReach, cellSize;

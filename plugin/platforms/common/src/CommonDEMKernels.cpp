@@ -57,7 +57,7 @@ private:
 CommonCalcDEMContactForceKernel::CommonCalcDEMContactForceKernel(string name, const Platform& platform, ComputeContext& cc)
     : CalcDEMContactForceKernel(name, platform), cc(cc), hasInitializedKernels(false), useDouble(false),
       includeElastic(true), numParticles(0), numTypes(0), normalLaw(0), tangentialLaw(0), rollingLaw(0),
-      eventCapacity(0), threads(0), blockSize(0), numCells(0), cutoff(0), candidateReach(0), cellSize(0), lastSampleTime(-1.0),
+      eventCapacity(0), threads(0), energyThreads(0), blockSize(0), numCells(0), cutoff(0), candidateReach(0), cellSize(0), lastSampleTime(-1.0),
       hasSampled(false),
       info(NULL) {
 }
@@ -226,10 +226,11 @@ void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& for
 
 void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     map<string, string> defines;
+    // One thread per atom (the platform caps the work groups of a launch; the kernel strides over
+    // the rest); an evaluation with energy has at most one thread per entry of the energy buffer.
     blockSize = 128;
-    const int energySize = (int) cc.getEnergyBuffer().getSize();
-    const int blocks = max(1, min((cc.getNumAtoms() + blockSize - 1) / blockSize, energySize / blockSize));
-    threads = blocks * blockSize;
+    threads = (cc.getNumAtoms() + blockSize - 1) / blockSize * blockSize;
+    energyThreads = max(1, min(threads, (int) cc.getEnergyBuffer().getSize()) / blockSize) * blockSize;
     defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());
     defines["PADDED_NUM_ATOMS"] = cc.intToString(cc.getPaddedNumAtoms());
     defines["WORK_GROUP_SIZE"] = cc.intToString(blockSize);
@@ -380,7 +381,7 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
     clearCellsKernel->execute(numCells);
     linkCellsKernel->execute(numParticles);
-    pairKernel->execute(threads, blockSize);
+    pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {
         closeKernel->setArg(0, 0);
         closeKernel->setArg(1, 1);

@@ -18,6 +18,9 @@
 #       where CPU and PoCL stay at 0.0018 R); a kernel census of 1e3-media steps under ncu
 #       (scripts/device/kernel_census.py, full model and stock ceiling: launches and kernel time
 #       per step).
+#   bash scripts/device/h100_session.sh records   the records of the issues' GPU targets in one call:
+#       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
+#       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -83,6 +86,21 @@ probe)
     step 90 overlap_1m python3 scripts/device/overlap_probe.py --media 1000000 --platform CUDA \
         --steps 300 --every 25
     ;;
+records)
+    export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1  # the serial engine on one core
+    step 110 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
+        --sizes 1000 10000 100000 --engines CUDA:mixed serial --limits serial=100000 \
+        --scenes demo --block-s 0.4
+    step 150 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
+        --sizes 1000000 --engines CUDA:mixed serial --limits serial=1000000 --block-s 0.4
+    step 70 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
+        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
+        --tag _h100 --out "$OUT"
+    step 70 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
+        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
+        --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
+    ;;
 all)
     step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
@@ -101,5 +119,5 @@ all)
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|all"; exit 2 ;;
 esac

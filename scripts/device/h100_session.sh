@@ -21,6 +21,9 @@
 #   bash scripts/device/h100_session.sh records   the records of the issues' GPU targets in one call:
 #       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
 #       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.
+#   bash scripts/device/h100_session.sh final     one call after a kernel change: the CUDA tests, the
+#       step cost (full and ceiling; the pair kernel's split forced to 1 at 1e3 and 1e4 beside the
+#       automatic one), scaling with the rib scene, 1e6 (CUDA only), batch, native against custom.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -101,6 +104,27 @@ records)
     step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
     ;;
+final)
+    step 45 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+        tests/test_plugin_opencl.py tests/test_native_opencl.py
+    step 60 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    step 80 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+        --sizes 1000 10000 1000000 --variants full stock_hertz --output "$OUT/step_cost_h100.json"
+    step 40 step_cost_split1 env VIBRO_DEM_THREADS_PER_PARTICLE=1 python3 \
+        scripts/device/step_cost_probe.py --platform CUDA --precision mixed --sizes 1000 10000 \
+        --variants full --output "$OUT/step_cost_split1_h100.json"
+    export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1  # the serial engine on one core
+    step 80 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
+        --sizes 1000 10000 100000 --engines CUDA:mixed serial --limits serial=100000 \
+        --scenes demo --block-s 0.4
+    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
+        --sizes 1000000 --engines CUDA:mixed --block-s 0.4
+    step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
+        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
+        --tag _h100 --out "$OUT"
+    step 40 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
+        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    ;;
 all)
     step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
@@ -119,5 +143,5 @@ all)
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|all"; exit 2 ;;
 esac

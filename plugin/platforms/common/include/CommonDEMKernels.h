@@ -11,6 +11,7 @@
 #include "openmm/common/ComputeArray.h"
 #include "openmm/common/ComputeContext.h"
 #include "openmm/common/ComputeKernel.h"
+#include "openmm/common/ComputeSort.h"
 #include <string>
 #include <vector>
 
@@ -20,8 +21,8 @@ namespace VibroOpenMM {
  * DEM contact forces, torques and boundary contact events on a ComputeContext (docs/model.md
  * sections 2-5, 7).
  *
- * Each evaluation builds a cell list of its own (hashed linked lists of square cells at least as wide
- * as the longest contact reach; no NonbondedUtilities neighbour list, so the context neither sorts
+ * Each evaluation builds a cell list of its own (atoms sorted by the key of their square cell, cells
+ * at least as wide as the longest contact reach; no NonbondedUtilities neighbour list, so the context neither sorts
  * tiles nor waits for their count, and does not reorder atoms unless another force asks for a
  * cutoff), then one pair kernel gives every atom a thread that computes all its contacts from its
  * own side. Geometry and force law are evaluated in the context's `mixed` precision. Per-particle
@@ -37,6 +38,9 @@ public:
     static const int SlotsPerParticle = 8;
     /** Rotating bodies whose (cos, sin) one setDEMRotations launch sets (its argument list). */
     static const int RotationsPerLaunch = 4;
+    /** Work items of the pair kernel to aim at when splitting atoms over threads (about what an H100
+     * keeps resident at the kernel's register count). */
+    static const int SplitTarget = 65536;
     CommonCalcDEMContactForceKernel(std::string name, const OpenMM::Platform& platform, OpenMM::ComputeContext& cc);
     ~CommonCalcDEMContactForceKernel();
     void initialize(const OpenMM::System& system, const DEMContactForce& force);
@@ -60,7 +64,7 @@ private:
     OpenMM::ComputeContext& cc;
     bool hasInitializedKernels, useDouble, includeElastic;
     int numParticles, numTypes, normalLaw, tangentialLaw, rollingLaw, eventCapacity, threads, energyThreads, blockSize,
-        numCells;
+        split, numCells;
     // cutoff (mm); candidateReach: the quick test's distance for boundary pairs; cellSize: the side
     // of a cell of the cell list (both mm, from readParameters)
     double cutoff, candidateReach, cellSize;
@@ -79,8 +83,11 @@ private:
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
-    OpenMM::ComputeArray cellHead, cellNext, cellOf; // cell list: first atom per list, next atom, cell (ix, iy)
-    OpenMM::ComputeKernel clearCellsKernel, linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
+    // cell list: (key, atom) sorted by key, the first sorted index of each key, the quick-test data
+    // (x, y, radius, role) and the cell (ix, iy) in sorted order
+    OpenMM::ComputeArray cellKeys, cellStart, sortedQuick, sortedCell;
+    OpenMM::ComputeSort cellSort;
+    OpenMM::ComputeKernel keysKernel, startsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
 };
 
 } // namespace VibroOpenMM

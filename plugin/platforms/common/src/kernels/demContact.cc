@@ -6,14 +6,17 @@
  * force the torque about z. Atoms are in the context's (sorted) order; per-contact state is indexed
  * by System particle index (atomIndex maps sorted -> System), so it needs no reordering.
  *
- * Neighbours come from a cell list of our own, built at every evaluation (clearDEMCells,
- * linkDEMCells): square cells, of a side (1/invCellSize, set by the host) at least the largest
- * distance at which two particles can interact, hashed into NUM_CELLS (a power of two) linked lists. The pair kernel gives each atom one
- * thread, which visits the 3 x 3 cells around it and computes every contact of its atom from its own
- * side: no atomics on forces, and Newton's third law holds because the two sides of a pair evaluate
- * the same antisymmetric arithmetic.
+ * Neighbours come from a cell list of our own, built at every evaluation: square cells, of a side
+ * (1/invCellSize, set by the host) at least the largest distance at which two particles can
+ * interact, each with the key (iy ROW_WIDTH + ix) mod NUM_CELLS (a power of two; cells of one row
+ * have consecutive keys, so the sorted order is spatially coherent); computeDEMCellKeys writes
+ * (key, atom) per atom, OpenMM's sort orders them by key, findDEMCellStarts records where each key's
+ * run starts and copies the atoms' quick-test data into that order. The pair kernel gives each atom
+ * one thread, in the sorted order, which visits the runs of the 3 x 3 cells around it and computes
+ * every contact of its atom from its own side: no atomics on forces, and Newton's third law holds
+ * because the two sides of a pair evaluate the same antisymmetric arithmetic.
  *
- * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS,
+ * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS, ROW_WIDTH,
  * SLOTS (open-contact slots per medium particle), FUSED (elastic term of medium pairs computed
  * here), USE_MIXED_PRECISION, DEM_CUDA (the CUDA platform: its atomic and bit-cast functions).
  *
@@ -40,18 +43,9 @@ inline DEVICE void demAtomicMaxFloat(GLOBAL int* RESTRICT dest, float value) {
 #endif
 }
 
-/** Put value in *dest and return what was there. */
-inline DEVICE int demAtomicExchange(GLOBAL int* RESTRICT dest, int value) {
-#ifdef DEM_CUDA
-    return atomicExch(dest, value);
-#else
-    return atomic_xchg(dest, value);
-#endif
-}
-
-/** The linked list (0 .. NUM_CELLS - 1) that holds the atoms of cell (ix, iy). */
-inline DEVICE int demCellHash(int ix, int iy) {
-    return (int) ((((unsigned int) ix)*73856093u ^ ((unsigned int) iy)*19349663u) & (unsigned int) (NUM_CELLS-1));
+/** The sort key of cell (ix, iy): row-major, ROW_WIDTH cells a row, modulo NUM_CELLS. */
+inline DEVICE int demCellKey(int ix, int iy) {
+    return (int) ((((unsigned int) iy)*(unsigned int) ROW_WIDTH+(unsigned int) ix) & (unsigned int) (NUM_CELLS-1));
 }
 
 /** Fixed-point (2^-32) conversion of a force component, kept in mixed precision. */
@@ -69,6 +63,16 @@ inline DEVICE mixed2 demLoadPos(GLOBAL const real4* RESTRICT posq, GLOBAL const 
     real4 p = posq[index];
     return make_mixed2(p.x, p.y);
 #endif
+}
+
+/**
+ * The cell (ix, iy) = floor((x, y) invCellSize) of an atom, from its mixed-precision position (so
+ * that cells stay exact far from the origin).
+ */
+inline DEVICE int2 demCellOf(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
+        int atom, mixed invCellSize) {
+    const mixed2 q = demLoadPos(posq, posqCorrection, atom);
+    return make_int2((int) floor(q.x*invCellSize), (int) floor(q.y*invCellSize));
 }
 
 /** Append one finished event to the buffer if it has room; return whether it was stored. */
@@ -266,38 +270,47 @@ inline DEVICE bool demCandidate(real4 q1, real4 q2, real checkSquared) {
 }
 
 /**
- * Start the cell list of this evaluation: empty every list, and zero the largest overlap that the
- * pair kernel will record.
+ * The (cell key, atom) of every atom, for the sort; and zero the largest overlap that the pair
+ * kernel will record.
  */
-KERNEL void clearDEMCells(GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT maxOverlap) {
-    for (int cell = GLOBAL_ID; cell < NUM_CELLS; cell += GLOBAL_SIZE)
-        cellHead[cell] = -1;
+KERNEL void computeDEMCellKeys(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
+        mixed invCellSize, GLOBAL int2* RESTRICT cellKeys, GLOBAL int* RESTRICT maxOverlap) {
+    for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
+        const int2 cell = demCellOf(posq, posqCorrection, atom, invCellSize);
+        cellKeys[atom] = make_int2(demCellKey(cell.x, cell.y), atom);
+    }
     if (GLOBAL_ID == 0)
         maxOverlap[0] = 0;
 }
 
 /**
- * Put every atom into the list of its cell (ix, iy) = floor((x, y) invCellSize), computed from the
- * mixed-precision position (so that cells stay exact far from the origin), and record the cell in
- * cellOf: the pair kernel keeps only the atoms of the cell it asked for from a list that two cells
- * share.
+ * After the sort: cellStart[key] = the first sorted index of each key's run (entries of keys with
+ * no run keep older values, which the pair kernel recognises: the key found there differs), and
+ * the quick-test data (x, y, radius, role) and cell of every atom in sorted order.
  */
-KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
-        mixed invCellSize, GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT cellNext, GLOBAL int2* RESTRICT cellOf) {
-    for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
-        const mixed2 q = demLoadPos(posq, posqCorrection, atom);
-        const int ix = (int) floor(q.x*invCellSize), iy = (int) floor(q.y*invCellSize);
-        cellOf[atom] = make_int2(ix, iy);
-        cellNext[atom] = demAtomicExchange(&cellHead[demCellHash(ix, iy)], atom);
+KERNEL void findDEMCellStarts(GLOBAL const int2* RESTRICT cellKeys, GLOBAL const real4* RESTRICT posq,
+        GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const real2* RESTRICT radiusRole, mixed invCellSize,
+        GLOBAL int* RESTRICT cellStart, GLOBAL real4* RESTRICT sortedQuick, GLOBAL int2* RESTRICT sortedCell) {
+    for (int k = GLOBAL_ID; k < NUM_ATOMS; k += GLOBAL_SIZE) {
+        const int2 entry = cellKeys[k];
+        if (k == 0 || cellKeys[k-1].x != entry.x)
+            cellStart[entry.x] = k;
+        sortedQuick[k] = demQuick(posq, radiusRole, entry.y);
+        sortedCell[k] = demCellOf(posq, posqCorrection, entry.y, invCellSize);
     }
 }
 
 /**
- * Forces, torques and elastic energy of all contacts, one thread per atom (grid-stride): the atoms
- * of the 3 x 3 cells around the thread's atom that pass the quick test in the context's real
- * precision on (x, y, radius, role) are computed in mixed precision (demProcessPair) and their
- * forces on this atom summed in fixed point, then added to the force buffer (one thread per atom:
- * no atomics). Boundary pseudo-particles get their contact forces too (never from each other).
+ * Forces, torques and elastic energy of all contacts, in the sorted order (grid-stride), split
+ * threads per atom: work item w takes atom w / split and, of the 3 x 3 cells around it, those c with
+ * c mod split = w mod split (split = 1 for large systems; up to 9 where the atoms alone would leave
+ * the device idle, shortening each thread's chain of dependent loads). In those cells' runs (keeping
+ * the atoms of the cell asked for: two cells may share a key), the atoms that pass the quick test in
+ * the context's real precision on (x, y, radius, role) are computed in mixed precision
+ * (demProcessPair) and their forces on this atom summed in fixed point, then added to the force
+ * buffer: plainly when split = 1 (one thread per atom), atomically otherwise (fixed-point sums are
+ * exact, so the result does not depend on the split). Boundary pseudo-particles get their contact
+ * forces too (never from each other).
  */
 KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
         GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const mixed4* RESTRICT velm,
@@ -309,42 +322,57 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
         GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
-        GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, GLOBAL const int2* RESTRICT cellOf,
-        GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap) {
+        GLOBAL const int2* RESTRICT cellKeys, GLOBAL const int* RESTRICT cellStart, GLOBAL const real4* RESTRICT sortedQuick,
+        GLOBAL const int2* RESTRICT sortedCell, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split) {
     const int doSample = (requestSample && sampleState[0] != sampleKey);
     const int serial = (int) sampleState[1]+1;
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
-    for (int atom1 = GLOBAL_ID; atom1 < NUM_ATOMS; atom1 += GLOBAL_SIZE) {
-        const real4 q1 = demQuick(posq, radiusRole, atom1);
-        const int2 cell = cellOf[atom1];
+    for (int w = GLOBAL_ID; w < NUM_ATOMS*split; w += GLOBAL_SIZE) {
+        const int k = w/split;
+        const int atom1 = cellKeys[k].y;
+        const real4 q1 = sortedQuick[k];
+        const int2 cell = sortedCell[k];
         bool loaded = false;
         mixed4 p1, v1;
         int info1;
         mm_long fx = 0, fy = 0, fz = 0;
-        for (int cy = cell.y-1; cy <= cell.y+1; cy++)
-            for (int cx = cell.x-1; cx <= cell.x+1; cx++)
-                for (int atom2 = cellHead[demCellHash(cx, cy)]; atom2 >= 0; atom2 = cellNext[atom2]) {
-                    const int2 other = cellOf[atom2];
-                    if (atom2 == atom1 || other.x != cx || other.y != cy ||
-                            !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
-                        continue;
-                    if (!loaded) {
-                        demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
-                        loaded = true;
-                    }
-                    mixed4 p2, v2;
-                    int info2;
-                    demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
-                    demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, &energy,
-                            particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                            cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
-                            slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
+        for (int c = w-k*split; c < 9; c += split) {
+            const int cx = cell.x-1+c%3, cy = cell.y-1+c/3;
+            const int key = demCellKey(cx, cy);
+            const int start = cellStart[key];
+            if (start < 0 || start >= NUM_ATOMS || cellKeys[start].x != key)
+                continue; // no atom has this key now
+            for (int j = start; j < NUM_ATOMS; j++) {
+                const int2 entry = cellKeys[j];
+                if (entry.x != key)
+                    break;
+                const int2 other = sortedCell[j];
+                if (j == k || other.x != cx || other.y != cy || !demCandidate(q1, sortedQuick[j], checkSquared))
+                    continue;
+                if (!loaded) {
+                    demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
+                    loaded = true;
                 }
-        if (fx != 0 || fy != 0 || fz != 0) {
+                const int atom2 = entry.y;
+                mixed4 p2, v2;
+                int info2;
+                demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
+                demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, &energy,
+                        particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
+                        cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
+                        slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
+            }
+        }
+        if (split == 1 && (fx != 0 || fy != 0 || fz != 0)) {
             forceBuffers[atom1] += (mm_ulong) fx;
             forceBuffers[atom1+PADDED_NUM_ATOMS] += (mm_ulong) fy;
             forceBuffers[atom1+2*PADDED_NUM_ATOMS] += (mm_ulong) fz;
+        }
+        else if (fx != 0 || fy != 0 || fz != 0) {
+            ATOMIC_ADD(&forceBuffers[atom1], (mm_ulong) fx);
+            ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], (mm_ulong) fy);
+            ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], (mm_ulong) fz);
         }
     }
     if (includeEnergy)

@@ -13,6 +13,7 @@ if [ -s SNAPSHOT ] && cmp -s SNAPSHOT /tmp/vo/SNAPSHOT; then
 else
     python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl
     export PYTHONPATH=/tmp/site PATH=/tmp/site/bin:$PATH
+    rm -rf /tmp/vo  # pip --target keeps what an earlier build left there
     if ! python3 -m pip install --no-build-isolation --no-deps --target /tmp/vo . >"$OUT/build.log" 2>&1; then
         tail -60 "$OUT/build.log"
         return 1 2>/dev/null || exit 1

@@ -11,7 +11,6 @@
 #include "openmm/common/ComputeArray.h"
 #include "openmm/common/ComputeContext.h"
 #include "openmm/common/ComputeKernel.h"
-#include "openmm/common/ComputeSort.h"
 #include <string>
 #include <vector>
 
@@ -21,12 +20,13 @@ namespace VibroOpenMM {
  * DEM contact forces, torques and boundary contact events on a ComputeContext (docs/model.md
  * sections 2-5, 7).
  *
- * Each evaluation builds a cell list of its own (atoms sorted by the key of their square cell, cells
- * at least as wide as the longest contact reach; no NonbondedUtilities neighbour list, so the context neither sorts
+ * Each evaluation builds a cell list of its own (hashed linked lists of square cells at least as wide
+ * as the longest contact reach; no NonbondedUtilities neighbour list, so the context neither sorts
  * tiles nor waits for their count, and does not reorder atoms unless another force asks for a
- * cutoff), then one pair kernel gives every atom a thread that computes all its contacts from its
- * own side. Geometry and force law are evaluated in the context's `mixed` precision. Per-particle
- * data follow atom reordering (where another force causes it) through a ReorderListener; the
+ * cutoff), then one pair kernel gives every atom one or more work items (its 3 x 3 cells split
+ * between them on small systems) that compute all its contacts from its own side. Geometry and
+ * force law are evaluated in the context's `mixed` precision. Per-particle data follow atom
+ * reordering (where another force causes it) through a ReorderListener; the
  * open-contact state is indexed by System particle index and needs none. Events are sampled when
  * the global parameter DEMContactForce::sampleTimeParameter() changes; a device-side key of the last
  * sample makes a repeated evaluation (another force's neighbour-list overflow) sample once only.
@@ -83,11 +83,8 @@ private:
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
-    // cell list: (key, atom) sorted by key, the first sorted index of each key, the quick-test data
-    // (x, y, radius, role) and the cell (ix, iy) in sorted order
-    OpenMM::ComputeArray cellKeys, cellStart, sortedQuick, sortedCell;
-    OpenMM::ComputeSort cellSort;
-    OpenMM::ComputeKernel keysKernel, startsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
+    OpenMM::ComputeArray cellHead, cellNext, cellOf; // cell list: first atom per list, next atom, cell (ix, iy)
+    OpenMM::ComputeKernel clearCellsKernel, linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
 };
 
 } // namespace VibroOpenMM

@@ -3,11 +3,9 @@
 #include "internal/DEMContactForceImpl.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/common/ComputeForceInfo.h"
-#include "openmm/common/ComputeSort.h"
 #include "openmm/common/ComputeVectorTypes.h"
 #include "openmm/common/ContextSelector.h"
 #include "openmm/internal/ContextImpl.h"
-#include "openmm/Vec3.h"
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -27,35 +25,6 @@ long long sampleKeyOf(double time) {
     memcpy(&key, &time, sizeof(key));
     return key;
 }
-
-/** The cell-list entries (key, atom) as int2, sorted by key (docs/gpu.md). */
-class CellKeyTrait : public ComputeSortImpl::SortTrait {
-public:
-    int getDataSize() const {
-        return 8;
-    }
-    int getKeySize() const {
-        return 4;
-    }
-    const char* getDataType() const {
-        return "int2";
-    }
-    const char* getKeyType() const {
-        return "int";
-    }
-    const char* getMinKey() const {
-        return "0";
-    }
-    const char* getMaxKey() const {
-        return "2147483647";
-    }
-    const char* getMaxValue() const {
-        return "make_int2(2147483647, 2147483647)";
-    }
-    const char* getSortKey() const {
-        return "value.x";
-    }
-};
 
 } // namespace
 
@@ -212,15 +181,9 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     numCells = 256;
     while (numCells < 2 * numParticles)
         numCells *= 2;
-    if (numParticles > 0) {
-        cellKeys.initialize<mm_int2>(cc, numParticles, "demCellKeys");
-        cellStart.initialize<int>(cc, numCells, "demCellStart");
-        sortedQuick.initialize(cc, numParticles, 4 * (cc.getUseDoublePrecision() ? sizeof(double) : sizeof(float)),
-                               "demSortedQuick");
-        sortedCell.initialize<mm_int2>(cc, numParticles, "demSortedCell");
-        cellStart.upload(vector<int>(numCells, -1));
-        cellSort = cc.createSort(new CellKeyTrait(), numParticles, false);
-    }
+    cellHead.initialize<int>(cc, numCells, "demCellHead");
+    cellNext.initialize<int>(cc, padded, "demCellNext");
+    cellOf.initialize<mm_int2>(cc, padded, "demCellOf");
 
     uploadParticles();
     uploadPairTable(force);
@@ -263,20 +226,6 @@ void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& for
 }
 
 void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
-    // Cells of one row get consecutive keys: a row as wide as the particles' x extent now (more
-    // is only less compact; particles beyond it share keys with other rows, which the pair kernel
-    // tells apart).
-    vector<Vec3> positions;
-    context.getPositions(positions);
-    double xmin = 0.0, xmax = 0.0;
-    bool first = true;
-    for (const Vec3& r : positions)
-        if (std::isfinite(r[0])) {
-            xmin = (first ? r[0] : min(xmin, r[0]));
-            xmax = (first ? r[0] : max(xmax, r[0]));
-            first = false;
-        }
-    const int rowWidth = (int) min((double) numCells, floor((xmax - xmin) / cellSize) + 3.0);
     map<string, string> defines;
     // Work items: split per atom (docs/gpu.md): as many as make about SplitTarget items, at most 9
     // (one per cell of the 3 x 3), or VIBRO_DEM_THREADS_PER_PARTICLE where set (1-9). The platform
@@ -298,7 +247,6 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     defines["WORK_GROUP_SIZE"] = cc.intToString(blockSize);
     defines["NUM_TYPES"] = cc.intToString(numTypes);
     defines["NUM_CELLS"] = cc.intToString(numCells);
-    defines["ROW_WIDTH"] = cc.intToString(rowWidth);
     defines["SLOTS"] = cc.intToString(SlotsPerParticle);
     if (includeElastic)
         defines["FUSED"] = "1";
@@ -307,26 +255,21 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     if (context.getPlatform().getName() == "CUDA")
         defines["DEM_CUDA"] = "1";
     ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContact, defines);
-    keysKernel = program->createKernel("computeDEMCellKeys");
-    startsKernel = program->createKernel("findDEMCellStarts");
+    clearCellsKernel = program->createKernel("clearDEMCells");
+    linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");
     closeKernel = program->createKernel("closeDEMContacts");
     commitKernel = program->createKernel("commitDEMSample");
     rotationKernel = program->createKernel("setDEMRotations");
     ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
-    keysKernel->addArg(cc.getPosq());
-    keysKernel->addArg(correction);
-    keysKernel->addArg(); // 2: invCellSize
-    keysKernel->addArg(cellKeys);
-    keysKernel->addArg(maxOverlap);
-    startsKernel->addArg(cellKeys);
-    startsKernel->addArg(cc.getPosq());
-    startsKernel->addArg(correction);
-    startsKernel->addArg(radiusRole);
-    startsKernel->addArg(); // 4: invCellSize
-    startsKernel->addArg(cellStart);
-    startsKernel->addArg(sortedQuick);
-    startsKernel->addArg(sortedCell);
+    clearCellsKernel->addArg(cellHead);
+    clearCellsKernel->addArg(maxOverlap);
+    linkCellsKernel->addArg(cc.getPosq());
+    linkCellsKernel->addArg(correction);
+    linkCellsKernel->addArg(); // 2: invCellSize
+    linkCellsKernel->addArg(cellHead);
+    linkCellsKernel->addArg(cellNext);
+    linkCellsKernel->addArg(cellOf);
     pairKernel->addArg(cc.getLongForceBuffer());
     pairKernel->addArg(cc.getEnergyBuffer());
     pairKernel->addArg(cc.getPosq());
@@ -352,10 +295,10 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(newA);
     pairKernel->addArg(newB);
     pairKernel->addArg(lostCount);
-    pairKernel->addArg(cellKeys);
-    pairKernel->addArg(cellStart);
-    pairKernel->addArg(sortedQuick);
-    pairKernel->addArg(sortedCell);
+    pairKernel->addArg(cellHead);
+    pairKernel->addArg(cellNext);
+    pairKernel->addArg(cellOf);
+    pairKernel->addArg(radiusRole);
     pairKernel->addArg(); // 33: checkSquared
     pairKernel->addArg(maxOverlap);
     pairKernel->addArg(split);
@@ -447,11 +390,9 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
         pairKernel->setArg(33, check);
     else
         pairKernel->setArg(33, (float) check);
-    setMixedArg(keysKernel, 2, 1.0 / cellSize);
-    setMixedArg(startsKernel, 4, 1.0 / cellSize);
-    keysKernel->execute(numParticles);
-    cellSort->sort(cellKeys);
-    startsKernel->execute(numParticles);
+    setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
+    clearCellsKernel->execute(numCells);
+    linkCellsKernel->execute(numParticles);
     pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {
         closeKernel->setArg(0, 0);

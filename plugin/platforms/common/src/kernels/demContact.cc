@@ -6,17 +6,15 @@
  * force the torque about z. Atoms are in the context's (sorted) order; per-contact state is indexed
  * by System particle index (atomIndex maps sorted -> System), so it needs no reordering.
  *
- * Neighbours come from a cell list of our own, built at every evaluation: square cells, of a side
- * (1/invCellSize, set by the host) at least the largest distance at which two particles can
- * interact, each with the key (iy ROW_WIDTH + ix) mod NUM_CELLS (a power of two; cells of one row
- * have consecutive keys, so the sorted order is spatially coherent); computeDEMCellKeys writes
- * (key, atom) per atom, OpenMM's sort orders them by key, findDEMCellStarts records where each key's
- * run starts and copies the atoms' quick-test data into that order. The pair kernel gives each atom
- * one thread, in the sorted order, which visits the runs of the 3 x 3 cells around it and computes
- * every contact of its atom from its own side: no atomics on forces, and Newton's third law holds
- * because the two sides of a pair evaluate the same antisymmetric arithmetic.
+ * Neighbours come from a cell list of our own, built at every evaluation (clearDEMCells,
+ * linkDEMCells): square cells, of a side (1/invCellSize, set by the host) at least the largest
+ * distance at which two particles can interact, hashed into NUM_CELLS (a power of two) linked lists.
+ * The pair kernel gives each atom up to 9 work items (one per cell of the 3 x 3 around it where the
+ * atoms alone would leave the device idle), which compute every contact of the atom from its own
+ * side: Newton's third law holds because the two sides of a pair evaluate the same antisymmetric
+ * arithmetic.
  *
- * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS, ROW_WIDTH,
+ * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS,
  * SLOTS (open-contact slots per medium particle), FUSED (elastic term of medium pairs computed
  * here), USE_MIXED_PRECISION, DEM_CUDA (the CUDA platform: its atomic and bit-cast functions).
  *
@@ -43,9 +41,18 @@ inline DEVICE void demAtomicMaxFloat(GLOBAL int* RESTRICT dest, float value) {
 #endif
 }
 
-/** The sort key of cell (ix, iy): row-major, ROW_WIDTH cells a row, modulo NUM_CELLS. */
-inline DEVICE int demCellKey(int ix, int iy) {
-    return (int) ((((unsigned int) iy)*(unsigned int) ROW_WIDTH+(unsigned int) ix) & (unsigned int) (NUM_CELLS-1));
+/** Put value in *dest and return what was there. */
+inline DEVICE int demAtomicExchange(GLOBAL int* RESTRICT dest, int value) {
+#ifdef DEM_CUDA
+    return atomicExch(dest, value);
+#else
+    return atomic_xchg(dest, value);
+#endif
+}
+
+/** The linked list (0 .. NUM_CELLS - 1) that holds the atoms of cell (ix, iy). */
+inline DEVICE int demCellHash(int ix, int iy) {
+    return (int) ((((unsigned int) ix)*73856093u ^ ((unsigned int) iy)*19349663u) & (unsigned int) (NUM_CELLS-1));
 }
 
 /** Fixed-point (2^-32) conversion of a force component, kept in mixed precision. */
@@ -270,42 +277,36 @@ inline DEVICE bool demCandidate(real4 q1, real4 q2, real checkSquared) {
 }
 
 /**
- * The (cell key, atom) of every atom, for the sort; and zero the largest overlap that the pair
- * kernel will record.
+ * Start the cell list of this evaluation: empty every list, and zero the largest overlap that the
+ * pair kernel will record.
  */
-KERNEL void computeDEMCellKeys(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
-        mixed invCellSize, GLOBAL int2* RESTRICT cellKeys, GLOBAL int* RESTRICT maxOverlap) {
-    for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
-        const int2 cell = demCellOf(posq, posqCorrection, atom, invCellSize);
-        cellKeys[atom] = make_int2(demCellKey(cell.x, cell.y), atom);
-    }
+KERNEL void clearDEMCells(GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT maxOverlap) {
+    for (int cell = GLOBAL_ID; cell < NUM_CELLS; cell += GLOBAL_SIZE)
+        cellHead[cell] = -1;
     if (GLOBAL_ID == 0)
         maxOverlap[0] = 0;
 }
 
 /**
- * After the sort: cellStart[key] = the first sorted index of each key's run (entries of keys with
- * no run keep older values, which the pair kernel recognises: the key found there differs), and
- * the quick-test data (x, y, radius, role) and cell of every atom in sorted order.
+ * Put every atom into the list of its cell (an atomic exchange of the list's head) and record the
+ * cell in cellOf: the pair kernel keeps only the atoms of the cell it asked for from a list that two
+ * cells share.
  */
-KERNEL void findDEMCellStarts(GLOBAL const int2* RESTRICT cellKeys, GLOBAL const real4* RESTRICT posq,
-        GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const real2* RESTRICT radiusRole, mixed invCellSize,
-        GLOBAL int* RESTRICT cellStart, GLOBAL real4* RESTRICT sortedQuick, GLOBAL int2* RESTRICT sortedCell) {
-    for (int k = GLOBAL_ID; k < NUM_ATOMS; k += GLOBAL_SIZE) {
-        const int2 entry = cellKeys[k];
-        if (k == 0 || cellKeys[k-1].x != entry.x)
-            cellStart[entry.x] = k;
-        sortedQuick[k] = demQuick(posq, radiusRole, entry.y);
-        sortedCell[k] = demCellOf(posq, posqCorrection, entry.y, invCellSize);
+KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
+        mixed invCellSize, GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT cellNext, GLOBAL int2* RESTRICT cellOf) {
+    for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
+        const int2 cell = demCellOf(posq, posqCorrection, atom, invCellSize);
+        cellOf[atom] = cell;
+        cellNext[atom] = demAtomicExchange(&cellHead[demCellHash(cell.x, cell.y)], atom);
     }
 }
 
 /**
- * Forces, torques and elastic energy of all contacts, in the sorted order (grid-stride), split
- * threads per atom: work item w takes atom w / split and, of the 3 x 3 cells around it, those c with
+ * Forces, torques and elastic energy of all contacts (grid-stride), split work items per atom:
+ * work item w takes atom w / split and, of the 3 x 3 cells around it, those c with
  * c mod split = w mod split (split = 1 for large systems; up to 9 where the atoms alone would leave
- * the device idle, shortening each thread's chain of dependent loads). In those cells' runs (keeping
- * the atoms of the cell asked for: two cells may share a key), the atoms that pass the quick test in
+ * the device idle, shortening each thread's chain of dependent loads). In those cells' lists (keeping
+ * the atoms of the cell asked for: two cells may share a list), the atoms that pass the quick test in
  * the context's real precision on (x, y, radius, role) are computed in mixed precision
  * (demProcessPair) and their forces on this atom summed in fixed point, then added to the force
  * buffer: plainly when split = 1 (one thread per atom), atomically otherwise (fixed-point sums are
@@ -322,39 +323,31 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
         GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
-        GLOBAL const int2* RESTRICT cellKeys, GLOBAL const int* RESTRICT cellStart, GLOBAL const real4* RESTRICT sortedQuick,
-        GLOBAL const int2* RESTRICT sortedCell, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split) {
+        GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, GLOBAL const int2* RESTRICT cellOf,
+        GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split) {
     const int doSample = (requestSample && sampleState[0] != sampleKey);
     const int serial = (int) sampleState[1]+1;
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
     for (int w = GLOBAL_ID; w < NUM_ATOMS*split; w += GLOBAL_SIZE) {
-        const int k = w/split;
-        const int atom1 = cellKeys[k].y;
-        const real4 q1 = sortedQuick[k];
-        const int2 cell = sortedCell[k];
+        const int atom1 = w/split;
+        const real4 q1 = demQuick(posq, radiusRole, atom1);
+        const int2 cell = cellOf[atom1];
         bool loaded = false;
         mixed4 p1, v1;
         int info1;
         mm_long fx = 0, fy = 0, fz = 0;
-        for (int c = w-k*split; c < 9; c += split) {
+        for (int c = w-atom1*split; c < 9; c += split) {
             const int cx = cell.x-1+c%3, cy = cell.y-1+c/3;
-            const int key = demCellKey(cx, cy);
-            const int start = cellStart[key];
-            if (start < 0 || start >= NUM_ATOMS || cellKeys[start].x != key)
-                continue; // no atom has this key now
-            for (int j = start; j < NUM_ATOMS; j++) {
-                const int2 entry = cellKeys[j];
-                if (entry.x != key)
-                    break;
-                const int2 other = sortedCell[j];
-                if (j == k || other.x != cx || other.y != cy || !demCandidate(q1, sortedQuick[j], checkSquared))
+            for (int atom2 = cellHead[demCellHash(cx, cy)]; atom2 >= 0; atom2 = cellNext[atom2]) {
+                const int2 other = cellOf[atom2];
+                if (atom2 == atom1 || other.x != cx || other.y != cy ||
+                        !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
                     continue;
                 if (!loaded) {
                     demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
                     loaded = true;
                 }
-                const int atom2 = entry.y;
                 mixed4 p2, v2;
                 int info2;
                 demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);

@@ -7,6 +7,7 @@ centres (docs/model.md 2a). Units: mm, ms, g.
 """
 
 import numpy as np
+import openmm
 
 from vibro_openmm.contact import ContactModel, PairTable, pair_forces
 from vibro_openmm.plugin import DEMContactForce, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS
@@ -168,6 +169,39 @@ def make_force(scene, table, cutoff, include_elastic=True):
                           int(scene["body"][k]), int(scene["segment"][k]), *scene["normal"][k])
     force.setBodyRotates(ROTATING_BODY, True)
     return force
+
+
+def listing_force(n_particles, cutoff):
+    """A CustomNonbondedForce of zero energy with a cutoff (mm): it makes OpenMM's CUDA/OpenCL
+    platforms build their neighbour list, and so reorder the atoms, which the DEMContactForce
+    alone (its own cell list) does not."""
+    force = openmm.CustomNonbondedForce("0*r")
+    for _ in range(n_particles):
+        force.addParticle([])
+    force.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
+    force.setCutoffDistance(cutoff)
+    return force
+
+
+def atom_order(context, n_particles):
+    """The platform's atom order (sorted index -> System index), read from a Context checkpoint.
+
+    The checkpoint of a CUDA/OpenCL context holds the atom index array after the positions and
+    velocities: the first run of N 32-bit integers that is a permutation of 0..N-1.
+    """
+    data = context.createCheckpoint()
+    n = n_particles
+    for shift in range(4):
+        ints = np.frombuffer(data[shift:len(data) - (len(data) - shift) % 4], dtype=np.int32)
+        if len(ints) < n:
+            continue
+        # candidates: windows whose values sum to n(n-1)/2
+        sums = np.convolve(ints.astype(np.int64), np.ones(n, np.int64), "valid")
+        for start in np.flatnonzero(sums == n * (n - 1) // 2):
+            window = ints[start:start + n]
+            if np.array_equal(np.sort(window), np.arange(n)):
+                return window.copy()
+    raise AssertionError("no atom index array found in the checkpoint")
 
 
 def set_state(context, scene):

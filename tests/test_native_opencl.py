@@ -22,6 +22,7 @@ import numpy as np
 import openmm
 import pytest
 
+import plugin_cases
 from test_native import (STATE, _relative, check_resume_is_exact, elastic_bed, rocking_box,
                          shaken_part)
 from vibro_openmm.engine import OpenMMEngine
@@ -41,24 +42,8 @@ STEPS = 300
 
 
 def atom_order(engine):
-    """The platform's atom order (sorted index -> System index), read from a Context checkpoint.
-
-    The checkpoint of a CUDA/OpenCL context holds the atom index array after the positions and
-    velocities: the first run of N 32-bit integers that is a permutation of 0..N-1.
-    """
-    data = engine.context.createCheckpoint()
-    n = engine.system.n_particles
-    for shift in range(4):
-        ints = np.frombuffer(data[shift:len(data) - (len(data) - shift) % 4], dtype=np.int32)
-        if len(ints) < n:
-            continue
-        # candidates: windows starting where the value is small and the window sums to n(n-1)/2
-        sums = np.convolve(ints.astype(np.int64), np.ones(n, np.int64), "valid")
-        for start in np.flatnonzero(sums == n * (n - 1) // 2):
-            window = ints[start:start + n]
-            if np.array_equal(np.sort(window), np.arange(n)):
-                return window.copy()
-    raise AssertionError("no atom index array found in the checkpoint")
+    """The platform's atom order of an engine's Context (sorted index -> System index)."""
+    return plugin_cases.atom_order(engine.context, engine.system.n_particles)
 
 
 def _engines(system, scheme, precision, fused=None):

@@ -20,9 +20,9 @@ from vibro_openmm.contact import pair_forces
 from vibro_openmm.events import EVENT_FIELDS
 from vibro_openmm.plugin import DEMContactForce, KERNEL_LIBRARIES, LOAD_FAILURES, drain_events
 
-from plugin_cases import (DENSITY, contact_cutoff, evaluate, make_force,
-                          make_table, numpy_forces, random_scene, relative_error, set_state,
-                          sphere_centres)
+from plugin_cases import (DENSITY, atom_order, contact_cutoff, evaluate, listing_force,
+                          make_force, make_table, numpy_forces, random_scene, relative_error,
+                          set_state, sphere_centres)
 
 PLATFORM_NAMES = [openmm.Platform.getPlatform(k).getName()
                   for k in range(openmm.Platform.getNumPlatforms())]
@@ -132,13 +132,17 @@ def test_forces_torques_energy_match_numpy(normal, tangential, rolling, fused):
 
 
 def test_reordered_atoms_keep_their_data():
-    """Equal media in a shuffled order: OpenMM sorts them spatially, the per-particle data follow."""
+    """Equal media in a shuffled order, beside a force with a cutoff: OpenMM sorts them
+    spatially, the per-particle data follow."""
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant", n_types=1)
     scene = random_scene(20, 16, seed=11, equal=True, n_types=1)
     forces, torques, _, pairs = numpy_forces(scene, table)
-    force = make_force(scene, table, contact_cutoff(scene, pairs))
-    context = make_context(scene, [force], MIXED)
+    cutoff = contact_cutoff(scene, pairs)
+    force = make_force(scene, table, cutoff)
+    n = len(scene["radius"])
+    context = make_context(scene, [force, listing_force(n, cutoff)], MIXED)
     f, t, _ = evaluate(context)
+    assert not np.array_equal(atom_order(context, n), np.arange(n))
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
     # Events name System indices: open the contacts at one sample, close them all at the next.
     context.setParameter(DEMContactForce.sampleTimeParameter(), 1.0)
@@ -160,6 +164,53 @@ def test_reordered_atoms_keep_their_data():
     forces, torques, _, _ = numpy_forces(scene, table)
     set_state(context, scene)
     f, t, _ = evaluate(context)
+    assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
+
+
+@pytest.fixture
+def split_override():
+    """Set VIBRO_DEM_THREADS_PER_PARTICLE for the contexts made in a test, and restore it after."""
+    name = "VIBRO_DEM_THREADS_PER_PARTICLE"
+    saved = os.environ.get(name)
+    yield lambda value: os.environ.__setitem__(name, str(value))
+    if saved is None:
+        os.environ.pop(name, None)
+    else:
+        os.environ[name] = saved
+
+
+def test_split_of_cells_over_work_items_gives_identical_forces(split_override):
+    """Each atom's 3 x 3 cells split over 1, 2, 4 or 9 work items (docs/gpu.md): the fixed-point
+    sums are exact, so forces and torques are bit for bit the same, and equal NumPy's."""
+    table = make_table("hertz_tsuji", "coulomb", "constant")
+    scene = random_scene(16, 14, seed=4)
+    forces, torques, energy, pairs = numpy_forces(scene, table)
+    cutoff = contact_cutoff(scene, pairs)
+    results = []
+    for split in (1, 2, 4, 9):
+        split_override(split)
+        results.append(evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED)))
+    for f, t, e in results:
+        np.testing.assert_array_equal(f, results[0][0])
+        np.testing.assert_array_equal(t, results[0][1])
+        assert abs(e - energy) < 1e-5 * abs(energy)
+    assert relative_error(results[0][0], forces) < 1e-5
+    assert relative_error(results[0][1], torques) < 1e-5
+    split_override(10)
+    with pytest.raises(openmm.OpenMMException, match="VIBRO_DEM_THREADS_PER_PARTICLE is '10'"):
+        evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED))
+
+
+@pytest.mark.parametrize("shift", [(7000.0, -3000.0), (-250.0, 40000.0)])
+def test_cells_far_from_the_origin(shift):
+    """The same scene moved far from the origin (negative cell indices, large ones): the cell list
+    finds the same contacts, and the mixed-precision geometry keeps the forces."""
+    table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
+    scene = random_scene(14, 12, seed=9)
+    forces, torques, _, pairs = numpy_forces(scene, table)
+    cutoff = contact_cutoff(scene, pairs)
+    moved = dict(scene, pos=scene["pos"] + np.asarray(shift))
+    f, t, _ = evaluate(make_context(moved, [make_force(moved, table, cutoff)], MIXED))
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
 
 
@@ -433,12 +484,7 @@ def test_repeated_evaluation_samples_once():
     scene = random_scene(40, 40, seed=8)
     forces, torques, _, pairs = numpy_forces(scene, table)
     force = make_force(scene, table, contact_cutoff(scene, pairs))
-    wide = openmm.CustomNonbondedForce("0*r")
-    for _ in scene["radius"]:
-        wide.addParticle([])
-    wide.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
-    wide.setCutoffDistance(60.0)
-    context = make_context(scene, [force, wide], MIXED)
+    context = make_context(scene, [force, listing_force(len(scene["radius"]), 60.0)], MIXED)
     context.setParameter(DEMContactForce.sampleTimeParameter(), 1.0)
     f, t, _ = evaluate(context)
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5

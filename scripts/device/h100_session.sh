@@ -15,9 +15,9 @@
 #       by difference (scripts/device/step_cost_probe.py: full model, full without event samples,
 #       full without the walls, stock Hertz ceiling at 1e3, 1e4, 1e6 media): where a step's time goes; and the worst
 #       overlaps of the 1e6 bed every 25 steps (scripts/device/overlap_probe.py: CUDA reached 0.01 R
-#       where CPU and PoCL stay at 0.0018 R); a kernel census of 1e3-media steps under ncu
-#       (scripts/device/kernel_census.py, full model and stock ceiling: launches and kernel time
-#       per step).
+#       where CPU and PoCL stay at 0.0018 R); a kernel census under ncu
+#       (scripts/device/kernel_census.py: 1e3 media, full model and stock ceiling; 1e6, full model:
+#       launches and kernel time per step).
 #   bash scripts/device/h100_session.sh records   the records of the issues' GPU targets in one call:
 #       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
 #       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.
@@ -79,14 +79,17 @@ probe)
     step 60 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
     step 90 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
-    step 170 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+    step 130 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 10000 1000000 --output "$OUT/step_cost_h100.json"
     for variant in full stock_hertz; do
         step 35 "census_$variant" ncu --metrics gpu__time_duration.sum --csv \
             --log-file "$OUT/census_$variant.csv" --launch-skip 3000 --launch-count 500 \
             python3 scripts/device/kernel_census.py --media 1000 --variant $variant --steps 400
     done
-    step 90 overlap_1m python3 scripts/device/overlap_probe.py --media 1000000 --platform CUDA \
+    step 70 census_full_1m ncu --metrics gpu__time_duration.sum --csv \
+        --log-file "$OUT/census_full_1m.csv" --launch-skip 1000 --launch-count 60 \
+        python3 scripts/device/kernel_census.py --media 1000000 --variant full --steps 120
+    step 60 overlap_1m python3 scripts/device/overlap_probe.py --media 1000000 --platform CUDA \
         --steps 300 --every 25
     ;;
 records)

@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 
 from vibro_openmm import cli, validation
 from vibro_openmm.errors import UserError
+from vibro_openmm.serial import SerialEngine
 from vibro_openmm.validation import CASES, Check, linear_clamped, run_cases
 
 
@@ -24,6 +25,23 @@ def test_case_passes(name):
 @pytest.mark.slow
 def test_energy_case_passes():
     assert_all_pass(CASES["energy"]())
+
+
+def test_impact_speed_recording_by_scheme():
+    """PEC and Verlet sample a contact before its force acts: the free-flight speed exactly; PECE
+    samples the corrected state, which the contact has slowed: low by about 0.1% at t_c/50 and
+    about 3 times less at t_c/100 (the Hertz force's delta^(3/2) onset over one step: order 2.5
+    at most, 1.6 measured over this pair of steps)."""
+    speeds = {}
+    for integrator in ("abm4_pece", "abm4_pec", "verlet"):
+        for fraction in (1 / 50, 1 / 100):
+            recorded, v, count, _ = validation.recorded_impact_speeds(SerialEngine, integrator,
+                                                                      fraction, n=50)
+            assert count == 50
+            speeds[integrator, fraction] = recorded.mean() / v.mean() - 1.0
+    assert speeds["abm4_pec", 1 / 50] == speeds["verlet", 1 / 50] == 0.0
+    assert -2e-3 < speeds["abm4_pece", 1 / 50] < -5e-4
+    assert 2.5 < speeds["abm4_pece", 1 / 50] / speeds["abm4_pece", 1 / 100] < 4.5
 
 
 def test_linear_clamped_against_direct_integration():
@@ -100,11 +118,12 @@ def _platforms():
 def test_validation_cases_pass_on_the_openmm_engine(platform):
     """Every case but the long energy bed (run on CPU by `vibro-openmm validate --engine openmm
     --platform CPU`: all 32 checks pass, benchmarks/validation_openmm_cpu.json)."""
-    cases = ["hertz_impact", "restitution", "oblique_impact", "vibrating_plate", "convergence"]
+    cases = ["hertz_impact", "restitution", "oblique_impact", "vibrating_plate", "impact_speed",
+             "convergence"]
     checks = validation.run_cases(cases, "openmm", platform)
     failed = [c.as_dict() for c in checks if not c.passed]
     assert not failed, failed
-    assert len(checks) >= 25
+    assert len(checks) >= 28
 
 
 def test_cases_run_with_the_custom_integrator():

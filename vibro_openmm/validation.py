@@ -19,6 +19,9 @@ Cases (tolerances from issue 2):
   RMS over eight independent beds at least four times smaller with dt/2 over the same time.
 * ``vibrating_plate``: a ball on a plate vibrating below the lift-off acceleration stays in contact
   and moves with it; above, it takes off when the plate's downward acceleration reaches g.
+* ``impact_speed``: 200 balls falling onto flat walls at 0.05-1 m/s, contact onsets spread over a
+  step; the impact speed v_n that each contact event records against the free-flight speed: the
+  mean within 1% (issue 8) and every impact within 1%, at the default time step.
 * ``convergence``: exit-velocity error of an elastic impact against dt for every integrator, with
   the measured order (at least 2: the Hertz force's delta^(3/2) onset caps every scheme near 2.5),
   fitted only on the points above the rounding floor of the engine's force precision
@@ -36,8 +39,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .contact import (MATERIALS, ContactModel, PairProperties, build_pair_table,
-                      default_time_step, sphere_mass)
+from .contact import (DEFAULT_DT_FRACTION, MATERIALS, ContactModel, PairProperties,
+                      build_pair_table, default_time_step, sphere_mass)
 from .errors import UserError
 from .motion import Harmonic, MotionLaw
 from .serial import INTEGRATORS, SerialEngine
@@ -452,6 +455,63 @@ def case_oblique_impact(engine="serial", angles_deg=(20.0, 45.0, 75.0, 85.0)):
     return checks
 
 
+def impact_speed_ensemble(n=200, speeds=(0.05, 1.0), seed=1):
+    """``n`` balls falling without gravity onto their own flat wall points (20 R apart, so that each
+    touches one), at speeds drawn uniformly from ``speeds`` (m/s); Kuwabara-Kono e = 0.8 at
+    0.5 m/s, no friction. Returns (system, speeds in m/s); positions are at contact, to be lifted
+    by the caller to set the onset within a step."""
+    r = BALL_RADIUS
+    v = np.random.default_rng(seed).uniform(speeds[0], speeds[1], n)
+    x = np.arange(n) * 20.0 * r
+    walls = {"points": np.column_stack([x, np.zeros(n)]), "normals": np.tile([0.0, 1.0], (n, 1)),
+             "radius": FLAT_WALL_RADII * r}
+    system = make_system(np.column_stack([x, np.full(n, r)]), np.column_stack([np.zeros(n), -v]),
+                         r, walls=walls, properties=PairProperties(0.8, 0.0),
+                         model=ContactModel("hertz_kuwabara_kono", "none"), speed_ref=0.5)
+    return system, v
+
+
+def recorded_impact_speeds(engine_factory, integrator, fraction, n=200, seed=1):
+    """Impact speeds recorded by the contact events against the true ones.
+
+    The balls of :func:`impact_speed_ensemble` start 5 to 6 steps of flight from contact (the onset
+    spread uniformly over a step); dt = ``fraction`` t_c (t_c at 0.5 m/s). Returns (recorded v_n
+    per ball, true speeds, number of events, the engine).
+    """
+    system, v = impact_speed_ensemble(n, seed=seed)
+    dt = fraction * float(system.table.contact_time[0, 1])
+    onset = np.random.default_rng(seed + 1).uniform(0.0, 1.0, n)
+    system.positions[:n, 1] += v * dt * (5.0 + onset)
+    eng = engine_factory(system, integrator, dt)
+    # the slowest impact lasts (1 / 0.05 / 0.5)^(1/5) = 1.6 t_c: 3 t_c covers every one
+    eng.step(int(np.ceil(6 + 3.0 / fraction)))
+    events = eng.drain_events()
+    recorded = np.full(n, np.nan)
+    recorded[events["particle"]] = events["v_n"]
+    return recorded, v, len(events), eng
+
+
+def case_impact_speed(engine="serial", n=200):
+    """The impact speeds that the contact events record, against the free-flight speeds.
+
+    Each ball's event must report its approach speed v_n; at the default dt the mean over the
+    ensemble must be within 1% (issue 8's accuracy target for the impact-speed mean) and every
+    single impact within 1% too. With ABM4 PECE the event is sampled at the corrected state of the
+    first step in contact, which the contact force has already slowed: the recorded speed is low by
+    about 0.1% at t_c/50 (measured on the serial engine: mean 1.1e-3, largest 2.2e-3; 3.5e-4 at
+    t_c/100). PEC and Verlet sample before the contact force acts and record the free-flight speed.
+    """
+    fraction = DEFAULT_DT_FRACTION
+    recorded, v, count, _ = recorded_impact_speeds(ENGINES[engine], "abm4_pece", fraction, n)
+    per_impact = float(np.nanmax(np.abs(recorded / v - 1.0))) if count else np.inf
+    return [Check("impact_speed", f"{n} impacts at 0.05-1 m/s, dt = t_c/50: events", count, n,
+                  tolerance=0.0, unit=""),
+            Check("impact_speed", "mean recorded impact speed", float(np.nanmean(recorded)),
+                  float(v.mean()), tolerance=1e-2, unit="m/s"),
+            Check("impact_speed", "largest error of one impact's speed (relative)", per_impact,
+                  1e-2, relation="<=", unit="")]
+
+
 def energy_beds(copies=8):
     """Independent copies of the elastic frictionless 500-sphere bed, each in its own closed box.
 
@@ -771,6 +831,7 @@ CASES = {
     "oblique_impact": case_oblique_impact,
     "energy": case_energy,
     "vibrating_plate": case_vibrating_plate,
+    "impact_speed": case_impact_speed,
     "convergence": case_convergence,
 }
 

@@ -196,9 +196,11 @@ def test_split_of_cells_over_work_items_gives_identical_forces(split_override):
         assert abs(e - energy) < 1e-5 * abs(energy)
     assert relative_error(results[0][0], forces) < 1e-5
     assert relative_error(results[0][1], torques) < 1e-5
-    split_override(10)
-    with pytest.raises(openmm.OpenMMException, match="VIBRO_DEM_THREADS_PER_PARTICLE is '10'"):
-        evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED))
+    for bad in ("10", "2x", ""):
+        split_override(bad)
+        with pytest.raises(openmm.OpenMMException,
+                           match=f"VIBRO_DEM_THREADS_PER_PARTICLE is '{bad}'; it must be an integer"):
+            evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED))
 
 
 @pytest.mark.parametrize("shift", [(7000.0, -3000.0), (-250.0, 40000.0)])

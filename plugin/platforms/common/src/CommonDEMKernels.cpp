@@ -58,9 +58,8 @@ private:
 CommonCalcDEMContactForceKernel::CommonCalcDEMContactForceKernel(string name, const Platform& platform, ComputeContext& cc)
     : CalcDEMContactForceKernel(name, platform), cc(cc), hasInitializedKernels(false), useDouble(false),
       includeElastic(true), numParticles(0), numTypes(0), normalLaw(0), tangentialLaw(0), rollingLaw(0),
-      eventCapacity(0), threads(0), energyThreads(0), blockSize(0), split(1), numCells(0), cutoff(0), candidateReach(0), cellSize(0), lastSampleTime(-1.0),
-      hasSampled(false),
-      info(NULL) {
+      eventCapacity(0), threads(0), energyThreads(0), blockSize(0), split(1), numCells(0), cutoff(0),
+      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), info(NULL) {
 }
 
 CommonCalcDEMContactForceKernel::~CommonCalcDEMContactForceKernel() {
@@ -233,11 +232,12 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     // has at most one work item per entry of the energy buffer.
     split = (int) min(9LL, max(1LL, ((long long) SplitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
     if (const char* value = getenv("VIBRO_DEM_THREADS_PER_PARTICLE")) {
-        const int requested = atoi(value);
-        if (requested < 1 || requested > 9)
+        char* end = NULL;
+        const long requested = strtol(value, &end, 10);
+        if (end == value || *end != '\0' || requested < 1 || requested > 9)
             throw OpenMMException("DEMContactForce: VIBRO_DEM_THREADS_PER_PARTICLE is '" + string(value) +
                                   "'; it must be an integer from 1 to 9 (unset: chosen by the system size)");
-        split = requested;
+        split = (int) requested;
     }
     blockSize = 128;
     threads = (cc.getNumAtoms() * split + blockSize - 1) / blockSize * blockSize;

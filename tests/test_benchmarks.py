@@ -126,3 +126,31 @@ def test_targets_from_scaling_records():
     assert out["n_1000"] == {"particle_steps_per_s": 6e5, "steps_per_s": 600.0,
                              "fraction_of_ceiling": 0.75, "speedup_over_serial": 200.0}
     assert out["rib_steps_per_s"] == 6000.0 and out["rib_speedup_over_serial"] == 200.0
+
+
+def test_census_summary_counts_steps_and_units(tmp_path):
+    """scripts/device/census_summary.py on a hand-written ncu CSV: launches and time per step
+    (steps counted by the predictor kernel), ncu's units converted to us."""
+    sys.path.insert(0, os.path.join(ROOT, "scripts", "device"))
+    import census_summary
+
+    header = ('"ID","Process ID","Process Name","Host Name","Kernel Name","Context","Stream",'
+              '"Block Size","Grid Size","Device","CC","Section Name","Metric Name","Metric Unit",'
+              '"Metric Value"')
+
+    def row(k, name, unit, value):
+        return (f'"{k}","1","python3","h","{name}","1","7","(128, 1, 1)","(9, 1, 1)","0","9.0",'
+                f'"Command line profiler metrics","gpu__time_duration.sum","{unit}","{value}"')
+
+    path = tmp_path / "census.csv"
+    lines = ["==PROF== Connected to process 1", header,
+             row(0, "adamsPredict", "ns", "2,000"), row(1, "computeDEMContacts(int)", "us", "60"),
+             row(2, "computeDEMContacts(int)", "ns", "40,000"), row(3, "adamsPredict", "us", "4"),
+             row(4, "computeDEMContacts(int)", "ms", "0.05")]
+    path.write_text("\n".join(lines) + "\n")
+    table, steps = census_summary.summarise(census_summary.read_census(str(path)))
+    assert steps == 2
+    assert table["adamsPredict"] == pytest.approx((1.0, 3.0, 3.0))
+    assert table["computeDEMContacts"] == pytest.approx((1.5, 50.0, 75.0))
+    with pytest.raises(ValueError, match="no launch of 'adamsPredict'"):
+        census_summary.summarise([("computeDEMContacts", 1.0)])

@@ -17,7 +17,7 @@
 #       overlaps of the 1e6 bed every 25 steps (scripts/device/overlap_probe.py: CUDA reached 0.01 R
 #       where CPU and PoCL stay at 0.0018 R); a kernel census under ncu
 #       (scripts/device/kernel_census.py: 1e3 media, full model and stock ceiling; 1e6, full model:
-#       launches and kernel time per step).
+#       launches and kernel time per step; read with scripts/device/census_summary.py).
 #   bash scripts/device/h100_session.sh records   the records of the issues' GPU targets in one call:
 #       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
 #       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.

@@ -35,8 +35,8 @@ def test_impact_speed_recording_by_scheme():
     speeds = {}
     for integrator in ("abm4_pece", "abm4_pec", "verlet"):
         for fraction in (1 / 50, 1 / 100):
-            recorded, v, count, _ = validation.recorded_impact_speeds(SerialEngine, integrator,
-                                                                      fraction, n=50)
+            recorded, v, count = validation.recorded_impact_speeds(SerialEngine, integrator,
+                                                                   fraction, n=50)
             assert count == 50
             speeds[integrator, fraction] = recorded.mean() / v.mean() - 1.0
     assert speeds["abm4_pec", 1 / 50] == speeds["verlet", 1 / 50] == 0.0

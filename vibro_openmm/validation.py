@@ -476,7 +476,7 @@ def recorded_impact_speeds(engine_factory, integrator, fraction, n=200, seed=1):
 
     The balls of :func:`impact_speed_ensemble` start 5 to 6 steps of flight from contact (the onset
     spread uniformly over a step); dt = ``fraction`` t_c (t_c at 0.5 m/s). Returns (recorded v_n
-    per ball, true speeds, number of events, the engine).
+    per ball, true speeds, number of events).
     """
     system, v = impact_speed_ensemble(n, seed=seed)
     dt = fraction * float(system.table.contact_time[0, 1])
@@ -488,7 +488,7 @@ def recorded_impact_speeds(engine_factory, integrator, fraction, n=200, seed=1):
     events = eng.drain_events()
     recorded = np.full(n, np.nan)
     recorded[events["particle"]] = events["v_n"]
-    return recorded, v, len(events), eng
+    return recorded, v, len(events)
 
 
 def case_impact_speed(engine="serial", n=200):
@@ -502,7 +502,7 @@ def case_impact_speed(engine="serial", n=200):
     t_c/100). PEC and Verlet sample before the contact force acts and record the free-flight speed.
     """
     fraction = DEFAULT_DT_FRACTION
-    recorded, v, count, _ = recorded_impact_speeds(ENGINES[engine], "abm4_pece", fraction, n)
+    recorded, v, count = recorded_impact_speeds(ENGINES[engine], "abm4_pece", fraction, n)
     per_impact = float(np.nanmax(np.abs(recorded / v - 1.0))) if count else np.inf
     return [Check("impact_speed", f"{n} impacts at 0.05-1 m/s, dt = t_c/50: events", count, n,
                   tolerance=0.0, unit=""),

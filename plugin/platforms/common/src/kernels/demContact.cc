@@ -106,7 +106,8 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
  * contact updates or opens its per-contact state.
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
-        mm_long* f1x, mm_long* f1y, mm_long* f1z, mixed* energy, GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const int4* RESTRICT particleInfo,
+        mm_long* f1x, mm_long* f1y, mm_long* f1z, mixed* energy, GLOBAL const mixed4* RESTRICT particleParams,
+        GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
         int doSample, int serial, mixed sampleTime, mixed sampleDt,
@@ -212,7 +213,7 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     *f1y += (mm_long) demToFixed(sign1*fy);
     *f1z += (mm_long) demToFixed(swapped ? mj : mi);
     if (boundary && doSample && !swapped) {
-        const int medium = atomIndex[swapped ? atom2 : atom1], partner = atomIndex[sortedJ];
+        const int medium = atomIndex[atom1], partner = atomIndex[sortedJ];
         const int base = medium*SLOTS;
         int found = -1;
         for (int k = 0; k < SLOTS; k++)
@@ -357,12 +358,14 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
                         slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
             }
         }
-        if (split == 1 && (fx != 0 || fy != 0 || fz != 0)) {
+        if (fx == 0 && fy == 0 && fz == 0)
+            continue;
+        if (split == 1) {
             forceBuffers[atom1] += (mm_ulong) fx;
             forceBuffers[atom1+PADDED_NUM_ATOMS] += (mm_ulong) fy;
             forceBuffers[atom1+2*PADDED_NUM_ATOMS] += (mm_ulong) fz;
         }
-        else if (fx != 0 || fy != 0 || fz != 0) {
+        else {
             ATOMIC_ADD(&forceBuffers[atom1], (mm_ulong) fx);
             ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], (mm_ulong) fy);
             ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], (mm_ulong) fz);

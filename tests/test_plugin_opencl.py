@@ -167,19 +167,7 @@ def test_reordered_atoms_keep_their_data():
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
 
 
-@pytest.fixture
-def split_override():
-    """Set VIBRO_DEM_THREADS_PER_PARTICLE for the contexts made in a test, and restore it after."""
-    name = "VIBRO_DEM_THREADS_PER_PARTICLE"
-    saved = os.environ.get(name)
-    yield lambda value: os.environ.__setitem__(name, str(value))
-    if saved is None:
-        os.environ.pop(name, None)
-    else:
-        os.environ[name] = saved
-
-
-def test_split_of_cells_over_work_items_gives_identical_forces(split_override):
+def test_split_of_cells_over_work_items_gives_identical_forces(monkeypatch):
     """Each atom's 3 x 3 cells split over 1, 2, 4 or 9 work items (docs/gpu.md): the fixed-point
     sums are exact, so forces and torques are bit for bit the same, and equal NumPy's."""
     table = make_table("hertz_tsuji", "coulomb", "constant")
@@ -188,7 +176,7 @@ def test_split_of_cells_over_work_items_gives_identical_forces(split_override):
     cutoff = contact_cutoff(scene, pairs)
     results = []
     for split in (1, 2, 4, 9):
-        split_override(split)
+        monkeypatch.setenv("VIBRO_DEM_THREADS_PER_PARTICLE", str(split))
         results.append(evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED)))
     for f, t, e in results:
         np.testing.assert_array_equal(f, results[0][0])
@@ -197,7 +185,7 @@ def test_split_of_cells_over_work_items_gives_identical_forces(split_override):
     assert relative_error(results[0][0], forces) < 1e-5
     assert relative_error(results[0][1], torques) < 1e-5
     for bad in ("10", "2x", ""):
-        split_override(bad)
+        monkeypatch.setenv("VIBRO_DEM_THREADS_PER_PARTICLE", bad)
         with pytest.raises(openmm.OpenMMException,
                            match=f"VIBRO_DEM_THREADS_PER_PARTICLE is '{bad}'; it must be an integer"):
             evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED))

@@ -24,6 +24,10 @@
 #   bash scripts/device/h100_session.sh final     one call after a kernel change: the CUDA tests, the
 #       step cost (full and ceiling; the pair kernel's split forced to 1 at 1e3 and 1e4 beside the
 #       automatic one), scaling with the rib scene, 1e6 (CUDA only), batch, native against custom.
+#   bash scripts/device/h100_session.sh sweep     the pair kernel's launch shape (block size,
+#       blocks per multiprocessor the compiler must fit, work items per atom) against the step cost
+#       at 1e3, 1e4, the rib scene and 1e6 (scripts/device/kernel_sweep.py), then under ncu: the
+#       kernel census of the 1e6 bed and the pair kernel's full section set at 1e6 and 1e4.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -128,6 +132,20 @@ final)
     step 40 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
         --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
     ;;
+sweep)
+    step 300 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
+        --sizes 1000 10000 demo 1000000 --output "$OUT/kernel_sweep_h100.json" --configs auto \
+        mb5:VIBRO_DEM_MIN_BLOCKS=5 mb6:VIBRO_DEM_MIN_BLOCKS=6 b64:VIBRO_DEM_BLOCK_SIZE=64 \
+        b256:VIBRO_DEM_BLOCK_SIZE=256 mb6_t101k:VIBRO_DEM_MIN_BLOCKS=6,VIBRO_DEM_SPLIT_TARGET=101376 \
+        t50k:VIBRO_DEM_SPLIT_TARGET=50000 b64_t51k:VIBRO_DEM_BLOCK_SIZE=64,VIBRO_DEM_SPLIT_TARGET=50688
+    step 70 census_full_1m ncu --metrics gpu__time_duration.sum --csv \
+        --log-file "$OUT/census_full_1m.csv" --launch-skip 1000 --launch-count 60 \
+        python3 scripts/device/kernel_census.py --media 1000000 --variant full --steps 120
+    for n in 1000000 10000; do
+        step 60 "ncu_pair_$n" ncu --set full -k regex:computeDEMContacts --launch-skip 40 \
+            --launch-count 1 python3 scripts/device/kernel_census.py --media $n --variant full --steps 30
+    done
+    ;;
 all)
     step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
@@ -146,5 +164,5 @@ all)
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|sweep|all"; exit 2 ;;
 esac

@@ -67,6 +67,15 @@ def best_block(engine, steps, repeats=3):
 def probe(n, variant, platform, precision, block_s):
     """One record: step cost by difference and the fixed (synchronisation) cost of a block."""
     engine = engine_for(n, variant, platform, precision)
+    rec = {"n_particles": int(engine.system.n_media), "n_boundary": int(engine.system.n_boundary),
+           "variant": variant, "platform": platform, "precision": engine.precision,
+           "device": benchlib.device_name(engine)}
+    rec.update(step_cost(engine, block_s))
+    return rec
+
+
+def step_cost(engine, block_s):
+    """Step cost of ``engine`` by difference of two block lengths (fields of a record)."""
     benchlib.advance(engine, 10)
     per_step = best_block(engine, 10, 1) / 10
     k1 = max(5, int(0.25 * block_s / per_step))
@@ -76,12 +85,9 @@ def probe(n, variant, platform, precision, block_s):
     sync0 = time.perf_counter()
     benchlib.advance(engine, 0)
     sync = time.perf_counter() - sync0
-    return {"n_particles": int(engine.system.n_media), "n_boundary": int(engine.system.n_boundary),
-            "variant": variant, "platform": platform, "precision": engine.precision,
-            "device": benchlib.device_name(engine), "k1": k1, "k2": k2, "t1_s": t1, "t2_s": t2,
-            "step_cost_us": 1e6 * cost, "fixed_cost_ms": 1e3 * (t1 - k1 * cost),
-            "sync_only_ms": 1e3 * sync, "steps_per_s_by_difference": 1.0 / cost,
-            "steps_per_s_block_k1": k1 / t1}
+    return {"k1": k1, "k2": k2, "t1_s": t1, "t2_s": t2, "step_cost_us": 1e6 * cost,
+            "fixed_cost_ms": 1e3 * (t1 - k1 * cost), "sync_only_ms": 1e3 * sync,
+            "steps_per_s_by_difference": 1.0 / cost, "steps_per_s_block_k1": k1 / t1}
 
 
 def main(argv=None):

@@ -83,8 +83,8 @@ private:
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
-    OpenMM::ComputeArray cellHead, cellNext, cellOf; // cell list: first atom per list, next atom, cell (ix, iy)
-    OpenMM::ComputeKernel clearCellsKernel, linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
+    OpenMM::ComputeArray cellHead, cellNext, cellOf; // cell list: first atom + 1 per list, next atom + 1 (0: end), cell (ix, iy)
+    OpenMM::ComputeKernel linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
 };
 
 } // namespace VibroOpenMM

@@ -183,6 +183,10 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     cellHead.initialize<int>(cc, numCells, "demCellHead");
     cellNext.initialize<int>(cc, padded, "demCellNext");
     cellOf.initialize<mm_int2>(cc, padded, "demCellOf");
+    // emptied (lists end at 0) and zeroed by the context before every evaluation, in the launch
+    // that clears its force buffers: no launch of our own
+    cc.addAutoclearBuffer(cellHead);
+    cc.addAutoclearBuffer(maxOverlap);
 
     uploadParticles();
     uploadPairTable(force);
@@ -224,22 +228,32 @@ void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& for
     uploadMixed(pairParams, table);
 }
 
+/** The integer value of the environment variable name (lo .. hi), or fallback where it is unset. */
+static int tuning(const char* name, int lo, int hi, int fallback) {
+    const char* value = getenv(name);
+    if (value == NULL)
+        return fallback;
+    char* end = NULL;
+    const long requested = strtol(value, &end, 10);
+    if (end == value || *end != '\0' || requested < lo || requested > hi)
+        throw OpenMMException("DEMContactForce: " + string(name) + " is '" + string(value) + "'; it must be an integer from " +
+                              to_string(lo) + " to " + to_string(hi) + " (unset: chosen by the system size)");
+    return (int) requested;
+}
+
 void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     map<string, string> defines;
     // Work items: split per atom (docs/gpu.md): as many as make about SplitTarget items, at most 9
     // (one per cell of the 3 x 3), or VIBRO_DEM_THREADS_PER_PARTICLE where set (1-9). The platform
     // caps the work groups of a launch; the kernel strides over the rest. An evaluation with energy
     // has at most one work item per entry of the energy buffer.
-    split = (int) min(9LL, max(1LL, ((long long) SplitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
-    if (const char* value = getenv("VIBRO_DEM_THREADS_PER_PARTICLE")) {
-        char* end = NULL;
-        const long requested = strtol(value, &end, 10);
-        if (end == value || *end != '\0' || requested < 1 || requested > 9)
-            throw OpenMMException("DEMContactForce: VIBRO_DEM_THREADS_PER_PARTICLE is '" + string(value) +
-                                  "'; it must be an integer from 1 to 9 (unset: chosen by the system size)");
-        split = (int) requested;
-    }
-    blockSize = 128;
+    const int splitTarget = tuning("VIBRO_DEM_SPLIT_TARGET", 1, 1 << 24, SplitTarget);
+    split = (int) min(9LL, max(1LL, ((long long) splitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
+    split = tuning("VIBRO_DEM_THREADS_PER_PARTICLE", 1, 9, split);
+    blockSize = tuning("VIBRO_DEM_BLOCK_SIZE", 32, 1024, 128);
+    const int minBlocks = tuning("VIBRO_DEM_MIN_BLOCKS", 0, 32, 0);
+    if (minBlocks > 0)
+        defines["DEM_MIN_BLOCKS"] = cc.intToString(minBlocks);
     threads = (cc.getNumAtoms() * split + blockSize - 1) / blockSize * blockSize;
     energyThreads = max(1, min(threads, (int) cc.getEnergyBuffer().getSize()) / blockSize) * blockSize;
     defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());
@@ -255,15 +269,12 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     if (context.getPlatform().getName() == "CUDA")
         defines["DEM_CUDA"] = "1";
     ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContact, defines);
-    clearCellsKernel = program->createKernel("clearDEMCells");
     linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");
     closeKernel = program->createKernel("closeDEMContacts");
     commitKernel = program->createKernel("commitDEMSample");
     rotationKernel = program->createKernel("setDEMRotations");
     ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
-    clearCellsKernel->addArg(cellHead);
-    clearCellsKernel->addArg(maxOverlap);
     linkCellsKernel->addArg(cc.getPosq());
     linkCellsKernel->addArg(correction);
     linkCellsKernel->addArg(); // 2: invCellSize
@@ -391,7 +402,6 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     else
         pairKernel->setArg(33, (float) check);
     setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
-    clearCellsKernel->execute(numCells);
     linkCellsKernel->execute(numParticles);
     pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {

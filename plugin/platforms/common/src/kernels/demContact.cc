@@ -6,8 +6,8 @@
  * force the torque about z. Atoms are in the context's (sorted) order; per-contact state is indexed
  * by System particle index (atomIndex maps sorted -> System), so it needs no reordering.
  *
- * Neighbours come from a cell list of our own, built at every evaluation (clearDEMCells,
- * linkDEMCells): square cells, of a side (1/invCellSize, set by the host) at least the largest
+ * Neighbours come from a cell list of our own, built at every evaluation (linkDEMCells; the
+ * context empties its lists, and zeroes the largest overlap, with its own buffers): square cells, of a side (1/invCellSize, set by the host) at least the largest
  * distance at which two particles can interact, hashed into NUM_CELLS (a power of two) linked lists.
  * The pair kernel gives each atom up to 9 work items (one per cell of the 3 x 3 around it where the
  * atoms alone would leave the device idle), which compute every contact of the atom from its own
@@ -22,6 +22,12 @@
  * mixed-precision position correction; sqrt rather than SQRT, which is single precision in mixed
  * mode), so that the overlap R_i + R_j - d, a small difference of large numbers, keeps its digits.
  */
+
+#if defined(DEM_CUDA) && defined(DEM_MIN_BLOCKS)
+#define DEM_LAUNCH_BOUNDS __launch_bounds__(WORK_GROUP_SIZE, DEM_MIN_BLOCKS)
+#else
+#define DEM_LAUNCH_BOUNDS
+#endif
 
 #define ROLE_BOUNDARY 1
 // Normal laws (DEMContactForce::NormalLaw; 0, plain Hertz, has no damping term).
@@ -278,27 +284,17 @@ inline DEVICE bool demCandidate(real4 q1, real4 q2, real checkSquared) {
 }
 
 /**
- * Start the cell list of this evaluation: empty every list, and zero the largest overlap that the
- * pair kernel will record.
- */
-KERNEL void clearDEMCells(GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT maxOverlap) {
-    for (int cell = GLOBAL_ID; cell < NUM_CELLS; cell += GLOBAL_SIZE)
-        cellHead[cell] = -1;
-    if (GLOBAL_ID == 0)
-        maxOverlap[0] = 0;
-}
-
-/**
  * Put every atom into the list of its cell (an atomic exchange of the list's head) and record the
  * cell in cellOf: the pair kernel keeps only the atoms of the cell it asked for from a list that two
- * cells share.
+ * cells share. Lists hold atom + 1 (0 ends a list), so that the context's clearing of its buffers
+ * before every evaluation empties them (cellHead is one of its autoclear buffers).
  */
 KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
         mixed invCellSize, GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT cellNext, GLOBAL int2* RESTRICT cellOf) {
     for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
         const int2 cell = demCellOf(posq, posqCorrection, atom, invCellSize);
         cellOf[atom] = cell;
-        cellNext[atom] = demAtomicExchange(&cellHead[demCellHash(cell.x, cell.y)], atom);
+        cellNext[atom] = demAtomicExchange(&cellHead[demCellHash(cell.x, cell.y)], atom+1);
     }
 }
 
@@ -314,7 +310,7 @@ KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* 
  * exact, so the result does not depend on the split). Boundary pseudo-particles get their contact
  * forces too (never from each other).
  */
-KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
+KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
         GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const mixed4* RESTRICT velm,
         GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
@@ -340,7 +336,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         mm_long fx = 0, fy = 0, fz = 0;
         for (int c = w-atom1*split; c < 9; c += split) {
             const int cx = cell.x-1+c%3, cy = cell.y-1+c/3;
-            for (int atom2 = cellHead[demCellHash(cx, cy)]; atom2 >= 0; atom2 = cellNext[atom2]) {
+            for (int entry = cellHead[demCellHash(cx, cy)]; entry != 0; entry = cellNext[entry-1]) {
+                const int atom2 = entry-1;
                 const int2 other = cellOf[atom2];
                 if (atom2 == atom1 || other.x != cx || other.y != cy ||
                         !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))

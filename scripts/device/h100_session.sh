@@ -133,15 +133,18 @@ final)
         --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
     ;;
 sweep)
-    step 300 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
-        --sizes 1000 10000 demo 1000000 --output "$OUT/kernel_sweep_h100.json" --configs auto \
-        mb5:VIBRO_DEM_MIN_BLOCKS=5 mb6:VIBRO_DEM_MIN_BLOCKS=6 b64:VIBRO_DEM_BLOCK_SIZE=64 \
-        b256:VIBRO_DEM_BLOCK_SIZE=256 mb6_t101k:VIBRO_DEM_MIN_BLOCKS=6,VIBRO_DEM_SPLIT_TARGET=101376 \
-        t50k:VIBRO_DEM_SPLIT_TARGET=50000 b64_t51k:VIBRO_DEM_BLOCK_SIZE=64,VIBRO_DEM_SPLIT_TARGET=50688
+    step 340 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
+        --sizes 1000000 10000 demo 1000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
+        --configs auto mb5:VIBRO_DEM_MIN_BLOCKS=5 mb6:VIBRO_DEM_MIN_BLOCKS=6 \
+        hs:VIBRO_DEM_HALF_SHELL=1 \
+        hs_mb6:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_MIN_BLOCKS=6 gh:VIBRO_DEM_GRID_HASH=1 \
+        hs_gh:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_GRID_HASH=1 \
+        hs_gh_mb6:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_GRID_HASH=1,VIBRO_DEM_MIN_BLOCKS=6 \
+        hs_gh_mb6_t101k:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_GRID_HASH=1,VIBRO_DEM_MIN_BLOCKS=6,VIBRO_DEM_SPLIT_TARGET=101376
     step 70 census_full_1m ncu --metrics gpu__time_duration.sum --csv \
         --log-file "$OUT/census_full_1m.csv" --launch-skip 1000 --launch-count 60 \
         python3 scripts/device/kernel_census.py --media 1000000 --variant full --steps 120
-    for n in 1000000 10000; do
+    for n in 1000000; do
         step 60 "ncu_pair_$n" ncu --set full -k regex:computeDEMContacts --launch-skip 40 \
             --launch-count 1 python3 scripts/device/kernel_census.py --media $n --variant full --steps 30
     done

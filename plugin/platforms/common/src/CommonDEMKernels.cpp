@@ -248,9 +248,33 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     // caps the work groups of a launch; the kernel strides over the rest. An evaluation with energy
     // has at most one work item per entry of the energy buffer.
     const int splitTarget = tuning("VIBRO_DEM_SPLIT_TARGET", 1, 1 << 24, SplitTarget);
-    split = (int) min(9LL, max(1LL, ((long long) splitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
-    split = tuning("VIBRO_DEM_THREADS_PER_PARTICLE", 1, 9, split);
+    const bool halfShell = tuning("VIBRO_DEM_HALF_SHELL", 0, 1, 0);
+    const int cellsPerAtom = (halfShell ? 5 : 9);
+    if (halfShell)
+        defines["DEM_HALF_SHELL"] = "1";
+    split = (int) min((long long) cellsPerAtom, max(1LL, ((long long) splitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
+    split = tuning("VIBRO_DEM_THREADS_PER_PARTICLE", 1, cellsPerAtom, split);
     blockSize = tuning("VIBRO_DEM_BLOCK_SIZE", 32, 1024, 128);
+    if (tuning("VIBRO_DEM_GRID_HASH", 0, 1, 0)) {
+        // columns: a power of two >= the cells across the atoms' x extent + 3, at most NUM_CELLS / 4
+        vector<mm_float4> q;
+        vector<mm_double4> qd;
+        double xmin = 0, xmax = 0;
+        if (cc.getUseDoublePrecision()) {
+            cc.getPosq().download(qd);
+            xmin = xmax = qd[0].x;
+            for (int i = 0; i < numParticles; i++) { xmin = min(xmin, qd[i].x); xmax = max(xmax, qd[i].x); }
+        }
+        else {
+            cc.getPosq().download(q);
+            xmin = xmax = q[0].x;
+            for (int i = 0; i < numParticles; i++) { xmin = min(xmin, (double) q[i].x); xmax = max(xmax, (double) q[i].x); }
+        }
+        int bits = 2;
+        while ((1 << bits) < (xmax - xmin) / cellSize + 3 && (2 << bits) <= numCells / 4)
+            bits++;
+        defines["DEM_GRID_BITS"] = cc.intToString(bits);
+    }
     const int minBlocks = tuning("VIBRO_DEM_MIN_BLOCKS", 0, 32, 0);
     if (minBlocks > 0)
         defines["DEM_MIN_BLOCKS"] = cc.intToString(minBlocks);

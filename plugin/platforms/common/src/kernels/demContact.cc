@@ -29,6 +29,17 @@
 #define DEM_LAUNCH_BOUNDS
 #endif
 
+#ifdef DEM_HALF_SHELL
+// each pair computed once, from the atom whose half shell holds the other: own cell, then
+// (+1, 0), (-1, +1), (0, +1), (+1, +1)
+#define DEM_CELLS 5
+#define DEM_ENERGY_SHARE 1
+#else
+// each pair computed from both sides, over the 3 x 3 cells
+#define DEM_CELLS 9
+#define DEM_ENERGY_SHARE 0.5f
+#endif
+
 #define ROLE_BOUNDARY 1
 // Normal laws (DEMContactForce::NormalLaw; 0, plain Hertz, has no damping term).
 #define LAW_KUWABARA_KONO 1
@@ -58,6 +69,11 @@ inline DEVICE int demAtomicExchange(GLOBAL int* RESTRICT dest, int value) {
 
 /** The linked list (0 .. NUM_CELLS - 1) that holds the atoms of cell (ix, iy). */
 inline DEVICE int demCellHash(int ix, int iy) {
+#ifdef DEM_GRID_BITS
+    // a torus of 2^DEM_GRID_BITS columns: the cells around an atom never share a list
+    return (int) ((((unsigned int) ix) & ((1u << DEM_GRID_BITS)-1)) |
+                  ((((unsigned int) iy) << DEM_GRID_BITS) & (unsigned int) (NUM_CELLS-1)));
+#endif
     return (int) ((((unsigned int) ix)*73856093u ^ ((unsigned int) iy)*19349663u) & (unsigned int) (NUM_CELLS-1));
 }
 
@@ -112,7 +128,8 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
  * contact updates or opens its per-contact state.
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
-        mm_long* f1x, mm_long* f1y, mm_long* f1z, mixed* energy, GLOBAL const mixed4* RESTRICT particleParams,
+        mm_long* f1x, mm_long* f1y, mm_long* f1z, GLOBAL mm_ulong* RESTRICT forceBuffers, mixed* energy,
+        GLOBAL const mixed4* RESTRICT particleParams,
         GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
@@ -199,12 +216,12 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     }
 #ifdef FUSED
     const mixed fnApplied = fn;
-    *energy += 0.5f*pairEnergy;
+    *energy += DEM_ENERGY_SHARE*pairEnergy;
 #else
     // A CustomNonbondedForce supplies the elastic term of medium pairs.
     const mixed fnApplied = (boundary ? fn : fn-elastic);
     if (boundary)
-        *energy += 0.5f*pairEnergy;
+        *energy += DEM_ENERGY_SHARE*pairEnergy;
 #endif
     const mixed fx = fnApplied*nx+ft*tx, fy = fnApplied*ny+ft*ty;
     mixed mi = -ai*ft, mj = -aj*ft;
@@ -218,8 +235,15 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     *f1x += (mm_long) demToFixed(sign1*fx);
     *f1y += (mm_long) demToFixed(sign1*fy);
     *f1z += (mm_long) demToFixed(swapped ? mj : mi);
+#ifdef DEM_HALF_SHELL
+    ATOMIC_ADD(&forceBuffers[atom2], demToFixed(-sign1*fx));
+    ATOMIC_ADD(&forceBuffers[atom2+PADDED_NUM_ATOMS], demToFixed(-sign1*fy));
+    ATOMIC_ADD(&forceBuffers[atom2+2*PADDED_NUM_ATOMS], demToFixed(swapped ? mi : mj));
+    if (boundary && doSample) {
+#else
     if (boundary && doSample && !swapped) {
-        const int medium = atomIndex[atom1], partner = atomIndex[sortedJ];
+#endif
+        const int medium = atomIndex[swapped ? atom2 : atom1], partner = atomIndex[sortedJ];
         const int base = medium*SLOTS;
         int found = -1;
         for (int k = 0; k < SLOTS; k++)
@@ -334,13 +358,24 @@ KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT force
         mixed4 p1, v1;
         int info1;
         mm_long fx = 0, fy = 0, fz = 0;
-        for (int c = w-atom1*split; c < 9; c += split) {
+        for (int c = w-atom1*split; c < DEM_CELLS; c += split) {
+#ifdef DEM_HALF_SHELL
+            const int cx = cell.x+(c == 1 ? 1 : (c == 0 ? 0 : c-3)), cy = cell.y+(c < 2 ? 0 : 1);
+#else
             const int cx = cell.x-1+c%3, cy = cell.y-1+c/3;
+#endif
             for (int entry = cellHead[demCellHash(cx, cy)]; entry != 0; entry = cellNext[entry-1]) {
                 const int atom2 = entry-1;
+#ifndef DEM_GRID_BITS
                 const int2 other = cellOf[atom2];
-                if (atom2 == atom1 || other.x != cx || other.y != cy ||
-                        !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
+                if (other.x != cx || other.y != cy)
+                    continue;
+#endif
+#ifdef DEM_HALF_SHELL
+                if (c == 0 && atom2 <= atom1)
+                    continue;
+#endif
+                if (atom2 == atom1 || !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
                     continue;
                 if (!loaded) {
                     demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
@@ -349,7 +384,7 @@ KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT force
                 mixed4 p2, v2;
                 int info2;
                 demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
-                demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, &energy,
+                demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, forceBuffers, &energy,
                         particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
                         cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
                         slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
@@ -357,7 +392,11 @@ KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT force
         }
         if (fx == 0 && fy == 0 && fz == 0)
             continue;
+#ifdef DEM_HALF_SHELL
+        if (false) {
+#else
         if (split == 1) {
+#endif
             forceBuffers[atom1] += (mm_ulong) fx;
             forceBuffers[atom1+PADDED_NUM_ATOMS] += (mm_ulong) fy;
             forceBuffers[atom1+2*PADDED_NUM_ATOMS] += (mm_ulong) fz;

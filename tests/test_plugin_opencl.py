@@ -168,14 +168,14 @@ def test_reordered_atoms_keep_their_data():
 
 
 def test_split_of_cells_over_work_items_gives_identical_forces(monkeypatch):
-    """Each atom's 3 x 3 cells split over 1, 2, 4 or 9 work items (docs/gpu.md): the fixed-point
-    sums are exact, so forces and torques are bit for bit the same, and equal NumPy's."""
+    """Each atom's 5 half-shell cells split over 1, 2, 3 or 5 work items (docs/gpu.md): the
+    fixed-point sums are exact, so forces and torques are bit for bit the same, and equal NumPy's."""
     table = make_table("hertz_tsuji", "coulomb", "constant")
     scene = random_scene(16, 14, seed=4)
     forces, torques, energy, pairs = numpy_forces(scene, table)
     cutoff = contact_cutoff(scene, pairs)
     results = []
-    for split in (1, 2, 4, 9):
+    for split in (1, 2, 3, 5):
         monkeypatch.setenv("VIBRO_DEM_THREADS_PER_PARTICLE", str(split))
         results.append(evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED)))
     for f, t, e in results:
@@ -184,11 +184,37 @@ def test_split_of_cells_over_work_items_gives_identical_forces(monkeypatch):
         assert abs(e - energy) < 1e-5 * abs(energy)
     assert relative_error(results[0][0], forces) < 1e-5
     assert relative_error(results[0][1], torques) < 1e-5
-    for bad in ("10", "2x", ""):
+    for bad in ("6", "2x", ""):
         monkeypatch.setenv("VIBRO_DEM_THREADS_PER_PARTICLE", bad)
         with pytest.raises(openmm.OpenMMException,
                            match=f"VIBRO_DEM_THREADS_PER_PARTICLE is '{bad}'; it must be an integer"):
             evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED))
+
+
+def test_cell_lists_shared_by_far_cells():
+    """Three copies of a scene 1,024 cells apart in x and in y: the torus of cell lists (at most
+    2^11 lists here, so far fewer columns and rows than the extent has cells) puts every cell of a
+    copy in the same list as the matching cells of the others. The distance test must reject
+    those atoms: each copy gets the forces NumPy gives it."""
+    table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
+    scene = random_scene(14, 12, seed=5)
+    _, _, _, pairs = numpy_forces(scene, table)
+    cutoff = contact_cutoff(scene, pairs)
+    media_radius = scene["radius"][:scene["n_media"]].max()
+    cell = 1.01 * max(cutoff * (1 + 1e-4) + 1e-4, 2.002 * media_radius)  # docs/gpu.md
+    shifts = 1024 * cell * np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    n = scene["n_media"]
+    copies = {}
+    for key in ("pos", "vel", "omega", "radius", "type", "body", "segment", "normal",
+                "is_boundary", "mass"):
+        values = [scene[key] + shift if key == "pos" else scene[key] for shift in shifts]
+        copies[key] = np.concatenate([v[:n] for v in values] + [v[n:] for v in values])
+    copies["segment"] = np.where(copies["body"] >= 0, np.arange(len(copies["body"])), -1)
+    tiled = dict(copies, angle=scene["angle"], n_media=3 * n)
+    forces, torques, energy, _ = numpy_forces(tiled, table)
+    f, t, e = evaluate(make_context(tiled, [make_force(tiled, table, cutoff)], MIXED))
+    assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
+    assert abs(e - energy) < 1e-5 * abs(energy)
 
 
 @pytest.mark.parametrize("shift", [(7000.0, -3000.0), (-250.0, 40000.0)])

@@ -22,12 +22,12 @@
 #       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
 #       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.
 #   bash scripts/device/h100_session.sh final     one call after a kernel change: the CUDA tests, the
-#       step cost (full and ceiling; the pair kernel's split forced to 1 at 1e3 and 1e4 beside the
-#       automatic one), scaling with the rib scene, 1e6 (CUDA only), batch, native against custom.
-#   bash scripts/device/h100_session.sh sweep     the pair kernel's launch shape (block size,
-#       blocks per multiprocessor the compiler must fit, work items per atom) against the step cost
-#       at 1e3, 1e4, the rib scene and 1e6 (scripts/device/kernel_sweep.py), then under ncu: the
-#       kernel census of the 1e6 bed and the pair kernel's full section set at 1e6 and 1e4.
+#       step cost (full and ceiling), scaling 1e3 and 1e4 (CUDA and serial) with the rib scene, 1e6
+#       (CUDA only), batch, native against custom, the impact-speed validation case on CUDA.
+#   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
+#       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
+#       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
+#       census of the 1e6 bed and the pair kernel's full section set at 1e6.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -112,35 +112,30 @@ records)
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
     ;;
 final)
-    step 45 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+    step 90 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 60 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    step 50 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
     step 80 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 10000 1000000 --variants full stock_hertz --output "$OUT/step_cost_h100.json"
-    step 40 step_cost_split1 env VIBRO_DEM_THREADS_PER_PARTICLE=1 python3 \
-        scripts/device/step_cost_probe.py --platform CUDA --precision mixed --sizes 1000 10000 \
-        --variants full --output "$OUT/step_cost_split1_h100.json"
     export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1  # the serial engine on one core
-    step 80 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
-        --sizes 1000 10000 100000 --engines CUDA:mixed serial --limits serial=100000 \
+    step 70 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
+        --sizes 1000 10000 --engines CUDA:mixed serial --limits serial=10000 \
         --scenes demo --block-s 0.4
-    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
+    step 60 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
         --sizes 1000000 --engines CUDA:mixed --block-s 0.4
     step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
         --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
         --tag _h100 --out "$OUT"
     step 40 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
         --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    step 30 validate_impact_cuda python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision mixed --case impact_speed
     ;;
 sweep)
-    step 340 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
+    step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
         --sizes 1000000 10000 demo 1000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
-        --configs auto mb5:VIBRO_DEM_MIN_BLOCKS=5 mb6:VIBRO_DEM_MIN_BLOCKS=6 \
-        hs:VIBRO_DEM_HALF_SHELL=1 \
-        hs_mb6:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_MIN_BLOCKS=6 gh:VIBRO_DEM_GRID_HASH=1 \
-        hs_gh:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_GRID_HASH=1 \
-        hs_gh_mb6:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_GRID_HASH=1,VIBRO_DEM_MIN_BLOCKS=6 \
-        hs_gh_mb6_t101k:VIBRO_DEM_HALF_SHELL=1,VIBRO_DEM_GRID_HASH=1,VIBRO_DEM_MIN_BLOCKS=6,VIBRO_DEM_SPLIT_TARGET=101376
+        --configs auto t1:VIBRO_DEM_THREADS_PER_PARTICLE=1 t2:VIBRO_DEM_THREADS_PER_PARTICLE=2 \
+        t3:VIBRO_DEM_THREADS_PER_PARTICLE=3 t5:VIBRO_DEM_THREADS_PER_PARTICLE=5
     step 70 census_full_1m ncu --metrics gpu__time_duration.sum --csv \
         --log-file "$OUT/census_full_1m.csv" --launch-skip 1000 --launch-count 60 \
         python3 scripts/device/kernel_census.py --media 1000000 --variant full --steps 120

@@ -3,15 +3,16 @@ configuration of the kernel's tuning variables, the native ABM4 PECE step cost b
 (:func:`step_cost_probe.step_cost`).
 
 A configuration is ``NAME`` or ``NAME:VAR=VALUE,VAR=VALUE`` with the variables that
-``CommonCalcDEMContactForceKernel::createKernels`` reads (VIBRO_DEM_THREADS_PER_PARTICLE,
-VIBRO_DEM_SPLIT_TARGET, VIBRO_DEM_BLOCK_SIZE, VIBRO_DEM_MIN_BLOCKS), set while the Context is
-built and its kernels compiled. Sizes are media counts of :func:`benchlib.bed` (full model with
+``CommonCalcDEMContactForceKernel::createKernels`` reads (now VIBRO_DEM_THREADS_PER_PARTICLE; at
+commit 0ee4834, which the sweep of benchmarks/gpu_2026-12-12_s5 ran, also VIBRO_DEM_SPLIT_TARGET,
+VIBRO_DEM_BLOCK_SIZE, VIBRO_DEM_MIN_BLOCKS, VIBRO_DEM_HALF_SHELL and VIBRO_DEM_GRID_HASH), set
+while the Context is built and its kernels compiled. Sizes are media counts of :func:`benchlib.bed` (full model with
 walls and events) or ``demo`` (the rib scene as placed, as ``bench_scaling.py --scenes demo``).
 
 Usage (on the GPU machine)::
 
     python3 scripts/device/kernel_sweep.py --sizes 1000 10000 demo 1000000 \\
-        --configs auto bounds6:VIBRO_DEM_MIN_BLOCKS=6 --output sweep.json
+        --configs auto t1:VIBRO_DEM_THREADS_PER_PARTICLE=1 --output sweep.json
 
 Units: step costs in us.
 """

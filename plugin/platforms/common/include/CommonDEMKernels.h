@@ -41,6 +41,8 @@ public:
     /** Work items of the pair kernel to aim at when splitting atoms over threads (about what an H100
      * keeps resident at the kernel's register count). */
     static const int SplitTarget = 65536;
+    /** Cells of an atom's half shell (the pair kernel's DEM_CELLS): at most this many work items per atom. */
+    static const int CellsPerAtom = 5;
     CommonCalcDEMContactForceKernel(std::string name, const OpenMM::Platform& platform, OpenMM::ComputeContext& cc);
     ~CommonCalcDEMContactForceKernel();
     void initialize(const OpenMM::System& system, const DEMContactForce& force);
@@ -57,6 +59,8 @@ private:
     void uploadParticles();
     void uploadPairTable(const DEMContactForce& force);
     void createKernels(OpenMM::ContextImpl& context);
+    /** log2 of the columns of the torus of cell lists, from the atoms' extent now (docs/gpu.md). */
+    int gridBits();
     /** Set a kernel argument of the `mixed` type (double in mixed and double precision). */
     void setMixedArg(OpenMM::ComputeKernel& kernel, int index, double value);
     void uploadMixed(OpenMM::ComputeArray& array, const std::vector<double>& values);
@@ -83,7 +87,7 @@ private:
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
-    OpenMM::ComputeArray cellHead, cellNext, cellOf; // cell list: first atom + 1 per list, next atom + 1 (0: end), cell (ix, iy)
+    OpenMM::ComputeArray cellHead, cellNext; // cell lists: first atom + 1 of each, next atom + 1 (0: end of the list)
     OpenMM::ComputeKernel linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
 };
 

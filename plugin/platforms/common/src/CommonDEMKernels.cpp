@@ -182,7 +182,6 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
         numCells *= 2;
     cellHead.initialize<int>(cc, numCells, "demCellHead");
     cellNext.initialize<int>(cc, padded, "demCellNext");
-    cellOf.initialize<mm_int2>(cc, padded, "demCellOf");
     // emptied (lists end at 0) and zeroed by the context before every evaluation, in the launch
     // that clears its force buffers: no launch of our own
     cc.addAutoclearBuffer(cellHead);
@@ -229,7 +228,7 @@ void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& for
 }
 
 /** The integer value of the environment variable name (lo .. hi), or fallback where it is unset. */
-static int tuning(const char* name, int lo, int hi, int fallback) {
+static int integerFromEnvironment(const char* name, int lo, int hi, int fallback) {
     const char* value = getenv(name);
     if (value == NULL)
         return fallback;
@@ -241,43 +240,61 @@ static int tuning(const char* name, int lo, int hi, int fallback) {
     return (int) requested;
 }
 
+int CommonCalcDEMContactForceKernel::gridBits() {
+    // The torus of cell lists (docs/gpu.md): columns and rows powers of two that cover the cells of
+    // the atoms' extent now, plus a margin of 3, where NUM_CELLS allows; otherwise the larger side is
+    // halved until they fit (lists then also hold atoms of far cells, which the distance test
+    // rejects). Each side has at least 4 cells, so the cells around an atom never share a list.
+    double xmin = 0, xmax = 0, ymin = 0, ymax = 0;
+    auto extent = [&](const auto& q) {
+        xmin = xmax = q[0].x;
+        ymin = ymax = q[0].y;
+        for (int i = 1; i < numParticles; i++) {
+            xmin = min(xmin, (double) q[i].x);
+            xmax = max(xmax, (double) q[i].x);
+            ymin = min(ymin, (double) q[i].y);
+            ymax = max(ymax, (double) q[i].y);
+        }
+    };
+    if (cc.getUseDoublePrecision()) {
+        vector<mm_double4> q;
+        cc.getPosq().download(q);
+        extent(q);
+    }
+    else {
+        vector<mm_float4> q;
+        cc.getPosq().download(q);
+        extent(q);
+    }
+    auto bitsFor = [&](double span) {
+        int bits = 2;
+        while (bits < 30 && (double) (1 << bits) < span / cellSize + 3.0)
+            bits++;
+        return bits;
+    };
+    int total = 0;
+    while ((1 << total) < numCells)
+        total++;
+    int bitsX = bitsFor(xmax - xmin), bitsY = bitsFor(ymax - ymin);
+    while (bitsX + bitsY > total) {
+        if (bitsX >= bitsY)
+            bitsX--;
+        else
+            bitsY--;
+    }
+    return min(max(bitsX, 2), total - 2);
+}
+
 void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     map<string, string> defines;
-    // Work items: split per atom (docs/gpu.md): as many as make about SplitTarget items, at most 9
-    // (one per cell of the 3 x 3), or VIBRO_DEM_THREADS_PER_PARTICLE where set (1-9). The platform
-    // caps the work groups of a launch; the kernel strides over the rest. An evaluation with energy
-    // has at most one work item per entry of the energy buffer.
-    const int splitTarget = tuning("VIBRO_DEM_SPLIT_TARGET", 1, 1 << 24, SplitTarget);
-    const bool halfShell = tuning("VIBRO_DEM_HALF_SHELL", 0, 1, 0);
-    const int cellsPerAtom = (halfShell ? 5 : 9);
-    if (halfShell)
-        defines["DEM_HALF_SHELL"] = "1";
-    split = (int) min((long long) cellsPerAtom, max(1LL, ((long long) splitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
-    split = tuning("VIBRO_DEM_THREADS_PER_PARTICLE", 1, cellsPerAtom, split);
-    blockSize = tuning("VIBRO_DEM_BLOCK_SIZE", 32, 1024, 128);
-    if (tuning("VIBRO_DEM_GRID_HASH", 0, 1, 0)) {
-        // columns: a power of two >= the cells across the atoms' x extent + 3, at most NUM_CELLS / 4
-        vector<mm_float4> q;
-        vector<mm_double4> qd;
-        double xmin = 0, xmax = 0;
-        if (cc.getUseDoublePrecision()) {
-            cc.getPosq().download(qd);
-            xmin = xmax = qd[0].x;
-            for (int i = 0; i < numParticles; i++) { xmin = min(xmin, qd[i].x); xmax = max(xmax, qd[i].x); }
-        }
-        else {
-            cc.getPosq().download(q);
-            xmin = xmax = q[0].x;
-            for (int i = 0; i < numParticles; i++) { xmin = min(xmin, (double) q[i].x); xmax = max(xmax, (double) q[i].x); }
-        }
-        int bits = 2;
-        while ((1 << bits) < (xmax - xmin) / cellSize + 3 && (2 << bits) <= numCells / 4)
-            bits++;
-        defines["DEM_GRID_BITS"] = cc.intToString(bits);
-    }
-    const int minBlocks = tuning("VIBRO_DEM_MIN_BLOCKS", 0, 32, 0);
-    if (minBlocks > 0)
-        defines["DEM_MIN_BLOCKS"] = cc.intToString(minBlocks);
+    // Work items: split per atom (docs/gpu.md): as many as make about SplitTarget items, at most 5
+    // (one per cell of the half shell), or VIBRO_DEM_THREADS_PER_PARTICLE where set (1-5). The
+    // platform caps the work groups of a launch; the kernel strides over the rest. An evaluation
+    // with energy has at most one work item per entry of the energy buffer.
+    split = (int) min((long long) CellsPerAtom, max(1LL, ((long long) SplitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
+    split = integerFromEnvironment("VIBRO_DEM_THREADS_PER_PARTICLE", 1, CellsPerAtom, split);
+    blockSize = 128;
+    defines["GRID_BITS"] = cc.intToString(gridBits());
     threads = (cc.getNumAtoms() * split + blockSize - 1) / blockSize * blockSize;
     energyThreads = max(1, min(threads, (int) cc.getEnergyBuffer().getSize()) / blockSize) * blockSize;
     defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());
@@ -304,7 +321,6 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     linkCellsKernel->addArg(); // 2: invCellSize
     linkCellsKernel->addArg(cellHead);
     linkCellsKernel->addArg(cellNext);
-    linkCellsKernel->addArg(cellOf);
     pairKernel->addArg(cc.getLongForceBuffer());
     pairKernel->addArg(cc.getEnergyBuffer());
     pairKernel->addArg(cc.getPosq());
@@ -332,7 +348,7 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(lostCount);
     pairKernel->addArg(cellHead);
     pairKernel->addArg(cellNext);
-    pairKernel->addArg(cellOf);
+    pairKernel->addArg(); // 31: invCellSize
     pairKernel->addArg(radiusRole);
     pairKernel->addArg(); // 33: checkSquared
     pairKernel->addArg(maxOverlap);
@@ -426,6 +442,7 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     else
         pairKernel->setArg(33, (float) check);
     setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
+    setMixedArg(pairKernel, 31, 1.0 / cellSize);
     linkCellsKernel->execute(numParticles);
     pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {

@@ -7,12 +7,15 @@
  * by System particle index (atomIndex maps sorted -> System), so it needs no reordering.
  *
  * Neighbours come from a cell list of our own, built at every evaluation (linkDEMCells; the
- * context empties its lists, and zeroes the largest overlap, with its own buffers): square cells, of a side (1/invCellSize, set by the host) at least the largest
- * distance at which two particles can interact, hashed into NUM_CELLS (a power of two) linked lists.
- * The pair kernel gives each atom up to 9 work items (one per cell of the 3 x 3 around it where the
- * atoms alone would leave the device idle), which compute every contact of the atom from its own
- * side: Newton's third law holds because the two sides of a pair evaluate the same antisymmetric
- * arithmetic.
+ * context empties its lists, and zeroes the largest overlap, with its own buffers): square cells,
+ * of a side (1/invCellSize, set by the host) at least the largest distance at which two particles
+ * can interact, laid on a torus of NUM_CELLS = 2^GRID_BITS columns x 2^(log2 NUM_CELLS - GRID_BITS)
+ * rows (each at least 4) of linked lists: the cells around an atom never share a list, and a list
+ * that cells far apart share holds only atoms that the distance test rejects. The pair kernel
+ * computes each pair once, from the atom whose half shell (its own cell, later atoms only, and the
+ * cells (+1, 0), (-1, +1), (0, +1), (+1, +1)) holds the other, and adds the partner's force and
+ * torque too (fixed-point atomics); where the atoms alone would leave the device idle an atom's
+ * five cells are shared by up to 5 work items.
  *
  * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS,
  * SLOTS (open-contact slots per medium particle), FUSED (elastic term of medium pairs computed
@@ -23,22 +26,8 @@
  * mode), so that the overlap R_i + R_j - d, a small difference of large numbers, keeps its digits.
  */
 
-#if defined(DEM_CUDA) && defined(DEM_MIN_BLOCKS)
-#define DEM_LAUNCH_BOUNDS __launch_bounds__(WORK_GROUP_SIZE, DEM_MIN_BLOCKS)
-#else
-#define DEM_LAUNCH_BOUNDS
-#endif
-
-#ifdef DEM_HALF_SHELL
-// each pair computed once, from the atom whose half shell holds the other: own cell, then
-// (+1, 0), (-1, +1), (0, +1), (+1, +1)
+/** Cells of an atom's half shell: its own, then (+1, 0), (-1, +1), (0, +1), (+1, +1). */
 #define DEM_CELLS 5
-#define DEM_ENERGY_SHARE 1
-#else
-// each pair computed from both sides, over the 3 x 3 cells
-#define DEM_CELLS 9
-#define DEM_ENERGY_SHARE 0.5f
-#endif
 
 #define ROLE_BOUNDARY 1
 // Normal laws (DEMContactForce::NormalLaw; 0, plain Hertz, has no damping term).
@@ -67,14 +56,14 @@ inline DEVICE int demAtomicExchange(GLOBAL int* RESTRICT dest, int value) {
 #endif
 }
 
-/** The linked list (0 .. NUM_CELLS - 1) that holds the atoms of cell (ix, iy). */
+/**
+ * The linked list (0 .. NUM_CELLS - 1) of cell (ix, iy): column ix mod 2^GRID_BITS, row iy mod
+ * NUM_CELLS / 2^GRID_BITS (two's complement: negative cells wrap too). Neighbouring cells are
+ * neighbouring lists, so the atoms of a work group read few cache lines of cellHead.
+ */
 inline DEVICE int demCellHash(int ix, int iy) {
-#ifdef DEM_GRID_BITS
-    // a torus of 2^DEM_GRID_BITS columns: the cells around an atom never share a list
-    return (int) ((((unsigned int) ix) & ((1u << DEM_GRID_BITS)-1)) |
-                  ((((unsigned int) iy) << DEM_GRID_BITS) & (unsigned int) (NUM_CELLS-1)));
-#endif
-    return (int) ((((unsigned int) ix)*73856093u ^ ((unsigned int) iy)*19349663u) & (unsigned int) (NUM_CELLS-1));
+    return (int) ((((unsigned int) ix) & ((1u << GRID_BITS)-1)) |
+                  ((((unsigned int) iy) << GRID_BITS) & (unsigned int) (NUM_CELLS-1)));
 }
 
 /** Fixed-point (2^-32) conversion of a force component, kept in mixed precision. */
@@ -121,11 +110,11 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
 }
 
 /**
- * Compute the contact of atom1 (the calling thread's) with atom2 (sorted indices) and add the force
- * and torque on atom1, in 2^-32 fixed point, to f1 (x, y, z = torque): fixed-point sums do not depend
- * on the order in which the contacts are visited. Half of the pair's elastic energy goes to
- * *energy (the other half comes from atom2's side). At a sample, the medium's side of a boundary
- * contact updates or opens its per-contact state.
+ * Compute the contact of atom1 (the calling thread's) with atom2 (sorted indices), once for the
+ * pair: the force and torque on atom1, in 2^-32 fixed point, go to f1 (x, y, z = torque), those on
+ * atom2 atomically to the force buffer; fixed-point sums do not depend on the order in which the
+ * contacts are added. The pair's elastic energy goes to *energy. At a sample, a boundary contact
+ * updates or opens its medium's per-contact state.
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
         mm_long* f1x, mm_long* f1y, mm_long* f1z, GLOBAL mm_ulong* RESTRICT forceBuffers, mixed* energy,
@@ -216,12 +205,12 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     }
 #ifdef FUSED
     const mixed fnApplied = fn;
-    *energy += DEM_ENERGY_SHARE*pairEnergy;
+    *energy += pairEnergy;
 #else
     // A CustomNonbondedForce supplies the elastic term of medium pairs.
     const mixed fnApplied = (boundary ? fn : fn-elastic);
     if (boundary)
-        *energy += DEM_ENERGY_SHARE*pairEnergy;
+        *energy += pairEnergy;
 #endif
     const mixed fx = fnApplied*nx+ft*tx, fy = fnApplied*ny+ft*ty;
     mixed mi = -ai*ft, mj = -aj*ft;
@@ -235,14 +224,12 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     *f1x += (mm_long) demToFixed(sign1*fx);
     *f1y += (mm_long) demToFixed(sign1*fy);
     *f1z += (mm_long) demToFixed(swapped ? mj : mi);
-#ifdef DEM_HALF_SHELL
+    // the partner's: the same values, negated (the fixed-point conversion truncates toward zero,
+    // so demToFixed(-x) = -demToFixed(x) and the pair's forces cancel exactly)
     ATOMIC_ADD(&forceBuffers[atom2], demToFixed(-sign1*fx));
     ATOMIC_ADD(&forceBuffers[atom2+PADDED_NUM_ATOMS], demToFixed(-sign1*fy));
     ATOMIC_ADD(&forceBuffers[atom2+2*PADDED_NUM_ATOMS], demToFixed(swapped ? mi : mj));
     if (boundary && doSample) {
-#else
-    if (boundary && doSample && !swapped) {
-#endif
         const int medium = atomIndex[swapped ? atom2 : atom1], partner = atomIndex[sortedJ];
         const int base = medium*SLOTS;
         int found = -1;
@@ -308,33 +295,31 @@ inline DEVICE bool demCandidate(real4 q1, real4 q2, real checkSquared) {
 }
 
 /**
- * Put every atom into the list of its cell (an atomic exchange of the list's head) and record the
- * cell in cellOf: the pair kernel keeps only the atoms of the cell it asked for from a list that two
- * cells share. Lists hold atom + 1 (0 ends a list), so that the context's clearing of its buffers
- * before every evaluation empties them (cellHead is one of its autoclear buffers).
+ * Put every atom into the list of its cell (an atomic exchange of the list's head). Lists hold
+ * atom + 1 (0 ends a list), so that the context's clearing of its buffers before every evaluation
+ * empties them (cellHead is one of its autoclear buffers).
  */
 KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection,
-        mixed invCellSize, GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT cellNext, GLOBAL int2* RESTRICT cellOf) {
+        mixed invCellSize, GLOBAL int* RESTRICT cellHead, GLOBAL int* RESTRICT cellNext) {
     for (int atom = GLOBAL_ID; atom < NUM_ATOMS; atom += GLOBAL_SIZE) {
         const int2 cell = demCellOf(posq, posqCorrection, atom, invCellSize);
-        cellOf[atom] = cell;
         cellNext[atom] = demAtomicExchange(&cellHead[demCellHash(cell.x, cell.y)], atom+1);
     }
 }
 
 /**
  * Forces, torques and elastic energy of all contacts (grid-stride), split work items per atom:
- * work item w takes atom w / split and, of the 3 x 3 cells around it, those c with
- * c mod split = w mod split (split = 1 for large systems; up to 9 where the atoms alone would leave
- * the device idle, shortening each thread's chain of dependent loads). In those cells' lists (keeping
- * the atoms of the cell asked for: two cells may share a list), the atoms that pass the quick test in
- * the context's real precision on (x, y, radius, role) are computed in mixed precision
- * (demProcessPair) and their forces on this atom summed in fixed point, then added to the force
- * buffer: plainly when split = 1 (one thread per atom), atomically otherwise (fixed-point sums are
- * exact, so the result does not depend on the split). Boundary pseudo-particles get their contact
- * forces too (never from each other).
+ * work item w takes atom w / split and, of the 5 cells of its half shell (DEM_CELLS), those c with
+ * c mod split = w mod split (split = 1 for large systems; up to 5 where the atoms alone would leave
+ * the device idle, shortening each thread's chain of dependent loads). In those cells' lists (the
+ * own cell's later atoms only), the atoms that pass the quick test in the context's real precision
+ * on (x, y, radius, role) are computed in mixed precision (demProcessPair); the forces on this atom
+ * are summed in fixed point and added atomically (other work items add to it too: its other
+ * cells, and the pairs of which it is the partner). Fixed-point sums are exact, so the result does
+ * not depend on the split or the order. Boundary pseudo-particles get their contact forces too
+ * (never from each other). The cell of atom1 is computed as linkDEMCells computed it.
  */
-KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
+KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
         GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const mixed4* RESTRICT velm,
         GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
@@ -344,7 +329,7 @@ KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT force
         GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
         GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
-        GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, GLOBAL const int2* RESTRICT cellOf,
+        GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
         GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split) {
     const int doSample = (requestSample && sampleState[0] != sampleKey);
     const int serial = (int) sampleState[1]+1;
@@ -353,29 +338,18 @@ KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT force
     for (int w = GLOBAL_ID; w < NUM_ATOMS*split; w += GLOBAL_SIZE) {
         const int atom1 = w/split;
         const real4 q1 = demQuick(posq, radiusRole, atom1);
-        const int2 cell = cellOf[atom1];
+        const int2 cell = demCellOf(posq, posqCorrection, atom1, invCellSize);
         bool loaded = false;
         mixed4 p1, v1;
         int info1;
         mm_long fx = 0, fy = 0, fz = 0;
         for (int c = w-atom1*split; c < DEM_CELLS; c += split) {
-#ifdef DEM_HALF_SHELL
             const int cx = cell.x+(c == 1 ? 1 : (c == 0 ? 0 : c-3)), cy = cell.y+(c < 2 ? 0 : 1);
-#else
-            const int cx = cell.x-1+c%3, cy = cell.y-1+c/3;
-#endif
             for (int entry = cellHead[demCellHash(cx, cy)]; entry != 0; entry = cellNext[entry-1]) {
                 const int atom2 = entry-1;
-#ifndef DEM_GRID_BITS
-                const int2 other = cellOf[atom2];
-                if (other.x != cx || other.y != cy)
-                    continue;
-#endif
-#ifdef DEM_HALF_SHELL
-                if (c == 0 && atom2 <= atom1)
-                    continue;
-#endif
-                if (atom2 == atom1 || !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
+                // in the own cell the later atoms only; the distance test rejects the atoms of a
+                // far cell that shares the list
+                if ((c == 0 && atom2 <= atom1) || !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
                     continue;
                 if (!loaded) {
                     demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
@@ -392,20 +366,9 @@ KERNEL void DEM_LAUNCH_BOUNDS computeDEMContacts(GLOBAL mm_ulong* RESTRICT force
         }
         if (fx == 0 && fy == 0 && fz == 0)
             continue;
-#ifdef DEM_HALF_SHELL
-        if (false) {
-#else
-        if (split == 1) {
-#endif
-            forceBuffers[atom1] += (mm_ulong) fx;
-            forceBuffers[atom1+PADDED_NUM_ATOMS] += (mm_ulong) fy;
-            forceBuffers[atom1+2*PADDED_NUM_ATOMS] += (mm_ulong) fz;
-        }
-        else {
-            ATOMIC_ADD(&forceBuffers[atom1], (mm_ulong) fx);
-            ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], (mm_ulong) fy);
-            ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], (mm_ulong) fz);
-        }
+        ATOMIC_ADD(&forceBuffers[atom1], (mm_ulong) fx);
+        ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], (mm_ulong) fy);
+        ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], (mm_ulong) fz);
     }
     if (includeEnergy)
         energyBuffer[GLOBAL_ID] += energy;

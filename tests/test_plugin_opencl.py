@@ -193,8 +193,8 @@ def test_split_of_cells_over_work_items_gives_identical_forces(monkeypatch):
 
 def test_cell_lists_shared_by_far_cells():
     """Three copies of a scene 1,024 cells apart in x and in y: the torus of cell lists (at most
-    2^11 lists here, so far fewer columns and rows than the extent has cells) puts every cell of a
-    copy in the same list as the matching cells of the others. The distance test must reject
+    16 N = 2^14 lists here, so far fewer columns and rows than the extent has cells) puts every cell
+    of a copy in the same list as the matching cells of the others. The distance test must reject
     those atoms: each copy gets the forces NumPy gives it."""
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
     scene = random_scene(14, 12, seed=5)

@@ -59,8 +59,9 @@ private:
     void uploadParticles();
     void uploadPairTable(const DEMContactForce& force);
     void createKernels(OpenMM::ContextImpl& context);
-    /** log2 of the columns of the torus of cell lists, from the atoms' extent now (docs/gpu.md). */
-    int gridBits();
+    /** Size the torus of cell lists from the atoms' extent now (numCells, cellHead; docs/gpu.md);
+     * returns log2 of its columns. */
+    int layCellLists();
     /** Set a kernel argument of the `mixed` type (double in mixed and double precision). */
     void setMixedArg(OpenMM::ComputeKernel& kernel, int index, double value);
     void uploadMixed(OpenMM::ComputeArray& array, const std::vector<double>& values);

@@ -177,14 +177,9 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     eventIds.initialize<mm_int4>(cc, eventCapacity, "demEventIds");
     eventA.initialize(cc, eventCapacity, 4 * mixedSize, "demEventA");
     eventB.initialize(cc, eventCapacity, 4 * mixedSize, "demEventB");
-    numCells = 256;
-    while (numCells < 2 * numParticles)
-        numCells *= 2;
-    cellHead.initialize<int>(cc, numCells, "demCellHead");
     cellNext.initialize<int>(cc, padded, "demCellNext");
-    // emptied (lists end at 0) and zeroed by the context before every evaluation, in the launch
-    // that clears its force buffers: no launch of our own
-    cc.addAutoclearBuffer(cellHead);
+    // zeroed by the context before every evaluation, in the launch that clears its force buffers
+    // (the cell lists too, from the first evaluation: layCellLists)
     cc.addAutoclearBuffer(maxOverlap);
 
     uploadParticles();
@@ -240,11 +235,15 @@ static int integerFromEnvironment(const char* name, int lo, int hi, int fallback
     return (int) requested;
 }
 
-int CommonCalcDEMContactForceKernel::gridBits() {
-    // The torus of cell lists (docs/gpu.md): columns and rows powers of two that cover the cells of
-    // the atoms' extent now, plus a margin of 3, where NUM_CELLS allows; otherwise the larger side is
-    // halved until they fit (lists then also hold atoms of far cells, which the distance test
-    // rejects). Each side has at least 4 cells, so the cells around an atom never share a list.
+int CommonCalcDEMContactForceKernel::layCellLists() {
+    // The torus of cell lists (docs/gpu.md), from the atoms' extent at the first evaluation:
+    // columns and rows powers of two that cover the extent's cells plus a margin of 3. NUM_CELLS is
+    // the power of two >= 2 N (at least 256) or, where the extent has more cells (a sparse layout,
+    // such as a batch of sections with room between them), >= their number, up to 16 N lists. Lists
+    // to spare double the smaller side in turn (room for the atoms to spread); where the extent
+    // needs more, the larger side is halved until they fit (lists then also hold atoms of far cells,
+    // which the distance test rejects). Each side has at least 4 cells, so the cells around an atom
+    // never share a list.
     double xmin = 0, xmax = 0, ymin = 0, ymax = 0;
     auto extent = [&](const auto& q) {
         xmin = xmax = q[0].x;
@@ -272,16 +271,33 @@ int CommonCalcDEMContactForceKernel::gridBits() {
             bits++;
         return bits;
     };
-    int total = 0;
-    while ((1 << total) < numCells)
-        total++;
     int bitsX = bitsFor(xmax - xmin), bitsY = bitsFor(ymax - ymin);
+    auto bitsOf = [](long long count) {
+        int bits = 0;
+        while ((1LL << bits) < count)
+            bits++;
+        return bits;
+    };
+    const long long atoms = max(1, numParticles);
+    const int total = max(bitsOf(max(256LL, 2 * atoms)), min(bitsX + bitsY, bitsOf(16 * atoms)));
+    numCells = 1 << total;
     while (bitsX + bitsY > total) {
         if (bitsX >= bitsY)
             bitsX--;
         else
             bitsY--;
     }
+    while (bitsX + bitsY < total) {
+        if (bitsX <= bitsY)
+            bitsX++;
+        else
+            bitsY++;
+    }
+    // Lists hold atom + 1, 0 ending a list: the context's clearing empties them before every later
+    // evaluation; this one (already cleared for) starts from an upload of zeros.
+    cellHead.initialize<int>(cc, numCells, "demCellHead");
+    cellHead.upload(vector<int>(numCells, 0));
+    cc.addAutoclearBuffer(cellHead);
     return min(max(bitsX, 2), total - 2);
 }
 
@@ -294,7 +310,7 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     split = (int) min((long long) CellsPerAtom, max(1LL, ((long long) SplitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
     split = integerFromEnvironment("VIBRO_DEM_THREADS_PER_PARTICLE", 1, CellsPerAtom, split);
     blockSize = 128;
-    defines["GRID_BITS"] = cc.intToString(gridBits());
+    defines["GRID_BITS"] = cc.intToString(layCellLists());
     threads = (cc.getNumAtoms() * split + blockSize - 1) / blockSize * blockSize;
     energyThreads = max(1, min(threads, (int) cc.getEnergyBuffer().getSize()) / blockSize) * blockSize;
     defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());

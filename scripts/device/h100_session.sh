@@ -115,13 +115,13 @@ final)
     step 90 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
     step 50 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
-    step 80 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+    step 70 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 10000 1000000 --variants full stock_hertz --output "$OUT/step_cost_h100.json"
     export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1  # the serial engine on one core
     step 70 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
         --sizes 1000 10000 --engines CUDA:mixed serial --limits serial=10000 \
         --scenes demo --block-s 0.4
-    step 60 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
+    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
         --sizes 1000000 --engines CUDA:mixed --block-s 0.4
     step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
         --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \

@@ -154,3 +154,18 @@ def test_census_summary_counts_steps_and_units(tmp_path):
     assert table["computeDEMContacts"] == pytest.approx((1.5, 50.0, 75.0))
     with pytest.raises(ValueError, match="no launch of 'adamsPredict'"):
         census_summary.summarise([("computeDEMContacts", 1.0)])
+
+
+def test_kernel_sweep_configurations():
+    """scripts/device/kernel_sweep.py reads NAME[:VIBRO_DEM_VAR=VALUE,...] and refuses other
+    variables, naming the item and the configuration."""
+    sys.path.insert(0, os.path.join(ROOT, "scripts", "device"))
+    import kernel_sweep
+
+    assert kernel_sweep.parse_config("auto") == ("auto", {})
+    assert kernel_sweep.parse_config("t3:VIBRO_DEM_THREADS_PER_PARTICLE=3") == \
+        ("t3", {"VIBRO_DEM_THREADS_PER_PARTICLE": "3"})
+    with pytest.raises(SystemExit, match="'OMP_NUM_THREADS=2' in 'x:OMP_NUM_THREADS=2'"):
+        kernel_sweep.parse_config("x:OMP_NUM_THREADS=2")
+    with pytest.raises(SystemExit, match="'VIBRO_DEM_THREADS_PER_PARTICLE' in"):
+        kernel_sweep.parse_config("x:VIBRO_DEM_THREADS_PER_PARTICLE")

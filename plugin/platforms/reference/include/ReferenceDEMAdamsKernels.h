@@ -76,6 +76,12 @@ private:
      * accel is NULL, else swapped in from accel and rate (which then hold scratch values).
      */
     void pushHistory(OpenMM::ContextImpl& context, std::vector<double>* accel, std::vector<double>* rate);
+    /** The corrector over all particles (ap, up from the forces; x, phi, v); zero: then zero the forces. */
+    void correctPass(OpenMM::ContextImpl& context, bool zero);
+    /** The corrector formulas of the media DOFs [begin, end) (correctMedia). */
+    void correctRun(int begin, int end, bool zero, double* x, double* v, double* force);
+    /** The corrector formulas of the 3 DOFs of boundary pseudo-particle i. */
+    void correctBoundary(OpenMM::ContextImpl& context, int i, bool zero);
     /** acc = (f + m (g - c v)) / m at the context's current forces and velocities, and rate = v. */
     void acceleration(OpenMM::ContextImpl& context, std::vector<double>& acc, std::vector<double>* rate);
     void saveState(OpenMM::ContextImpl& context);
@@ -96,6 +102,7 @@ private:
     std::vector<int> runEnd; // end of the run of consecutive media (or of the one boundary particle) of i
     int direct; // -1 not known yet, 0 through ContextImpl::calcForcesAndEnergy, 1 directly
     bool pendingHistory; // a PECE step's history push is left to the next predictor pass
+    bool pendingCorrect; // a PEC step's corrector is left to the next predictor pass
     std::vector<OpenMM::ForceImpl*> directForces;
     // constant per-DOF data (3 per particle)
     std::vector<double> tmask, rmask, kmask, mi, gv, cd, kc, kp, kq;

@@ -30,6 +30,8 @@ vector<Vec3>& forcesOf(ContextImpl& context) {
 // Adams-Bashforth weights on F_k..F_{k-3} and Adams-Moulton weights on F_{k+1}..F_{k-2}.
 const double AB[4] = {55.0 / 24.0, -59.0 / 24.0, 37.0 / 24.0, -9.0 / 24.0};
 const double AM[4] = {9.0 / 24.0, 19.0 / 24.0, -5.0 / 24.0, 1.0 / 24.0};
+/** DOFs that PEC's fused pass corrects and then predicts while they are in the L1 cache. */
+const int FusedBlock = 128;
 
 /**
  * Save and predict the media DOFs [begin, end): the predictor pass's formulas without the kinematic
@@ -91,7 +93,7 @@ ReferenceIntegrateDEMAdamsStepKernel::ReferenceIntegrateDEMAdamsStepKernel(strin
                                                                            shared_ptr<DEMThreadTeam> team)
     : IntegrateDEMAdamsStepKernel(name, platform), numParticles(0), numThreads(team ? team->size() : 1), numHarmonics(0),
       numRotations(0), pec(false), moving(false), dt(0), t0(0), time(0), groups(-1), nstep(0), direct(-1),
-      pendingHistory(false), team(team) {
+      pendingHistory(false), pendingCorrect(false), team(team) {
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, const DEMAdamsIntegrator& integrator) {
@@ -153,6 +155,7 @@ void ReferenceIntegrateDEMAdamsStepKernel::initialize(const System& system, cons
     nstep = 0;
     direct = -1;
     pendingHistory = false;
+    pendingCorrect = false;
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::parallel(const function<void(int, int)>& f) {
@@ -328,6 +331,15 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
         evaluate(context, false);
         pushHistory(context, NULL, NULL);
     }
+    // A PEC step left its corrector to this step (pendingCorrect): its boundary pseudo-particles
+    // are corrected now, while kx and kv still hold the last stage time; its media are corrected in
+    // the predictor pass, block by block, the corrected front (ap, up) standing in front of a0..a2
+    // until the history is shifted after the pass.
+    const bool correct = pendingCorrect;
+    pendingCorrect = false;
+    if (correct)
+        for (int i : boundaryParticles)
+            correctBoundary(context, i, false);
     const double ts = t + 1.0 * dt;
     stageTime(context, ts);
     // A PECE step left its history push to this step (pendingHistory): shift the history here and
@@ -340,6 +352,10 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
         }
     pendingHistory = false;
     double *x = &pos[0][0], *v = &vel[0][0], *force = &f[0][0];
+    // the history the predictor reads: (ap, a0, a1, a2) after a deferred corrector, else a0..a3
+    const int shift = (correct ? 1 : 0);
+    double* ha[4] = {correct ? ap.data() : a[0].data(), a[1 - shift].data(), a[2 - shift].data(), a[3 - shift].data()};
+    double* hu[4] = {correct ? up.data() : u[0].data(), u[1 - shift].data(), u[2 - shift].data(), u[3 - shift].data()};
     auto predict = (history ? (zero ? predictMedia<true, true> : predictMedia<true, false>)
                             : (zero ? predictMedia<false, true> : predictMedia<false, false>));
     // save the state and predict in one pass (each DOF is read before it is written): the media in
@@ -348,9 +364,16 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
         for (int i = begin; i < end;) {
             if (!isBoundary[i]) {
                 const int last = min(end, runEnd[i]);
-                predict(3 * i, 3 * last, dt, x, v, force, xk.data(), vk.data(), a[0].data(), u[0].data(), a[1].data(),
-                        a[2].data(), a[3].data(), u[1].data(), u[2].data(), u[3].data(), tmask.data(), mi.data(), gv.data(),
-                        cd.data());
+                // a deferred corrector and the predictor block by block (each block read from the L1
+                // cache by the second), else the predictor alone
+                const int block = (correct ? FusedBlock : 3 * (last - i));
+                for (int d = 3 * i; d < 3 * last; d += block) {
+                    const int e = min(3 * last, d + block);
+                    if (correct)
+                        correctRun(d, e, false, x, v, force);
+                    predict(d, e, dt, x, v, force, xk.data(), vk.data(), ha[0], hu[0], ha[1], ha[2], ha[3], hu[1], hu[2],
+                            hu[3], tmask.data(), mi.data(), gv.data(), cd.data());
+                }
                 i = last;
                 continue;
             }
@@ -363,8 +386,8 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
                 xk[d] = pos[i][j];
                 vk[d] = vel[i][j];
                 phik[d] = phi[d];
-                const double pu = AB[0] * u[0][d] + AB[1] * u[1][d] + AB[2] * u[2][d] + AB[3] * u[3][d];
-                const double pa = AB[0] * a[0][d] + AB[1] * a[1][d] + AB[2] * a[2][d] + AB[3] * a[3][d];
+                const double pu = AB[0] * hu[0][d] + AB[1] * hu[1][d] + AB[2] * hu[2][d] + AB[3] * hu[3][d];
+                const double pa = AB[0] * ha[0][d] + AB[1] * ha[1][d] + AB[2] * ha[2][d] + AB[3] * ha[3][d];
                 pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * pu * tmask[d]);
                 vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * pa);
             }
@@ -373,49 +396,72 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
             i++;
         }
     });
+    if (correct)
+        pushHistory(context, &ap, &up);
     if (pec && !sampleParameter.empty())
         context.setParameter(sampleParameter, ts);
     evaluate(context, zero);
+    if (pec) {
+        // the corrector goes into the next step's predictor pass, or into finishSteps()
+        pendingCorrect = true;
+        return;
+    }
     // acceleration at the predicted state and the corrector in one pass; PECE zeroes the forces for
     // its second, direct evaluation
-    const bool zeroAgain = zero && !pec;
-    auto correct = (zeroAgain ? correctMedia<true> : correctMedia<false>);
+    const bool zeroAgain = zero;
+    correctPass(context, zeroAgain);
+    if (!sampleParameter.empty())
+        context.setParameter(sampleParameter, ts);
+    evaluate(context, zeroAgain);
+    pendingHistory = true; // pushed by the next step's predictor pass, or by finishSteps
+}
+
+void ReferenceIntegrateDEMAdamsStepKernel::correctRun(int begin, int end, bool zero, double* x, double* v, double* force) {
+    auto correct = (zero ? correctMedia<true> : correctMedia<false>);
+    correct(begin, end, dt, x, v, force, phi.data(), ap.data(), up.data(), xk.data(), vk.data(), a[0].data(), a[1].data(),
+            a[2].data(), u[0].data(), u[1].data(), u[2].data(), tmask.data(), rmask.data(), mi.data(), gv.data(), cd.data());
+}
+
+void ReferenceIntegrateDEMAdamsStepKernel::correctBoundary(ContextImpl& context, int i, bool zero) {
+    vector<Vec3>& pos = positionsOf(context);
+    vector<Vec3>& vel = velocitiesOf(context);
+    vector<Vec3>& f = forcesOf(context);
+    for (int j = 0; j < 3; j++) {
+        const int d = 3 * i + j;
+        ap[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
+        up[d] = vel[i][j];
+        const double cu = AM[0] * up[d] + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
+        const double ca = AM[0] * ap[d] + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
+        pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * cu * tmask[d]);
+        phi[d] = phik[d] + dt * cu * rmask[d];
+        vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * ca);
+    }
+    if (zero)
+        f[i] = Vec3();
+}
+
+void ReferenceIntegrateDEMAdamsStepKernel::correctPass(ContextImpl& context, bool zero) {
+    double *x = &positionsOf(context)[0][0], *v = &velocitiesOf(context)[0][0], *force = &forcesOf(context)[0][0];
     parallel([&](int begin, int end) {
         for (int i = begin; i < end;) {
             if (!isBoundary[i]) {
                 const int last = min(end, runEnd[i]);
-                correct(3 * i, 3 * last, dt, x, v, force, phi.data(), ap.data(), up.data(), xk.data(), vk.data(), a[0].data(),
-                        a[1].data(), a[2].data(), u[0].data(), u[1].data(), u[2].data(), tmask.data(), rmask.data(), mi.data(),
-                        gv.data(), cd.data());
+                correctRun(3 * i, 3 * last, zero, x, v, force);
                 i = last;
                 continue;
             }
-            for (int j = 0; j < 3; j++) {
-                const int d = 3 * i + j;
-                ap[d] = (f[i][j] + mi[d] * (gv[d] - cd[d] * vel[i][j])) / mi[d];
-                up[d] = vel[i][j];
-                const double cu = AM[0] * up[d] + AM[1] * u[0][d] + AM[2] * u[1][d] + AM[3] * u[2][d];
-                const double ca = AM[0] * ap[d] + AM[1] * a[0][d] + AM[2] * a[1][d] + AM[3] * a[2][d];
-                pos[i][j] = (kmask[d] != 0 ? kx[d] : xk[d] + dt * cu * tmask[d]);
-                phi[d] = phik[d] + dt * cu * rmask[d];
-                vel[i][j] = (kmask[d] != 0 ? kv[d] : vk[d] + dt * ca);
-            }
-            if (zeroAgain)
-                f[i] = Vec3();
+            correctBoundary(context, i, zero);
             i++;
         }
     });
-    if (pec)
-        pushHistory(context, &ap, &up);
-    else {
-        if (!sampleParameter.empty())
-            context.setParameter(sampleParameter, ts);
-        evaluate(context, zeroAgain);
-        pendingHistory = true; // pushed by the next step's predictor pass, or by finishSteps
-    }
 }
 
 void ReferenceIntegrateDEMAdamsStepKernel::finishSteps(ContextImpl& context) {
+    if (pendingCorrect) {
+        correctPass(context, false);
+        pushHistory(context, &ap, &up);
+        pendingCorrect = false;
+    }
     if (pendingHistory) {
         pushHistory(context, NULL, NULL);
         pendingHistory = false;

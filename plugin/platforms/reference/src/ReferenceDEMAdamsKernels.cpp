@@ -408,11 +408,10 @@ void ReferenceIntegrateDEMAdamsStepKernel::adamsStep(ContextImpl& context, doubl
     }
     // acceleration at the predicted state and the corrector in one pass; PECE zeroes the forces for
     // its second, direct evaluation
-    const bool zeroAgain = zero;
-    correctPass(context, zeroAgain);
+    correctPass(context, zero);
     if (!sampleParameter.empty())
         context.setParameter(sampleParameter, ts);
-    evaluate(context, zeroAgain);
+    evaluate(context, zero);
     pendingHistory = true; // pushed by the next step's predictor pass, or by finishSteps
 }
 

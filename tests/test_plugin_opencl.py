@@ -205,8 +205,7 @@ def test_cell_lists_shared_by_far_cells():
     shifts = 1024 * cell * np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     n = scene["n_media"]
     copies = {}
-    for key in ("pos", "vel", "omega", "radius", "type", "body", "segment", "normal",
-                "is_boundary", "mass"):
+    for key in ("pos", "vel", "omega", "radius", "type", "body", "normal", "is_boundary", "mass"):
         values = [scene[key] + shift if key == "pos" else scene[key] for shift in shifts]
         copies[key] = np.concatenate([v[:n] for v in values] + [v[n:] for v in values])
     copies["segment"] = np.where(copies["body"] >= 0, np.arange(len(copies["body"])), -1)

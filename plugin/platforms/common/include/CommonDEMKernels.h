@@ -20,11 +20,11 @@ namespace VibroOpenMM {
  * DEM contact forces, torques and boundary contact events on a ComputeContext (docs/model.md
  * sections 2-5, 7).
  *
- * Each evaluation builds a cell list of its own (hashed linked lists of square cells at least as wide
- * as the longest contact reach; no NonbondedUtilities neighbour list, so the context neither sorts
- * tiles nor waits for their count, and does not reorder atoms unless another force asks for a
- * cutoff), then one pair kernel gives every atom one or more work items (its 3 x 3 cells split
- * between them on small systems) that compute all its contacts from its own side. Geometry and
+ * Each evaluation builds a cell list of its own (linked lists of square cells at least as wide as
+ * the longest contact reach, laid on a torus; no NonbondedUtilities neighbour list, so the context
+ * neither sorts tiles nor waits for their count, and does not reorder atoms unless another force
+ * asks for a cutoff), then one pair kernel gives every atom one or more work items (the 5 cells of
+ * its half shell split between them on small systems) that compute each pair once. Geometry and
  * force law are evaluated in the context's `mixed` precision. Per-particle data follow atom
  * reordering (where another force causes it) through a ReorderListener; the
  * open-contact state is indexed by System particle index and needs none. Events are sampled when

@@ -7,7 +7,8 @@ A configuration is ``NAME`` or ``NAME:VAR=VALUE,VAR=VALUE`` with the variables t
 commit 0ee4834, which the sweep of benchmarks/gpu_2026-12-12_s5 ran, also VIBRO_DEM_SPLIT_TARGET,
 VIBRO_DEM_BLOCK_SIZE, VIBRO_DEM_MIN_BLOCKS, VIBRO_DEM_HALF_SHELL and VIBRO_DEM_GRID_HASH), set
 while the Context is built and its kernels compiled. Sizes are media counts of :func:`benchlib.bed` (full model with
-walls and events) or ``demo`` (the rib scene as placed, as ``bench_scaling.py --scenes demo``).
+walls and events), ``demo`` (the rib scene as placed, as ``bench_scaling.py --scenes demo``) or
+``batchS`` (S sections of 10,000 media packed into one Context, as ``bench_batch.py``).
 
 Usage (on the GPU machine)::
 
@@ -47,6 +48,10 @@ def system_for(size):
     if size == "demo":
         from bench_scaling import scene_system
         return scene_system("demo")
+    if size.startswith("batch"):
+        from bench_batch import sections
+        from vibro_openmm.batch import pack_sections
+        return pack_sections(sections(int(size[len("batch"):]), 10000))[0]
     return benchlib.bed(int(size))
 
 

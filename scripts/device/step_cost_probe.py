@@ -15,10 +15,17 @@ part t(k1) - k1 * cost is reported as the synchronisation cost. Configurations, 
   pseudo-particles, motion laws or boundary events);
 * ``stock_hertz``: stock OpenMM's Hertz-only CustomNonbondedForce, no walls (the ceiling).
 
+With ``--blocks K1 K2 ...`` each record also holds the fastest wall time of ``integrator.step(k)``
+blocks (each ended by the synchronising read of the positions) for those k, in that order: whether
+the fixed cost of a block (the 986-media bed's 21.7 ms on CUDA, benchmarks/README.md) is a cost
+of each block or a step cost that changes while the bed settles (the longer blocks are timed later).
+
 Usage (on the GPU machine)::
 
     python3 scripts/device/step_cost_probe.py --platform CUDA --sizes 1000 10000 1000000 \
         --output step_cost_h100.json
+    python3 scripts/device/step_cost_probe.py --sizes 1000 --variants full stock_hertz \
+        --blocks 1 10 100 1000 3000 --output blocks_h100.json
 
 Units: wall times in s, step costs in us.
 """
@@ -64,13 +71,17 @@ def best_block(engine, steps, repeats=3):
     return best
 
 
-def probe(n, variant, platform, precision, block_s):
-    """One record: step cost by difference and the fixed (synchronisation) cost of a block."""
+def probe(n, variant, platform, precision, block_s, blocks=()):
+    """One record: step cost by difference and the fixed (synchronisation) cost of a block, and
+    the fastest wall time (s) of 5 blocks of each length in ``blocks``, in their order (a length
+    may come twice: the cost of a step may change as the bed evolves)."""
     engine = engine_for(n, variant, platform, precision)
     rec = {"n_particles": int(engine.system.n_media), "n_boundary": int(engine.system.n_boundary),
            "variant": variant, "platform": platform, "precision": engine.precision,
            "device": benchlib.device_name(engine)}
     rec.update(step_cost(engine, block_s))
+    if blocks:
+        rec["blocks"] = [[int(k), best_block(engine, k, 5)] for k in blocks]
     return rec
 
 
@@ -99,18 +110,23 @@ def main(argv=None):
     variants = ["full", "full_no_events", "full_no_walls", "stock_hertz"]
     p.add_argument("--variants", nargs="+", default=variants, choices=variants)
     p.add_argument("--block-s", type=float, default=0.8, help="wall time of the longer block, s")
+    p.add_argument("--blocks", type=int, nargs="*", default=[],
+                   help="also time blocks of these numbers of steps (fastest of 5 each)")
     p.add_argument("--output", default="step_cost.json")
     args = p.parse_args(argv)
     records = []
     for n in args.sizes:
         for variant in args.variants:
-            rec = probe(n, variant, args.platform, args.precision, args.block_s)
+            rec = probe(n, variant, args.platform, args.precision, args.block_s, args.blocks)
             records.append(rec)
             print(f"{variant:15s} {rec['n_particles']:8d} media: {rec['step_cost_us']:9.1f} us/step "
                   f"({rec['steps_per_s_by_difference']:8.0f} steps/s by difference, "
                   f"{rec['steps_per_s_block_k1']:8.0f} in blocks of {rec['k1']}); fixed "
                   f"{rec['fixed_cost_ms']:.2f} ms, sync alone {rec['sync_only_ms']:.2f} ms",
                   flush=True)
+            for k, wall in rec.get("blocks", []):
+                print(f"    step({k}): {1e3 * wall:9.3f} ms = {1e6 * wall / k:8.1f} us a step",
+                      flush=True)
             with open(args.output, "w") as f:
                 json.dump(records, f, indent=2)
 

@@ -89,6 +89,7 @@ private:
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
     OpenMM::ComputeArray cellHead, cellNext; // cell lists: first atom + 1 of each, next atom + 1 (0: end of the list)
+    OpenMM::ComputeArray nextChunk; // the pair kernel's chunks handed out beyond its launch's work groups
     OpenMM::ComputeKernel linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
 };
 

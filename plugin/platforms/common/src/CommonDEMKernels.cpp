@@ -174,6 +174,7 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     lostCount.initialize<int>(cc, 1, "demLostCount");
     eventCount.initialize<int>(cc, 1, "demEventCount");
     maxOverlap.initialize<int>(cc, 1, "demMaxOverlap");
+    nextChunk.initialize<int>(cc, 1, "demNextChunk");
     eventIds.initialize<mm_int4>(cc, eventCapacity, "demEventIds");
     eventA.initialize(cc, eventCapacity, 4 * mixedSize, "demEventA");
     eventB.initialize(cc, eventCapacity, 4 * mixedSize, "demEventB");
@@ -181,6 +182,7 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     // zeroed by the context before every evaluation, in the launch that clears its force buffers
     // (the cell lists too, from the first evaluation: layCellLists)
     cc.addAutoclearBuffer(maxOverlap);
+    cc.addAutoclearBuffer(nextChunk);
 
     uploadParticles();
     uploadPairTable(force);
@@ -197,6 +199,7 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     lostCount.upload(vector<int>(1, 0));
     eventCount.upload(vector<int>(1, 0));
     maxOverlap.upload(vector<int>(1, 0));
+    nextChunk.upload(vector<int>(1, 0));
     cc.addReorderListener(new ReorderListener(*this));
 }
 
@@ -325,6 +328,8 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
         defines["USE_MIXED_PRECISION"] = "1";
     if (context.getPlatform().getName() == "CUDA")
         defines["DEM_CUDA"] = "1";
+    if (integerFromEnvironment("VIBRO_DEM_STATIC_CHUNKS", 0, 1, 0) == 1)
+        defines["DEM_STATIC_CHUNKS"] = "1";
     ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContact, defines);
     linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");
@@ -369,6 +374,7 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(); // 33: checkSquared
     pairKernel->addArg(maxOverlap);
     pairKernel->addArg(split);
+    pairKernel->addArg(nextChunk);
 
     for (int i = 0; i < 4; i++)
         closeKernel->addArg(); // 0-3: mode, requestSample, sampleKey, sampleDt

@@ -29,9 +29,8 @@
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
 #       census of the 1e6 bed and the pair kernel's full section set at 1e6.
 #   bash scripts/device/h100_session.sh chunks    the pair kernel's chunks handed out on demand
-#       against a fixed stride (VIBRO_DEM_STATIC_CHUNKS=1, sixth session) and 2 work items per atom,
-#       at 1e6 media, 20 sections of 1e4 packed and 1e5 media; the batch benchmark; blocks of
-#       step(k) at 986 media (is the fixed cost of a block a cost of each block?), under nsys too.
+#       against a fixed stride (VIBRO_DEM_STATIC_CHUNKS=1, sixth session) at 1e6 media, twice each,
+#       in 2 s blocks; the step cost of the full model and the stock ceiling at 1e6.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -149,21 +148,11 @@ sweep)
     done
     ;;
 chunks)
-    step 170 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
-        --sizes 1000000 batch20 100000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
-        --configs auto static:VIBRO_DEM_STATIC_CHUNKS=1 t2:VIBRO_DEM_THREADS_PER_PARTICLE=2 \
-        static_t2:VIBRO_DEM_STATIC_CHUNKS=1,VIBRO_DEM_THREADS_PER_PARTICLE=2
-    step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
-    step 50 blocks python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
-        --sizes 1000 --variants full stock_hertz --block-s 0.4 --blocks 1 10 100 1000 3000 1000 100 10 \
-        --output "$OUT/blocks_h100.json"
-    if command -v nsys > /dev/null; then
-        step 70 nsys_blocks nsys profile --stats=true -o /tmp/nsys_blocks python3 \
-            scripts/device/step_cost_probe.py --platform CUDA --precision mixed --sizes 1000 \
-            --variants full --block-s 0.3 --blocks 10 3000 --output /tmp/nsys_blocks.json
-    fi
+    step 120 kernel_sweep_1m python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
+        --sizes 1000000 --block-s 2.0 --output "$OUT/kernel_sweep_1m_h100.json" \
+        --configs auto static:VIBRO_DEM_STATIC_CHUNKS=1 auto static:VIBRO_DEM_STATIC_CHUNKS=1
+    step 60 step_cost_1m python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+        --sizes 1000000 --variants full stock_hertz --block-s 2.0 --output "$OUT/step_cost_1m_h100.json"
     ;;
 all)
     step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \

@@ -86,16 +86,19 @@ def probe(n, variant, platform, precision, block_s, blocks=()):
 
 
 def step_cost(engine, block_s):
-    """Step cost of ``engine`` by difference of two block lengths (fields of a record)."""
+    """Step cost of ``engine`` by difference of two block lengths (fields of a record).
+
+    The block lengths come from a first estimate of the step time with the synchronisation taken
+    out (at 1e6 media the read of the positions that ends a block costs about as much as 50
+    steps): k2 = 4 k1 steps take about ``block_s`` of stepping.
+    """
     benchlib.advance(engine, 10)
-    per_step = best_block(engine, 10, 1) / 10
+    sync = best_block(engine, 0)
+    per_step = max(best_block(engine, 20, 1) - sync, 1e-7) / 20
     k1 = max(5, int(0.25 * block_s / per_step))
     k2 = 4 * k1
     t1, t2 = best_block(engine, k1), best_block(engine, k2)
     cost = (t2 - t1) / (k2 - k1)
-    sync0 = time.perf_counter()
-    benchlib.advance(engine, 0)
-    sync = time.perf_counter() - sync0
     return {"k1": k1, "k2": k2, "t1_s": t1, "t2_s": t2, "step_cost_us": 1e6 * cost,
             "fixed_cost_ms": 1e3 * (t1 - k1 * cost), "sync_only_ms": 1e3 * sync,
             "steps_per_s_by_difference": 1.0 / cost, "steps_per_s_block_k1": k1 / t1}

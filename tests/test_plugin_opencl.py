@@ -216,6 +216,29 @@ def test_cell_lists_shared_by_far_cells():
     assert abs(e - energy) < 1e-5 * abs(energy)
 
 
+def test_more_chunks_than_work_groups():
+    """A scene with more work items than the platform's launch has (6 work groups of 128 per
+    multiprocessor: 101,376 on an H100; a few thousand on PoCL): the work groups take the chunks
+    left after their first on demand (docs/gpu.md). Every atom is computed once: the forces are
+    the CPU platform's (tested against NumPy in tests/test_plugin.py)."""
+    table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
+    side = 330 if GPU == "CUDA" else 60
+    scene = random_scene(side, side, seed=11)
+    cutoff = 2.5
+    force = make_force(scene, table, cutoff)
+    f, t, e = evaluate(make_context(scene, [force], MIXED))
+    system = openmm.System()
+    for m in scene["mass"]:
+        system.addParticle(float(m))
+    system.addForce(make_force(scene, table, cutoff))
+    cpu = openmm.Context(system, openmm.VerletIntegrator(1e-4), openmm.Platform.getPlatformByName("CPU"))
+    set_state(cpu, scene)
+    forces, torques, energy = evaluate(cpu)
+    assert np.count_nonzero(np.abs(forces).sum(axis=1)) > 0.9 * scene["n_media"]
+    assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
+    assert abs(e - energy) < 1e-5 * abs(energy)
+
+
 @pytest.mark.parametrize("shift", [(7000.0, -3000.0), (-250.0, 40000.0)])
 def test_cells_far_from_the_origin(shift):
     """The same scene moved far from the origin (negative cell indices, large ones): the cell list

@@ -28,9 +28,9 @@
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
 #       census of the 1e6 bed and the pair kernel's full section set at 1e6.
-#   bash scripts/device/h100_session.sh chunks    the pair kernel's chunks handed out on demand
-#       against a fixed stride (VIBRO_DEM_STATIC_CHUNKS=1, sixth session) at 1e6 media, twice each,
-#       in 2 s blocks; the step cost of the full model and the stock ceiling at 1e6.
+#       (The stage chunks of commits 8654432 and c0442cf measured the pair kernel's chunks on
+#       demand against the fixed stride, VIBRO_DEM_STATIC_CHUNKS=1, removed since; see
+#       benchmarks/gpu_2026-12-12_s6/PROVENANCE.md.)
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -147,13 +147,6 @@ sweep)
             --launch-count 1 python3 scripts/device/kernel_census.py --media $n --variant full --steps 30
     done
     ;;
-chunks)
-    step 120 kernel_sweep_1m python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
-        --sizes 1000000 --block-s 2.0 --output "$OUT/kernel_sweep_1m_h100.json" \
-        --configs auto static:VIBRO_DEM_STATIC_CHUNKS=1 auto static:VIBRO_DEM_STATIC_CHUNKS=1
-    step 60 step_cost_1m python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
-        --sizes 1000000 --variants full stock_hertz --block-s 2.0 --output "$OUT/step_cost_1m_h100.json"
-    ;;
 all)
     step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
@@ -172,5 +165,5 @@ all)
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|sweep|chunks|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|sweep|all"; exit 2 ;;
 esac

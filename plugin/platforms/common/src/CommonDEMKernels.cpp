@@ -308,7 +308,7 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     map<string, string> defines;
     // Work items: split per atom (docs/gpu.md): as many as make about SplitTarget items, at most 5
     // (one per cell of the half shell), or VIBRO_DEM_THREADS_PER_PARTICLE where set (1-5). The
-    // platform caps the work groups of a launch; the kernel strides over the rest. An evaluation
+    // platform caps the work groups of a launch; they take the other chunks on demand. An evaluation
     // with energy has at most one work item per entry of the energy buffer.
     split = (int) min((long long) CellsPerAtom, max(1LL, ((long long) SplitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
     split = integerFromEnvironment("VIBRO_DEM_THREADS_PER_PARTICLE", 1, CellsPerAtom, split);
@@ -328,8 +328,6 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
         defines["USE_MIXED_PRECISION"] = "1";
     if (context.getPlatform().getName() == "CUDA")
         defines["DEM_CUDA"] = "1";
-    if (integerFromEnvironment("VIBRO_DEM_STATIC_CHUNKS", 0, 1, 0) == 1)
-        defines["DEM_STATIC_CHUNKS"] = "1";
     ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContact, defines);
     linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");

@@ -15,7 +15,7 @@
  * computes each pair once, from the atom whose half shell (its own cell, later atoms only, and the
  * cells (+1, 0), (-1, +1), (0, +1), (+1, +1)) holds the other, and adds the partner's force and
  * torque too (fixed-point atomics); where the atoms alone would leave the device idle an atom's
- * five cells are shared by up to 5 work items.
+ * five cells are shared by up to 5 work items. Work groups take chunks of work items on demand.
  *
  * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS,
  * SLOTS (open-contact slots per medium particle), FUSED (elastic term of medium pairs computed
@@ -398,14 +398,6 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
     LOCAL int localChunk;
-#ifdef DEM_STATIC_CHUNKS
-    for (int chunk = GROUP_ID; chunk < numChunks; chunk += NUM_GROUPS)
-        demContactsOfChunk(chunk*LOCAL_SIZE, split, forceBuffers, &energy, &worst, posq, posqCorrection, velm,
-                particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen, slotA,
-                slotB, newCount, newPartner, newA, newB, lostCount, cellHead, cellNext, invCellSize, radiusRole,
-                checkSquared);
-#else
     for (int chunk = GROUP_ID; chunk < numChunks; ) {
         demContactsOfChunk(chunk*LOCAL_SIZE, split, forceBuffers, &energy, &worst, posq, posqCorrection, velm,
                 particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
@@ -421,7 +413,6 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         SYNC_THREADS;
         chunk = localChunk;
     }
-#endif
     if (includeEnergy)
         energyBuffer[GLOBAL_ID] += energy;
     // the largest overlap of the work group, one atomic per group (every thread gets here)

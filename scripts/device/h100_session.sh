@@ -22,8 +22,9 @@
 #       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
 #       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.
 #   bash scripts/device/h100_session.sh final     one call after a kernel change: the CUDA tests, the
-#       step cost (full and ceiling), scaling 1e3 and 1e4 (CUDA and serial) with the rib scene, 1e6
-#       (CUDA only), batch, native against custom, the impact-speed validation case on CUDA.
+#       step cost (full and ceiling), scaling 1e3 and 1e4 (CUDA and serial) with the rib scene
+#       (skipped with FINAL_SCALING=0, where the call's time is short), 1e6 (CUDA only), batch,
+#       native against custom, the impact-speed validation case on CUDA.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -118,12 +119,14 @@ final)
     step 90 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
     step 50 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
-    step 70 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+    step 90 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 10000 1000000 --variants full stock_hertz --output "$OUT/step_cost_h100.json"
-    export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1  # the serial engine on one core
-    step 70 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
-        --sizes 1000 10000 --engines CUDA:mixed serial --limits serial=10000 \
-        --scenes demo --block-s 0.4
+    if [ "${FINAL_SCALING:-1}" = 1 ]; then
+        export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1  # the serial engine on one core
+        step 70 scaling python3 scripts/bench_scaling.py --out "$OUT" --tag _h100 \
+            --sizes 1000 10000 --engines CUDA:mixed serial --limits serial=10000 \
+            --scenes demo --block-s 0.4
+    fi
     step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
         --sizes 1000000 --engines CUDA:mixed --block-s 0.4
     step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \

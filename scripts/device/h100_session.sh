@@ -26,9 +26,9 @@
 #       (skipped with FINAL_SCALING=0, where the call's time is short), 1e6 (CUDA only), batch,
 #       native against custom, the impact-speed validation case on CUDA.
 #   bash scripts/device/h100_session.sh issues    the open issues' GPU records, most needed first
-#       (for a call that may be cut short): the CUDA tests, 20 sections batched, the 1e6 step cost
-#       (full and ceiling) and scaling, native against custom at 1e4, the impact-speed case, the
-#       engine tests.
+#       (for a call that may be cut short): the CUDA tests, the 1e6 step cost (full and ceiling)
+#       and scaling, native against custom at 1e4, the impact-speed case, the engine tests, 20
+#       sections batched.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -144,9 +144,6 @@ final)
 issues)
     step 90 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
     step 60 step_cost_1m python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000000 --variants full stock_hertz --output "$OUT/step_cost_1m_h100.json"
     step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
@@ -156,6 +153,9 @@ issues)
     step 30 validate_impact_cuda python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision mixed --case impact_speed
     step 50 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
+        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
+        --tag _h100 --out "$OUT"
     ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \

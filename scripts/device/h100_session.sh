@@ -29,6 +29,8 @@
 #       (for a call that may be cut short): the CUDA tests, the 1e6 step cost (full and ceiling)
 #       and scaling, native against custom at 1e4, the impact-speed case, the engine tests, 20
 #       sections batched.
+#   bash scripts/device/h100_session.sh short     for the last 5 minutes of device time: the 1e6
+#       step cost (full model), the CUDA tests, the 1e6 scaling.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -157,6 +159,14 @@ issues)
         --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
         --tag _h100 --out "$OUT"
     ;;
+short)
+    step 45 step_cost_1m python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+        --sizes 1000000 --variants full --output "$OUT/step_cost_1m_h100.json"
+    step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+        tests/test_plugin_opencl.py tests/test_native_opencl.py
+    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
+        --sizes 1000000 --engines CUDA:mixed --block-s 0.4
+    ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
         --sizes 1000000 10000 demo 1000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
@@ -188,5 +198,5 @@ all)
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|sweep|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|sweep|all"; exit 2 ;;
 esac

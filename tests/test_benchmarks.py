@@ -169,3 +169,31 @@ def test_kernel_sweep_configurations():
         kernel_sweep.parse_config("x:OMP_NUM_THREADS=2")
     with pytest.raises(SystemExit, match="'VIBRO_DEM_THREADS_PER_PARTICLE' in"):
         kernel_sweep.parse_config("x:VIBRO_DEM_THREADS_PER_PARTICLE")
+
+
+def test_kernel_sweep_batch_size_packs_sections():
+    """The size batchS is S benchmark beds of 10,000 media packed as bench_batch.py packs them."""
+    sys.path[:0] = [os.path.join(ROOT, "scripts", "device"), os.path.join(ROOT, "scripts")]
+    import bench_batch
+    import kernel_sweep
+
+    packed = kernel_sweep.system_for("batch2")
+    beds = bench_batch.sections(2, 10000)
+    assert packed.n_media == sum(b.n_media for b in beds)
+    assert packed.n_boundary == sum(b.n_boundary for b in beds)
+
+
+@needs_plugin
+def test_step_cost_probe_times_blocks_in_order(tmp_path):
+    """scripts/device/step_cost_probe.py --blocks: the fastest wall time of each block length, in
+    the order given (a length may repeat), beside the step cost by difference."""
+    sys.path.insert(0, os.path.join(ROOT, "scripts", "device"))
+    import step_cost_probe
+    out = tmp_path / "blocks.json"
+    step_cost_probe.main(["--platform", "CPU", "--precision", "mixed", "--sizes", "60",
+                          "--variants", "full", "--block-s", "0.02", "--blocks", "1", "4", "1",
+                          "--output", str(out)])
+    rec, = json.loads(out.read_text())
+    assert [k for k, _ in rec["blocks"]] == [1, 4, 1]
+    assert all(wall > 0 for _, wall in rec["blocks"])
+    assert 5 <= rec["k1"] and rec["k2"] == 4 * rec["k1"] and rec["t2_s"] > 0

@@ -308,76 +308,24 @@ KERNEL void linkDEMCells(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* 
 }
 
 /**
- * Forces, torques and elastic energy of the contacts of work items first .. first + LOCAL_SIZE - 1
- * (those below NUM_ATOMS split): work item w takes atom w / split and, of the 5 cells of its half
- * shell (DEM_CELLS), those c with c mod split = w mod split (split = 1 for large systems; up to 5
- * where the atoms alone would leave the device idle, shortening each thread's chain of dependent
- * loads). In those cells' lists (the own cell's later atoms only), the atoms that pass the quick
- * test in the context's real precision on (x, y, radius, role) are computed in mixed precision
- * (demProcessPair); the forces on this atom are summed in fixed point and added atomically (other
- * work items add to it too: its other cells, and the pairs of which it is the partner). Fixed-point
- * sums are exact, so the result depends neither on the split nor on the order. Boundary
- * pseudo-particles get their contact forces too (never from each other). The cell of atom1 is
- * computed as linkDEMCells computed it.
- */
-DEVICE void demContactsOfChunk(int first, int split, GLOBAL mm_ulong* RESTRICT forceBuffers, mixed* energy, mixed* worst,
-        GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const mixed4* RESTRICT velm,
-        GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const int4* RESTRICT particleInfo,
-        GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
-        int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
-        int doSample, int serial, mixed sampleTime, mixed sampleDt,
-        GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
-        GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
-        GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
-        GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
-        GLOBAL const real2* RESTRICT radiusRole, real checkSquared) {
-    const int w = first+LOCAL_ID;
-    if (w >= NUM_ATOMS*split)
-        return;
-    const int atom1 = w/split;
-    const real4 q1 = demQuick(posq, radiusRole, atom1);
-    const int2 cell = demCellOf(posq, posqCorrection, atom1, invCellSize);
-    bool loaded = false;
-    mixed4 p1, v1;
-    int info1;
-    mm_long fx = 0, fy = 0, fz = 0;
-    for (int c = w-atom1*split; c < DEM_CELLS; c += split) {
-        const int cx = cell.x+(c == 1 ? 1 : (c == 0 ? 0 : c-3)), cy = cell.y+(c < 2 ? 0 : 1);
-        for (int entry = cellHead[demCellHash(cx, cy)]; entry != 0; entry = cellNext[entry-1]) {
-            const int atom2 = entry-1;
-            // in the own cell the later atoms only; the distance test rejects the atoms of a far
-            // cell that shares the list
-            if ((c == 0 && atom2 <= atom1) || !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
-                continue;
-            if (!loaded) {
-                demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
-                loaded = true;
-            }
-            mixed4 p2, v2;
-            int info2;
-            demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
-            demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, forceBuffers, energy,
-                    particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                    cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
-                    slotA, slotB, newCount, newPartner, newA, newB, lostCount, worst);
-        }
-    }
-    if (fx == 0 && fy == 0 && fz == 0)
-        return;
-    ATOMIC_ADD(&forceBuffers[atom1], (mm_ulong) fx);
-    ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], (mm_ulong) fy);
-    ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], (mm_ulong) fz);
-}
-
-/**
- * Forces, torques and elastic energy of all contacts: NUM_ATOMS split work items (split per atom,
- * demContactsOfChunk) in chunks of one work group. Work group g takes chunk g, then the next chunk
- * not yet taken (nextChunk counts the chunks handed out beyond the launch's groups; the context
- * zeroes it before every evaluation): a group whose atoms had few contacts takes more chunks, and
- * no group waits for a second wave of the launch's groups to run the work of the first's. (The
- * platform caps a launch at 6 work groups per multiprocessor, more than fit at once at this
- * kernel's registers: with a fixed stride over the atoms the groups that start last each ran a
- * full share of them, in a half-empty second wave.)
+ * Forces, torques and elastic energy of all contacts: NUM_ATOMS split work items, split per atom.
+ * Work item w takes atom w / split and, of the 5 cells of its half shell (DEM_CELLS), those c with
+ * c mod split = w mod split (split = 1 for large systems; up to 5 where the atoms alone would leave
+ * the device idle, shortening each thread's chain of dependent loads). In those cells' lists (the
+ * own cell's later atoms only), the atoms that pass the quick test in the context's real precision
+ * on (x, y, radius, role) are computed in mixed precision (demProcessPair); the forces on this atom
+ * are summed in fixed point and added atomically (other work items add to it too: its other cells,
+ * and the pairs of which it is the partner). Fixed-point sums are exact, so the result depends
+ * neither on the split nor on the order. Boundary pseudo-particles get their contact forces too
+ * (never from each other). The cell of atom1 is computed as linkDEMCells computed it.
+ *
+ * The work items come in chunks of one work group. Group g takes chunk g, then the next chunk not
+ * yet taken (nextChunk counts the chunks handed out beyond the launch's groups; the context zeroes
+ * it before every evaluation): a group whose atoms had few contacts takes more chunks, and no group
+ * waits for a second wave of the launch's groups to run the work of the first's. (The platform
+ * caps a launch at 6 work groups per multiprocessor, more than fit at once at this kernel's
+ * registers: with a fixed stride over the atoms the groups that start last each ran a full share
+ * of them, in a half-empty second wave.)
  */
 KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mixed* RESTRICT energyBuffer,
         GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, GLOBAL const mixed4* RESTRICT velm,
@@ -399,11 +347,42 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
     LOCAL float localWorst[WORK_GROUP_SIZE];
     LOCAL int localChunk;
     for (int chunk = GROUP_ID; chunk < numChunks; ) {
-        demContactsOfChunk(chunk*LOCAL_SIZE, split, forceBuffers, &energy, &worst, posq, posqCorrection, velm,
-                particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen, slotA,
-                slotB, newCount, newPartner, newA, newB, lostCount, cellHead, cellNext, invCellSize, radiusRole,
-                checkSquared);
+        const int w = chunk*LOCAL_SIZE+LOCAL_ID;
+        const int atom1 = w/split;
+        if (w < NUM_ATOMS*split) {
+            const real4 q1 = demQuick(posq, radiusRole, atom1);
+            const int2 cell = demCellOf(posq, posqCorrection, atom1, invCellSize);
+            bool loaded = false;
+            mixed4 p1, v1;
+            int info1;
+            mm_long fx = 0, fy = 0, fz = 0;
+            for (int c = w-atom1*split; c < DEM_CELLS; c += split) {
+                const int cx = cell.x+(c == 1 ? 1 : (c == 0 ? 0 : c-3)), cy = cell.y+(c < 2 ? 0 : 1);
+                for (int entry = cellHead[demCellHash(cx, cy)]; entry != 0; entry = cellNext[entry-1]) {
+                    const int atom2 = entry-1;
+                    // in the own cell the later atoms only; the distance test rejects the atoms of
+                    // a far cell that shares the list
+                    if ((c == 0 && atom2 <= atom1) || !demCandidate(q1, demQuick(posq, radiusRole, atom2), checkSquared))
+                        continue;
+                    if (!loaded) {
+                        demLoadAtom(atom1, posq, posqCorrection, velm, particleParams, particleInfo, &p1, &v1, &info1);
+                        loaded = true;
+                    }
+                    mixed4 p2, v2;
+                    int info2;
+                    demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
+                    demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, forceBuffers, &energy,
+                            particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
+                            cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
+                            slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
+                }
+            }
+            if (fx != 0 || fy != 0 || fz != 0) {
+                ATOMIC_ADD(&forceBuffers[atom1], (mm_ulong) fx);
+                ATOMIC_ADD(&forceBuffers[atom1+PADDED_NUM_ATOMS], (mm_ulong) fy);
+                ATOMIC_ADD(&forceBuffers[atom1+2*PADDED_NUM_ATOMS], (mm_ulong) fz);
+            }
+        }
         if (numChunks <= NUM_GROUPS)
             break;
         // every work item has read localChunk before it is overwritten

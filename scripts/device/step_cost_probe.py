@@ -10,7 +10,7 @@ part t(k1) - k1 * cost is reported as the synchronisation cost. Configurations, 
 
 * ``full``: the benchmarks' full model with walls and contact events (as bench_scaling);
 * ``full_no_events``: the same with the integrator's event-sample parameter left out (no event
-  samples are taken: the pair kernel's sample path, closeDEMContacts and commitDEMSample are off);
+  samples are taken: the pair kernel's sample path and closeDEMContacts are off);
 * ``full_no_walls``: the full contact model on the media alone (no vibrating box: no boundary
   pseudo-particles, motion laws or boundary events);
 * ``stock_hertz``: stock OpenMM's Hertz-only CustomNonbondedForce, no walls (the ceiling).

@@ -78,19 +78,21 @@ private:
     std::vector<int> type, role, body, segment, rotationSlot;
     std::vector<int> rotatingBodies;
     std::vector<double> angles;
-    // Sample bookkeeping on the host: the last sample launched (the device's key of the last sample
-    // taken keeps an evaluation that the context repeats from taking it again).
+    // Sample bookkeeping, on the host only: the time of the last sample launched and the number of
+    // samples launched (the serial of the latest, which the kernels mark the contacts seen with). An
+    // evaluation that the context repeats has the same sample time, so it requests no second sample.
     double lastSampleTime;
     bool hasSampled;
+    int samples;
     ForceInfo* info;
-    OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams, sampleState;
+    OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams;
     OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose;
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
     OpenMM::ComputeArray cellHead, cellNext; // cell lists: first atom + 1 of each, next atom + 1 (0: end of the list)
     OpenMM::ComputeArray nextChunk; // the pair kernel's chunks handed out beyond its launch's work groups
-    OpenMM::ComputeKernel linkCellsKernel, pairKernel, closeKernel, commitKernel, rotationKernel;
+    OpenMM::ComputeKernel linkCellsKernel, pairKernel, closeKernel, rotationKernel;
 };
 
 } // namespace VibroOpenMM

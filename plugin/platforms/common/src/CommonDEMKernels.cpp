@@ -17,17 +17,6 @@ using namespace VibroOpenMM;
 using namespace OpenMM;
 using namespace std;
 
-namespace {
-
-/** Bit pattern of a sample time: the device compares it with the key of the last sample taken. */
-long long sampleKeyOf(double time) {
-    long long key;
-    memcpy(&key, &time, sizeof(key));
-    return key;
-}
-
-} // namespace
-
 /** Particles are identical for atom reordering when all their DEM data are equal. */
 class CommonCalcDEMContactForceKernel::ForceInfo : public ComputeForceInfo {
 public:
@@ -59,7 +48,7 @@ CommonCalcDEMContactForceKernel::CommonCalcDEMContactForceKernel(string name, co
     : CalcDEMContactForceKernel(name, platform), cc(cc), hasInitializedKernels(false), useDouble(false),
       includeElastic(true), numParticles(0), numTypes(0), normalLaw(0), tangentialLaw(0), rollingLaw(0),
       eventCapacity(0), threads(0), energyThreads(0), blockSize(0), split(1), numCells(0), cutoff(0),
-      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), info(NULL) {
+      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), samples(0), info(NULL) {
 }
 
 CommonCalcDEMContactForceKernel::~CommonCalcDEMContactForceKernel() {
@@ -161,7 +150,6 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
                           "demRadiusRole");
     rotations.initialize(cc, max((size_t) 1, rotatingBodies.size()), 2 * mixedSize, "demRotations");
     pairParams.initialize(cc, 8 * numTypes * numTypes, mixedSize, "demPairParams");
-    sampleState.initialize<long long>(cc, 2, "demSampleState");
     slotPartner.initialize<int>(cc, slots, "demSlotPartner");
     slotSeen.initialize<int>(cc, slots, "demSlotSeen");
     slotA.initialize(cc, slots, 4 * mixedSize, "demSlotA");
@@ -191,8 +179,6 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     for (size_t k = 0; k < rotations.getSize(); k++)
         cs[2 * k] = 1.0;
     uploadMixed(rotations, cs);
-    vector<long long> state = {sampleKeyOf(-1.0), 0};
-    sampleState.upload(state);
     slotPartner.upload(vector<int>(slots, -1));
     slotSeen.upload(vector<int>(slots, 0));
     newCount.upload(vector<int>(newCount.getSize(), 0));
@@ -332,7 +318,6 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");
     closeKernel = program->createKernel("closeDEMContacts");
-    commitKernel = program->createKernel("commitDEMSample");
     rotationKernel = program->createKernel("setDEMRotations");
     ArrayInterface& correction = (cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
     linkCellsKernel->addArg(cc.getPosq());
@@ -354,8 +339,7 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg();     // 13: includeEnergy
     pairKernel->addArg(cc.getAtomIndexArray());
     for (int i = 0; i < 4; i++)
-        pairKernel->addArg(); // 15-18: requestSample, sampleKey, sampleTime, sampleDt
-    pairKernel->addArg(sampleState);
+        pairKernel->addArg(); // 15-18: doSample, serial, sampleTime, sampleDt
     pairKernel->addArg(slotPartner);
     pairKernel->addArg(slotSeen);
     pairKernel->addArg(slotA);
@@ -367,16 +351,15 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(lostCount);
     pairKernel->addArg(cellHead);
     pairKernel->addArg(cellNext);
-    pairKernel->addArg(); // 31: invCellSize
+    pairKernel->addArg(); // 30: invCellSize
     pairKernel->addArg(radiusRole);
-    pairKernel->addArg(); // 33: checkSquared
+    pairKernel->addArg(); // 32: checkSquared
     pairKernel->addArg(maxOverlap);
     pairKernel->addArg(split);
     pairKernel->addArg(nextChunk);
 
-    for (int i = 0; i < 4; i++)
-        closeKernel->addArg(); // 0-3: mode, requestSample, sampleKey, sampleDt
-    closeKernel->addArg(sampleState);
+    for (int i = 0; i < 3; i++)
+        closeKernel->addArg(); // 0-2: mode, serial, sampleDt
     closeKernel->addArg(slotPartner);
     closeKernel->addArg(slotSeen);
     closeKernel->addArg(slotA);
@@ -392,10 +375,6 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     closeKernel->addArg(eventIds);
     closeKernel->addArg(eventA);
     closeKernel->addArg(eventB);
-
-    commitKernel->addArg(); // 0: requestSample
-    commitKernel->addArg(); // 1: sampleKey
-    commitKernel->addArg(sampleState);
 
     rotationKernel->addArg(rotations);
     for (int i = 0; i < 2 + 2 * RotationsPerLaunch; i++)
@@ -443,37 +422,33 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
         sampleDt = (hasSampled ? sampleTime - lastSampleTime : 0.0);
         lastSampleTime = sampleTime;
         hasSampled = true;
+        samples++;
     }
     if (!includeForces && !includeEnergy && !requestSample)
         return 0.0;
-    const long long key = sampleKeyOf(sampleTime);
     pairKernel->setArg(9, normalLaw);
     pairKernel->setArg(10, tangentialLaw);
     pairKernel->setArg(11, rollingLaw);
     pairKernel->setArg(13, (int) includeEnergy);
     pairKernel->setArg(15, (int) requestSample);
-    pairKernel->setArg(16, key);
+    pairKernel->setArg(16, samples);
     setMixedArg(pairKernel, 12, cutoff * cutoff);
     setMixedArg(pairKernel, 17, sampleTime);
     setMixedArg(pairKernel, 18, sampleDt);
     const double check = candidateReach * candidateReach;
     if (cc.getUseDoublePrecision())
-        pairKernel->setArg(33, check);
+        pairKernel->setArg(32, check);
     else
-        pairKernel->setArg(33, (float) check);
+        pairKernel->setArg(32, (float) check);
     setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
-    setMixedArg(pairKernel, 31, 1.0 / cellSize);
+    setMixedArg(pairKernel, 30, 1.0 / cellSize);
     linkCellsKernel->execute(numParticles);
     pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {
         closeKernel->setArg(0, 0);
-        closeKernel->setArg(1, 1);
-        closeKernel->setArg(2, key);
-        setMixedArg(closeKernel, 3, sampleDt);
+        closeKernel->setArg(1, samples);
+        setMixedArg(closeKernel, 2, sampleDt);
         closeKernel->execute(numParticles);
-        commitKernel->setArg(0, 1);
-        commitKernel->setArg(1, key);
-        commitKernel->execute(1);
     }
     return 0.0;
 }
@@ -519,9 +494,8 @@ void CommonCalcDEMContactForceKernel::drainEvents(ContextImpl& context, vector<d
             break;
         // The buffer was full: store the pending contacts and read again.
         closeKernel->setArg(0, 1);
-        closeKernel->setArg(1, 0);
-        closeKernel->setArg(2, 0LL);
-        setMixedArg(closeKernel, 3, 0.0);
+        closeKernel->setArg(1, samples);
+        setMixedArg(closeKernel, 2, 0.0);
         closeKernel->execute(numParticles);
     }
     vector<int> lost;
@@ -604,8 +578,4 @@ void CommonCalcDEMContactForceKernel::setContactState(ContextImpl& context, cons
     newCount.upload(vector<int>(newCount.getSize(), 0));
     lastSampleTime = state[0];
     hasSampled = (state[1] != 0.0);
-    vector<long long> device;
-    sampleState.download(device);
-    device[0] = sampleKeyOf(lastSampleTime);
-    sampleState.upload(device);
 }

@@ -333,15 +333,12 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, int includeEnergy,
         GLOBAL const int* RESTRICT atomIndex,
-        int requestSample, mm_long sampleKey, mixed sampleTime, mixed sampleDt, GLOBAL const mm_long* RESTRICT sampleState,
-        GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
+        int doSample, int serial, mixed sampleTime, mixed sampleDt, GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
         GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
         GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
         GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split,
         GLOBAL int* RESTRICT nextChunk) {
-    const int doSample = (requestSample && sampleState[0] != sampleKey);
-    const int serial = (int) sampleState[1]+1;
     const int numChunks = (NUM_ATOMS*split+LOCAL_SIZE-1)/LOCAL_SIZE;
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
@@ -408,20 +405,16 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
 }
 
 /**
- * Event bookkeeping after the pair kernel, one thread per System particle. mode 0 (a sample):
- * close the open contacts not seen in this sample (appending their events), retry the pending
- * ones, and move the contacts opened in this sample into free slots. mode 1 (a drain): retry the
- * pending contacts only.
+ * Event bookkeeping after the pair kernel, one thread per System particle. mode 0 (a sample, whose
+ * number is serial): close the open contacts not seen in this sample (appending their events),
+ * retry the pending ones, and move the contacts opened in this sample into free slots. mode 1 (a
+ * drain; serial unused): retry the pending contacts only.
  */
-KERNEL void closeDEMContacts(int mode, int requestSample, mm_long sampleKey, mixed sampleDt,
-        GLOBAL const mm_long* RESTRICT sampleState, GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
+KERNEL void closeDEMContacts(int mode, int serial, mixed sampleDt, GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL mixed* RESTRICT slotClose, GLOBAL int* RESTRICT newCount,
         GLOBAL const int* RESTRICT newPartner, GLOBAL const mixed4* RESTRICT newA, GLOBAL const mixed4* RESTRICT newB,
         GLOBAL int* RESTRICT lostCount, GLOBAL int* RESTRICT eventCount, int eventCapacity, GLOBAL int4* RESTRICT eventIds,
         GLOBAL mixed4* RESTRICT eventA, GLOBAL mixed4* RESTRICT eventB) {
-    if (mode == 0 && (!requestSample || sampleState[0] == sampleKey))
-        return;
-    const int serial = (int) sampleState[1]+1;
     for (int medium = GLOBAL_ID; medium < NUM_ATOMS; medium += GLOBAL_SIZE) {
         const int base = medium*SLOTS;
         for (int k = base; k < base+SLOTS; k++) {
@@ -462,14 +455,6 @@ KERNEL void closeDEMContacts(int mode, int requestSample, mm_long sampleKey, mix
             slotB[k] = newB[base+n];
         }
         newCount[medium] = 0;
-    }
-}
-
-/** Mark the sample as taken (one thread), after closeDEMContacts. */
-KERNEL void commitDEMSample(int requestSample, mm_long sampleKey, GLOBAL mm_long* RESTRICT sampleState) {
-    if (GLOBAL_ID == 0 && requestSample && sampleState[0] != sampleKey) {
-        sampleState[0] = sampleKey;
-        sampleState[1] += 1;
     }
 }
 

@@ -30,7 +30,8 @@
 #       and scaling, native against custom at 1e4, the impact-speed case, the engine tests, 20
 #       sections batched.
 #   bash scripts/device/h100_session.sh short     for the last 5 minutes of device time: the 1e6
-#       step cost (full model), the CUDA tests, the 1e6 scaling.
+#       step cost (full model), the CUDA tests, the 1e6 scaling, the 986-media step against the
+#       ceiling in blocks of 1,000 and 3,000 steps.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -166,6 +167,9 @@ short)
         tests/test_plugin_opencl.py tests/test_native_opencl.py
     step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
         --sizes 1000000 --engines CUDA:mixed --block-s 0.4
+    step 40 blocks python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
+        --sizes 1000 --variants full stock_hertz --block-s 0.4 --blocks 1000 3000 \
+        --output "$OUT/blocks_h100.json"
     ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \

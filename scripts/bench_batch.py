@@ -112,6 +112,8 @@ def chart(records, path):
         ax.set_title(f"{r0['device']} ({r0['platform']} {r0['precision']}), "
                      f"{r0['section_particles']} media per section", fontsize=9)
     ax.set_ylim(bottom=0)
+    # from 0 sections, so that a chart of one batch size shows where it lies
+    ax.set_xlim(0, 1 + max((r["sections"] for r in records), default=1))
     ax.set_xlabel("sections in one Context")
     ax.set_ylabel("section-steps per second")
     ax.text(0.02, 0.02, "dashed: one section at a time", transform=ax.transAxes, fontsize=8)

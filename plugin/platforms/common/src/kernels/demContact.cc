@@ -333,7 +333,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, int includeEnergy,
         GLOBAL const int* RESTRICT atomIndex,
-        int doSample, int serial, mixed sampleTime, mixed sampleDt, GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
+        int doSample, int serial, mixed sampleTime, mixed sampleDt,
+        GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
         GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
         GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
@@ -410,7 +411,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
  * retry the pending ones, and move the contacts opened in this sample into free slots. mode 1 (a
  * drain; serial unused): retry the pending contacts only.
  */
-KERNEL void closeDEMContacts(int mode, int serial, mixed sampleDt, GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
+KERNEL void closeDEMContacts(int mode, int serial, mixed sampleDt,
+        GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
         GLOBAL mixed4* RESTRICT slotB, GLOBAL mixed* RESTRICT slotClose, GLOBAL int* RESTRICT newCount,
         GLOBAL const int* RESTRICT newPartner, GLOBAL const mixed4* RESTRICT newA, GLOBAL const mixed4* RESTRICT newB,
         GLOBAL int* RESTRICT lostCount, GLOBAL int* RESTRICT eventCount, int eventCapacity, GLOBAL int4* RESTRICT eventIds,

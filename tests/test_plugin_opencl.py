@@ -94,14 +94,14 @@ def float32_elastic_bound(scene, table, pairs, scale):
     return float(per_particle.max() / scale)
 
 
-def make_context(scene, forces, properties, integrator=None):
+def make_context(scene, forces, properties, integrator=None, platform=GPU):
     system = openmm.System()
     for m in scene["mass"]:
         system.addParticle(float(m))
     for f in forces:
         system.addForce(f)
     context = openmm.Context(system, integrator or openmm.VerletIntegrator(1e-4),
-                             openmm.Platform.getPlatformByName(GPU), properties)
+                             openmm.Platform.getPlatformByName(platform), properties)
     set_state(context, scene)
     return context
 
@@ -225,15 +225,9 @@ def test_more_chunks_than_work_groups():
     side = 330 if GPU == "CUDA" else 60
     scene = random_scene(side, side, seed=11)
     cutoff = 2.5
-    force = make_force(scene, table, cutoff)
-    f, t, e = evaluate(make_context(scene, [force], MIXED))
-    system = openmm.System()
-    for m in scene["mass"]:
-        system.addParticle(float(m))
-    system.addForce(make_force(scene, table, cutoff))
-    cpu = openmm.Context(system, openmm.VerletIntegrator(1e-4), openmm.Platform.getPlatformByName("CPU"))
-    set_state(cpu, scene)
-    forces, torques, energy = evaluate(cpu)
+    f, t, e = evaluate(make_context(scene, [make_force(scene, table, cutoff)], MIXED))
+    forces, torques, energy = evaluate(make_context(scene, [make_force(scene, table, cutoff)], {},
+                                                    platform="CPU"))
     assert np.count_nonzero(np.abs(forces).sum(axis=1)) > 0.9 * scene["n_media"]
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
     assert abs(e - energy) < 1e-5 * abs(energy)

@@ -62,13 +62,38 @@ step() {  # step LIMIT_S NAME command...: output to $OUT/NAME.txt, last lines sh
     grep -v "unsupported OpenCL" "$OUT/$name.txt" | tail -4
     tar czf "$PACK" -C "$OUT" .
 }
+# Steps that several stages run, each under the stage's limit (s):
+tests_cuda() {  # the plugin's and the native integrator's tests on CUDA
+    step "$1" tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+        tests/test_plugin_opencl.py tests/test_native_opencl.py
+}
+test_engine_cuda() {  # the engine's CUDA trajectories against the serial engine
+    step "$1" test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+}
+native_cuda() {  # native ABM4 against the CustomIntegrator at 1e4 media
+    step "$1" native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
+        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+}
+batch_h100() {  # 20 sections of 1e4 batched against one at a time; LIMIT BATCH_SIZES...
+    local limit=$1; shift
+    step "$limit" batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
+        --batch-sizes "$@" --sequential 2 --platform CUDA --precision mixed --steps 1000 \
+        --tag _h100 --out "$OUT"
+}
+scaling_1m_cuda() {  # the 1e6 bed in bench_scaling's blocks, CUDA only
+    step "$1" scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
+        --sizes 1000000 --engines CUDA:mixed --block-s 0.4
+}
+validate_impact_cuda() {  # the impact-speed verification case on CUDA, mixed
+    step "$1" validate_impact_cuda python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision mixed --case impact_speed
+}
 case "$stage" in
 correct)
-    step 110 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
-        tests/test_plugin_opencl.py tests/test_native_opencl.py
+    tests_cuda 110
     step 40 test_batch_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_batch.py -k gpu_kernels
-    step 90 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    test_engine_cuda 90
     step 150 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision double
     step 80 validate_cuda_mixed python3 -m vibro_openmm.cli validate --engine openmm \
@@ -76,24 +101,20 @@ correct)
         --case oblique_impact --case vibrating_plate --case energy
     ;;
 speed)
-    step 70 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    native_cuda 70
     step 150 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
         --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
-    step 90 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 5 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
+    batch_h100 90 5 20
     step 130 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
         --progress jsonl --out /tmp/demo
     cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
     tar czf "$PACK" -C "$OUT" .
     ;;
 probe)
-    step 60 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
-        tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 90 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    tests_cuda 60
+    test_engine_cuda 90
     step 130 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 10000 1000000 --output "$OUT/step_cost_h100.json"
     for variant in full stock_hertz; do
@@ -114,18 +135,14 @@ records)
         --scenes demo --block-s 0.4
     step 150 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
         --sizes 1000000 --engines CUDA:mixed serial --limits serial=1000000 --block-s 0.4
-    step 70 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
-    step 70 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
+    batch_h100 70 20
+    native_cuda 70
     step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
     ;;
 final)
-    step 90 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
-        tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 50 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    tests_cuda 90
+    test_engine_cuda 50
     step 90 step_cost python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 10000 1000000 --variants full stock_hertz --output "$OUT/step_cost_h100.json"
     if [ "${FINAL_SCALING:-1}" = 1 ]; then
@@ -134,39 +151,26 @@ final)
             --sizes 1000 10000 --engines CUDA:mixed serial --limits serial=10000 \
             --scenes demo --block-s 0.4
     fi
-    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
-        --sizes 1000000 --engines CUDA:mixed --block-s 0.4
-    step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
-    step 40 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
-    step 30 validate_impact_cuda python3 -m vibro_openmm.cli validate --engine openmm \
-        --platform CUDA --precision mixed --case impact_speed
+    scaling_1m_cuda 80
+    batch_h100 60 20
+    native_cuda 40
+    validate_impact_cuda 30
     ;;
 issues)
-    step 90 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
-        tests/test_plugin_opencl.py tests/test_native_opencl.py
+    tests_cuda 90
     step 60 step_cost_1m python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000000 --variants full stock_hertz --output "$OUT/step_cost_1m_h100.json"
-    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
-        --sizes 1000000 --engines CUDA:mixed --block-s 0.4
-    step 40 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
-    step 30 validate_impact_cuda python3 -m vibro_openmm.cli validate --engine openmm \
-        --platform CUDA --precision mixed --case impact_speed
-    step 50 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
-    step 60 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
+    scaling_1m_cuda 80
+    native_cuda 40
+    validate_impact_cuda 30
+    test_engine_cuda 50
+    batch_h100 60 20
     ;;
 short)
     step 45 step_cost_1m python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000000 --variants full --output "$OUT/step_cost_1m_h100.json"
-    step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
-        tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 80 scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
-        --sizes 1000000 --engines CUDA:mixed --block-s 0.4
+    tests_cuda 100
+    scaling_1m_cuda 80
     step 40 blocks python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 --variants full stock_hertz --block-s 0.4 --blocks 1000 3000 \
         --output "$OUT/blocks_h100.json"
@@ -185,17 +189,13 @@ sweep)
     done
     ;;
 all)
-    step 100 tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
-        tests/test_plugin_opencl.py tests/test_native_opencl.py
-    step 50 native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
-    step 60 test_engine_cuda python3 -m pytest -q -p no:cacheprovider tests/test_engine.py -k CUDA
+    tests_cuda 100
+    native_cuda 50
+    test_engine_cuda 60
     step 90 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
         --progress jsonl --out /tmp/demo
     cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
-    step 70 batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
-        --batch-sizes 20 --sequential 2 --platform CUDA --precision mixed --steps 1000 \
-        --tag _h100 --out "$OUT"
+    batch_h100 70 20
     step 110 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision double
     step 120 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \

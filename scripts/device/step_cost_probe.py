@@ -16,9 +16,10 @@ part t(k1) - k1 * cost is reported as the synchronisation cost. Configurations, 
 * ``stock_hertz``: stock OpenMM's Hertz-only CustomNonbondedForce, no walls (the ceiling).
 
 With ``--blocks K1 K2 ...`` each record also holds the fastest wall time of ``integrator.step(k)``
-blocks (each ended by the synchronising read of the positions) for those k, in that order: whether
-the fixed cost of a block (the 986-media bed's 21.7 ms on CUDA, benchmarks/README.md) is a cost
-of each block or a step cost that changes while the bed settles (the longer blocks are timed later).
+blocks (each ended by the synchronising read of the positions) for those k, in that order: a
+fixed cost of each block shows as a higher cost a step in the short blocks, a step cost that
+changes while the bed evolves as a difference between the same length timed early and late (the
+986-media bed's apparent 21.7 ms a block of the fifth session was neither: benchmarks/README.md).
 
 Usage (on the GPU machine)::
 

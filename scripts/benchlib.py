@@ -140,17 +140,22 @@ def _openmm_version():
 
 
 def bed(n_particles, model=FULL_MODEL, properties=FULL_PROPERTIES, walls=True, seed=0,
-        vibrate=True, speed=0.1):
+        vibrate=True, speed=0.1, shuffle=False):
     """2-D bed of about ``n_particles`` 3 mm steel balls in a box (the bench_serial.py bed).
 
     Hexagonal packing with 1 um overlap, random velocities (``speed`` m/s per component), gravity,
     a box of wall pseudo-particles (one per ball diameter, R_b = 49 R, 1/3 empty above the bed)
     vibrating vertically at 30 Hz and 1 mm when ``vibrate``. Without ``walls`` the media are alone.
+    The media are numbered row by row (neighbours close in memory), or in a random order with
+    ``shuffle``: the worst locality, towards which a long run in which the media mix drifts.
     """
     r = BALL_RADIUS
     nx = max(2, int(round(np.sqrt(n_particles * np.sqrt(3) / 2))))
     ny = max(2, int(round(n_particles / nx)))
     pos, vel, width, height = lattice_bed(nx, ny, r, -0.001, speed, seed=seed, hexagonal=True)
+    if shuffle:
+        order = np.random.default_rng(seed).permutation(len(pos))
+        pos, vel = pos[order], vel[order]
     kwargs = {}
     if walls:
         kwargs["walls"] = box_walls(width, height * 1.5, 2 * r, 49 * r)

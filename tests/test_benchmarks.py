@@ -197,3 +197,19 @@ def test_step_cost_probe_times_blocks_in_order(tmp_path):
     assert [k for k, _ in rec["blocks"]] == [1, 4, 1]
     assert all(wall > 0 for _, wall in rec["blocks"])
     assert 5 <= rec["k1"] and rec["k2"] == 4 * rec["k1"] and rec["t2_s"] > 0
+
+
+def test_shuffled_bed_is_the_same_bed_renumbered():
+    """benchlib.bed(shuffle=True) (step_cost_probe's ``full_shuffled``): the same media, positions
+    and velocities in another order, the walls where they were."""
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import numpy as np
+    import benchlib
+    rows, mixed = benchlib.bed(500), benchlib.bed(500, shuffle=True)
+    media = ~rows.is_boundary
+    assert np.array_equal(media, ~mixed.is_boundary)
+    state = lambda s: np.hstack([s.positions, s.velocities])[~s.is_boundary]  # noqa: E731
+    order = np.lexsort(state(rows).T)
+    assert np.array_equal(state(rows)[order], state(mixed)[np.lexsort(state(mixed).T)])
+    assert not np.array_equal(state(rows), state(mixed))
+    assert np.array_equal(rows.positions[~media], mixed.positions[~media])

@@ -31,7 +31,7 @@
 #       sections batched.
 #   bash scripts/device/h100_session.sh short     for the last 5 minutes of device time: the 1e6
 #       step cost (full model), the CUDA tests, the 1e6 scaling, the 986-media step against the
-#       ceiling in blocks of 1,000 and 3,000 steps.
+#       ceiling in blocks of 1,000 and 3,000 steps, the 1e6 step with the media in a random order.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -174,6 +174,9 @@ short)
     step 40 blocks python3 scripts/device/step_cost_probe.py --platform CUDA --precision mixed \
         --sizes 1000 --variants full stock_hertz --block-s 0.4 --blocks 1000 3000 \
         --output "$OUT/blocks_h100.json"
+    step 45 step_cost_1m_shuffled python3 scripts/device/step_cost_probe.py --platform CUDA \
+        --precision mixed --sizes 1000000 --variants full_shuffled \
+        --output "$OUT/step_cost_1m_shuffled_h100.json"
     ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \

@@ -13,6 +13,8 @@ part t(k1) - k1 * cost is reported as the synchronisation cost. Configurations, 
   samples are taken: the pair kernel's sample path and closeDEMContacts are off);
 * ``full_no_walls``: the full contact model on the media alone (no vibrating box: no boundary
   pseudo-particles, motion laws or boundary events);
+* ``full_shuffled``: ``full`` with the media numbered in a random order (OpenMM does not reorder
+  atoms in fused mode, so this is the memory locality of a run in which the media have mixed);
 * ``stock_hertz``: stock OpenMM's Hertz-only CustomNonbondedForce, no walls (the ceiling).
 
 With ``--blocks K1 K2 ...`` each record also holds the fastest wall time of ``integrator.step(k)``
@@ -50,7 +52,8 @@ def engine_for(n, variant, platform, precision):
         system = benchlib.bed(n, ContactModel("hertz", "none"), PairProperties(1.0, 0.0),
                               walls=False)
     else:
-        system = benchlib.bed(n, walls=variant != "full_no_walls")
+        system = benchlib.bed(n, walls=variant != "full_no_walls",
+                              shuffle=variant == "full_shuffled")
     make = runner.make_native_integrator
     if variant == "full_no_events":
         runner.make_native_integrator = lambda s, i, dt, rot, sample, angles: make(
@@ -111,7 +114,7 @@ def main(argv=None):
     p.add_argument("--platform", default="CUDA")
     p.add_argument("--precision", default="mixed")
     p.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 1000000])
-    variants = ["full", "full_no_events", "full_no_walls", "stock_hertz"]
+    variants = ["full", "full_no_events", "full_no_walls", "full_shuffled", "stock_hertz"]
     p.add_argument("--variants", nargs="+", default=variants, choices=variants)
     p.add_argument("--block-s", type=float, default=0.8, help="wall time of the longer block, s")
     p.add_argument("--blocks", type=int, nargs="*", default=[],

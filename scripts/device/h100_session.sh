@@ -103,7 +103,7 @@ correct)
 speed)
     native_cuda 70
     step 150 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
+        --media 1000000 --steps 400 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
     batch_h100 90 5 20
@@ -202,7 +202,7 @@ all)
     step 110 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision double
     step 120 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --media 1000000 --steps 100 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
+        --media 1000000 --steps 400 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
     ;;
 *)
     echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|sweep|all"; exit 2 ;;

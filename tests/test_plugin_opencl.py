@@ -132,17 +132,27 @@ def test_forces_torques_energy_match_numpy(normal, tangential, rolling, fused):
 
 
 def test_reordered_atoms_keep_their_data():
-    """Equal media in a shuffled order, beside a force with a cutoff: OpenMM sorts them
-    spatially, the per-particle data follow."""
-    table = make_table("hertz_kuwabara_kono", "coulomb", "constant", n_types=1)
-    scene = random_scene(20, 16, seed=11, equal=True, n_types=1)
+    """Media of spread radii and two types (of one mass: OpenMM swaps only particles of equal System
+    mass) in a shuffled order, beside a force with a cutoff: OpenMM sorts the media spatially (the
+    DEMContactForce lets any two particles trade places), the per-particle data follow."""
+    table = make_table("hertz_kuwabara_kono", "coulomb", "constant")
+    scene = random_scene(20, 16, seed=11)
+    scene["mass"][:scene["n_media"]] = scene["mass"][:scene["n_media"]].mean()
     forces, torques, _, pairs = numpy_forces(scene, table)
-    cutoff = contact_cutoff(scene, pairs)
+    rng = np.random.default_rng(5)
+    perm = rng.permutation(scene["n_media"])
+    swapped = {key: np.copy(value) for key, value in scene.items()}  # positions swapped among the media
+    for key in ("pos", "vel", "omega"):
+        swapped[key][:scene["n_media"]] = scene[key][perm]
+    swapped_forces, swapped_torques, _, swapped_pairs = numpy_forces(swapped, table)
+    cutoff = max(contact_cutoff(scene, pairs), contact_cutoff(swapped, swapped_pairs))
     force = make_force(scene, table, cutoff)
     n = len(scene["radius"])
     context = make_context(scene, [force, listing_force(n, cutoff)], MIXED)
     f, t, _ = evaluate(context)
-    assert not np.array_equal(atom_order(context, n), np.arange(n))
+    order = atom_order(context, n)
+    assert not np.array_equal(order, np.arange(n))
+    assert np.any(scene["radius"][order] != scene["radius"])  # media of unequal radii traded places
     assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
     # Events name System indices: open the contacts at one sample, close them all at the next.
     context.setParameter(DEMContactForce.sampleTimeParameter(), 1.0)
@@ -156,15 +166,10 @@ def test_reordered_atoms_keep_their_data():
     expected = sorted(zip(scene["segment"][j[boundary]], i[boundary]))
     events = drain_events(force, context)
     assert sorted(zip(events["segment"], events["particle"])) == expected
-    # A new configuration (positions swapped among the media) is reordered again.
-    rng = np.random.default_rng(5)
-    perm = rng.permutation(scene["n_media"])
-    for key in ("pos", "vel", "omega"):
-        scene[key][:scene["n_media"]] = scene[key][perm]
-    forces, torques, _, _ = numpy_forces(scene, table)
-    set_state(context, scene)
+    # A new configuration is reordered again.
+    set_state(context, swapped)
     f, t, _ = evaluate(context)
-    assert relative_error(f, forces) < 1e-5 and relative_error(t, torques) < 1e-5
+    assert relative_error(f, swapped_forces) < 1e-5 and relative_error(t, swapped_torques) < 1e-5
 
 
 def test_split_of_cells_over_work_items_gives_identical_forces(monkeypatch):

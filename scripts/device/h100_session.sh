@@ -32,6 +32,8 @@
 #   bash scripts/device/h100_session.sh short     for the last 5 minutes of device time: the 1e6
 #       step cost (full model), the CUDA tests, the 1e6 scaling, the 986-media step against the
 #       ceiling in blocks of 1,000 and 3,000 steps, the 1e6 step with the media in a random order.
+#   bash scripts/device/h100_session.sh check     after a kernel change: the CUDA tests, native
+#       against custom at 1e6 and 1e4, the engine's and the batch's CUDA tests, the impact case.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -74,6 +76,10 @@ native_cuda() {  # native ABM4 against the CustomIntegrator at 1e4 media
     step "$1" native_cuda python3 scripts/bench_native.py --platform CUDA --precision mixed \
         --steps 2000 --repeats 3 --check-steps 200 --output "$OUT/native_cuda.json"
 }
+native_cuda_1m() {  # the same at 1e6 media, no check run
+    step "$1" native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
+        --media 1000000 --steps 400 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
+}
 batch_h100() {  # 20 sections of 1e4 batched against one at a time; LIMIT BATCH_SIZES...
     local limit=$1; shift
     step "$limit" batch_h100 python3 scripts/bench_batch.py --sections 20 --particles 10000 \
@@ -102,8 +108,7 @@ correct)
     ;;
 speed)
     native_cuda 70
-    step 150 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --media 1000000 --steps 400 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
+    native_cuda_1m 150
     step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
     batch_h100 90 5 20
@@ -178,6 +183,15 @@ short)
         --precision mixed --sizes 1000000 --variants full_shuffled \
         --output "$OUT/step_cost_1m_shuffled_h100.json"
     ;;
+check)
+    tests_cuda 140
+    native_cuda_1m 110
+    native_cuda 40
+    test_engine_cuda 80
+    step 40 test_batch_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
+        tests/test_batch.py -k gpu_kernels
+    validate_impact_cuda 30
+    ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
         --sizes 1000000 10000 demo 1000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
@@ -201,9 +215,8 @@ all)
     batch_h100 70 20
     step 110 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision double
-    step 120 native_cuda_1m python3 scripts/bench_native.py --platform CUDA --precision mixed \
-        --media 1000000 --steps 400 --repeats 2 --check-steps 0 --output "$OUT/native_cuda_1m.json"
+    native_cuda_1m 120
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|sweep|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|sweep|all"; exit 2 ;;
 esac

@@ -84,7 +84,6 @@ private:
     double lastSampleTime;
     bool hasSampled;
     int samples;
-    ForceInfo* info;
     OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams;
     OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose;
     OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;

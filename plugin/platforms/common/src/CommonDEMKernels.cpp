@@ -3,6 +3,7 @@
 #include "internal/DEMContactForceImpl.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/common/ComputeForceInfo.h"
+#include "openmm/common/NonbondedUtilities.h"
 #include "openmm/common/ComputeVectorTypes.h"
 #include "openmm/common/ContextSelector.h"
 #include "openmm/internal/ContextImpl.h"
@@ -17,19 +18,34 @@ using namespace VibroOpenMM;
 using namespace OpenMM;
 using namespace std;
 
-/** Particles are identical for atom reordering when all their DEM data are equal. */
+/**
+ * What OpenMM's atom reordering must respect. Every per-particle array of the force follows the
+ * atom order (ReorderListener; the contact slots are indexed by System particle), so any two
+ * particles may trade places: areParticlesIdentical keeps its default (true). Where no force of
+ * the context has a cutoff in the nonbonded utilities (the fused mode: the force's own cell list),
+ * the context never reorders atoms, and the particles are declared one group: OpenMM's search for
+ * identical molecules, which compares each molecule with every distinct one found so far (System
+ * masses included), is then linear instead of quadratic in the media of spread diameters (56 s for
+ * 1.1e5 such media on PoCL; docs/gpu.md).
+ */
 class CommonCalcDEMContactForceKernel::ForceInfo : public ComputeForceInfo {
 public:
-    explicit ForceInfo(const CommonCalcDEMContactForceKernel& owner) : owner(owner) {
+    explicit ForceInfo(ComputeContext& cc, int numParticles) : cc(cc), numParticles(numParticles) {
     }
-    bool areParticlesIdentical(int p1, int p2) {
-        return owner.radius[p1] == owner.radius[p2] && owner.type[p1] == owner.type[p2] &&
-               owner.role[p1] == owner.role[p2] && owner.body[p1] == owner.body[p2] &&
-               owner.segment[p1] == owner.segment[p2] && owner.normalX[p1] == owner.normalX[p2] &&
-               owner.normalY[p1] == owner.normalY[p2];
+    int getNumParticleGroups() {
+        return cc.getNonbondedUtilities().getUseCutoff() ? 0 : 1;
+    }
+    void getParticlesInGroup(int index, vector<int>& particles) {
+        particles.resize(numParticles);
+        for (int i = 0; i < numParticles; i++)
+            particles[i] = i;
+    }
+    bool areGroupsIdentical(int group1, int group2) {
+        return true;
     }
 private:
-    const CommonCalcDEMContactForceKernel& owner;
+    ComputeContext& cc;
+    const int numParticles;
 };
 
 /** Re-uploads the per-particle arrays in the context's new atom order. */
@@ -48,7 +64,7 @@ CommonCalcDEMContactForceKernel::CommonCalcDEMContactForceKernel(string name, co
     : CalcDEMContactForceKernel(name, platform), cc(cc), hasInitializedKernels(false), useDouble(false),
       includeElastic(true), numParticles(0), numTypes(0), normalLaw(0), tangentialLaw(0), rollingLaw(0),
       eventCapacity(0), threads(0), energyThreads(0), blockSize(0), split(1), numCells(0), cutoff(0),
-      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), samples(0), info(NULL) {
+      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), samples(0) {
 }
 
 CommonCalcDEMContactForceKernel::~CommonCalcDEMContactForceKernel() {
@@ -137,8 +153,7 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     rotatingBodies = force.getRotatingBodies();
     useDouble = cc.getUseDoublePrecision() || cc.getUseMixedPrecision();
     readParameters(force);
-    info = new ForceInfo(*this);
-    cc.addForce(info);
+    cc.addForce(new ForceInfo(cc, numParticles));
 
     const int padded = cc.getPaddedNumAtoms();
     const int mixedSize = (useDouble ? sizeof(double) : sizeof(float));
@@ -198,7 +213,6 @@ void CommonCalcDEMContactForceKernel::copyParametersToContext(ContextImpl& conte
     readParameters(force);
     uploadParticles();
     uploadPairTable(force);
-    cc.invalidateMolecules(info);
 }
 
 void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& force) {

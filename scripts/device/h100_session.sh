@@ -34,6 +34,7 @@
 #       ceiling in blocks of 1,000 and 3,000 steps, the 1e6 step with the media in a random order.
 #   bash scripts/device/h100_session.sh check     after a kernel change: the CUDA tests, native
 #       against custom at 1e6 and 1e4, the engine's and the batch's CUDA tests, the impact case.
+#   bash scripts/device/h100_session.sh cases     every validation case on CUDA in double, the demo.
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -192,6 +193,14 @@ check)
         tests/test_batch.py -k gpu_kernels
     validate_impact_cuda 30
     ;;
+cases)
+    step 150 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision double
+    step 100 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
+        --progress jsonl --out /tmp/demo
+    cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
+    tar czf "$PACK" -C "$OUT" .
+    ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
         --sizes 1000000 10000 demo 1000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
@@ -218,5 +227,5 @@ all)
     native_cuda_1m 120
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|sweep|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sweep|all"; exit 2 ;;
 esac

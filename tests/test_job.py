@@ -190,6 +190,47 @@ def test_settle_softening_keeps_the_overlap_of_soft_media_small(tmp_path):
     assert settle_softening(steel, 1e-3) == 1e-3
 
 
+def test_stiffening_starts_the_settled_bed_at_rest(tmp_path, monkeypatch):
+    """A bed settled with softened moduli carries its weight at (1/softening)^(2/3) times the
+    overlaps of the real ones: handed to the real moduli at once it pops (held bodies, 30 contact
+    times: a kinetic energy hundreds of times loading.settle's rest threshold). Stiffened in
+    stages (job.stiffen) it starts at rest: the same run stays far below the threshold."""
+    from vibro_openmm import job, loading
+    from vibro_openmm.engine.runner import OpenMMEngine
+    from vibro_openmm.motion import MotionLaw
+    from vibro_openmm.scene import load_scene
+    from vibro_openmm.section import build_section
+    path = tmp_path / "box.toml"
+    path.write_text(BOX.replace("settle = false", "settle = true"))
+    scene = load_scene(path)
+    section = build_section(scene)
+    opts = job.JobOptions(platform="CPU", progress="quiet")
+    with monkeypatch.context() as patch:  # the settled state as the soft run leaves it
+        patch.setattr(job, "stiffen", lambda system, *args: (system, {"stiffen_stages": 0}))
+        soft, record = job._settle(section, opts, "abm4_pece", section.dt)
+    assert record["settled"]
+    factor = job.settle_softening(section.system, scene.data["run"]["settle_softening"])
+    stiff, stiffened = job.stiffen(soft, factor, "abm4_pece", section.dt, opts)
+    assert stiffened["stiffen_stages"] == len(job.stiffening_factors(factor)) > 1
+    n = soft.n_media
+    threshold = loading.KE_FRACTION * float(
+        np.sum(soft.mass[:n] * np.linalg.norm(soft.gravity) * soft.radius[:n]))
+
+    def held_kinetic_energy(system):
+        held = dataclasses.replace(
+            system, motions=[MotionLaw() for _ in system.motions],
+            positions=np.vstack([system.positions[:n], system.body_frame[n:]]),
+            velocities=np.vstack([system.velocities[:n], np.zeros((system.n_boundary, 2))]),
+            omega=np.concatenate([system.omega[:n], np.zeros(system.n_boundary)]))
+        engine = OpenMMEngine(held, "abm4_pece", section.dt, platform="CPU")
+        engine.run(30.0 * float(np.nanmin(system.table.contact_time)))
+        return float(engine.kinetic_energy())
+
+    assert held_kinetic_energy(soft) > 30.0 * threshold
+    assert held_kinetic_energy(stiff) < 0.03 * threshold
+    assert not stiff.velocities[:n].any() and not stiff.omega[:n].any()
+
+
 def test_custom_integrator_on_request(scene_file, tmp_path):
     """--integrator-impl custom runs the CustomIntegrator (the default is the native one), and
     the two give the same impacts on the same scene."""

@@ -31,7 +31,8 @@ from . import __version__, atomic, loading
 from .contact import effective_modulus
 from .errors import UserError
 from .events import concatenate_events
-from .section import build_section, check_start
+from .motion import MotionLaw
+from .section import build_section, check_start, initial_overlaps
 from .technology import models
 from .technology.fields import FieldAverager
 from .technology.segments import SegmentTable
@@ -277,7 +278,95 @@ def _settle(section, opts, scheme, dt):
               "settle_wall_s": float(result.wall_time),
               "packing_fraction": float(result.bed.packing_fraction),
               "fill_height_mm": float(result.bed.fill_height)}
+    settled, stiffen_record = stiffen(settled, factor, scheme, dt, opts)
+    record.update(stiffen_record)
     return settled, record
+
+
+#: Stiffening after a softened settle (:func:`stiffen`): the number of stages per factor of 10 in
+#: the moduli, the length of a stage in its own contact times, and the media drag of a stage as
+#: 1 / (that many of its contact times).
+STIFFEN_STAGES_PER_DECADE = 1.7
+STIFFEN_CONTACT_TIMES = 150.0
+STIFFEN_DRAG_CONTACT_TIMES = 20.0
+
+
+def stiffening_factors(softening):
+    """The modulus factors of the stiffening stages after a settle at ``softening`` (< 1): a
+    geometric sequence from it to 1, about 4x a stage (STIFFEN_STAGES_PER_DECADE); empty at 1."""
+    if softening >= 1.0:
+        return []
+    stages = int(np.ceil(STIFFEN_STAGES_PER_DECADE * np.log10(1.0 / softening)))
+    return [float(softening ** (1.0 - k / stages)) for k in range(1, stages + 1)]
+
+
+def stiffen(system, softening, scheme, dt, opts):
+    """Bring media settled at the moduli x ``softening`` to the real moduli, at rest.
+
+    A bed settled soft carries its weight at overlaps (1/softening)^(2/3) times those of the real
+    moduli (Hertz): 86x at 1.25e-3. Started at once with the real moduli it pops: the demo's
+    settled bed went from a mean media speed of 0.10 m/s to 0.89 m/s (largest 4.4 m/s) within
+    0.2 ms of the vibration run (benchmarks/README.md, "The settled bed's start"), and overlaps
+    left by the soft run can exceed the real system's contact search (its initial-state guard).
+    Here the moduli return to the real ones in stages (:func:`stiffening_factors`), each run from
+    rest (media velocities and spins zero, bodies at rest) for STIFFEN_CONTACT_TIMES of its
+    contact times at the time step scaled with them, with a media drag of
+    1 / (STIFFEN_DRAG_CONTACT_TIMES contact times): the bed expands to the overlaps of the real
+    moduli and the energy that frees is dissipated. About 37,500 steps of the real time step from
+    a softening of 1.25e-3.
+
+    Parameters
+    ----------
+    system : DEMSystem
+        The settled section (real moduli, motion laws, time 0).
+    softening : float
+        The settle's modulus factor.
+    scheme : str
+    dt : float
+        Vibration time step, ms.
+    opts : JobOptions
+
+    Returns
+    -------
+    (DEMSystem, dict)
+        The system with the stiffened media at rest, and the record fields ``stiffen_stages``,
+        ``stiffen_wall_s`` and ``start_overlap_mm`` (the largest overlap of the start,
+        :func:`~vibro_openmm.section.initial_overlaps`).
+    """
+    factors = stiffening_factors(softening)
+    if not factors or system.n_media == 0:
+        return system, {"stiffen_stages": 0}
+    start = _time.perf_counter()
+    n = system.n_media
+    real_tc = float(np.nanmin(system.table.contact_time))
+    _say(opts, {"phase": "stiffen", "stages": len(factors)},
+         f"stiffening the settled bed to the real moduli in {len(factors)} stages...")
+    positions = system.positions[:n]
+    rest = dataclasses.replace(
+        system, motions=[MotionLaw() for _ in system.motions],
+        velocities=np.zeros_like(system.velocities), omega=np.zeros_like(system.omega))
+    for factor in factors:
+        table = softened_table(system.table, factor)
+        tc = float(np.nanmin(table.contact_time))
+        drag = 1.0 / (STIFFEN_DRAG_CONTACT_TIMES * tc)
+        stage = dataclasses.replace(
+            rest, table=table, drag_linear=system.drag_linear + drag,
+            drag_angular=system.drag_angular + drag,
+            positions=np.vstack([positions, system.body_frame[n:]]))
+        engine = _make_engine(stage, scheme, dt * tc / real_tc, opts)
+        engine.run(STIFFEN_CONTACT_TIMES * tc)
+        positions = np.array(engine.positions[:n])
+    stiff = dataclasses.replace(
+        system, positions=np.vstack([positions, system.positions[n:]]),
+        velocities=np.vstack([np.zeros((n, 2)), system.velocities[n:]]),
+        omega=np.concatenate([np.zeros(n), system.omega[n:]]))
+    overlaps = initial_overlaps(stiff)
+    overlap = overlaps[0][2] if overlaps else 0.0
+    wall = _time.perf_counter() - start
+    _say(opts, {"phase": "stiffened", "wall_s": wall, "start_overlap_mm": overlap},
+         f"stiffened in {wall:.0f} s: largest overlap {overlap:.2g} mm")
+    return stiff, {"stiffen_stages": len(factors), "stiffen_wall_s": wall,
+                   "start_overlap_mm": overlap}
 
 
 def _field_grid(section):

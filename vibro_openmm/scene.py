@@ -219,7 +219,9 @@ SCENE_SCHEMA = {
         "duration_ms": Key("float", 100.0, "simulated time of the vibration run, ms", **POSITIVE),
         "settle": Key("bool", True, "let placed media settle under gravity with the bodies at "
                       "rest before the vibration starts, until they are at rest "
-                      "(vibro_openmm.loading.settle); explicit particles never settle"),
+                      "(vibro_openmm.loading.settle), then stiffened to the real moduli in "
+                      "stages and started at rest (vibro_openmm.job.stiffen); explicit particles "
+                      "never settle"),
         "settle_softening": Key("float", 1e-3, "factor on the effective Young's moduli while "
                                 "settling (a standard DEM device: 1e-3 makes the contact time and "
                                 "the time step 16 times longer; the packing of stiff balls under "

@@ -30,8 +30,9 @@ def settle_packed(sections, opts, scheme, dt, names=None):
     come every twentieth of the shortest free-fall time over the beds; a section is settled, and
     its state taken, when its media kinetic energy was below ``KE_FRACTION`` sum(m |g| R) at two
     consecutive checks and its own free-fall time has passed, or at its ``run.settle_max_ms``
-    (default 30 free-fall times). Sections that do not settle (``run.settle`` false, explicit
-    media) are returned as they are.
+    (default 30 free-fall times); each is then stiffened to the real moduli on its own
+    (:func:`vibro_openmm.job.stiffen`, as ``job._settle`` does). Sections that do not settle
+    (``run.settle`` false, explicit media) are returned as they are.
 
     Parameters
     ----------
@@ -129,6 +130,8 @@ def settle_packed(sections, opts, scheme, dt, names=None):
         record = {"settled": bool(settled), "settle_time_ms": t, "settle_wall_s": float(wall),
                   "packing_fraction": float(bed.packing_fraction),
                   "fill_height_mm": float(bed.fill_height), "settle_batched": True}
+        system, stiffen_record = J.stiffen(system, softening, scheme, dt, opts)
+        record.update(stiffen_record)
         out[k] = (system, record)
     J._say(opts, {"phase": "settled", "sections": len(todo), "wall_s": wall,
                   "settled": [out[k][1]["settled"] for k in todo],

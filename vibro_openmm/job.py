@@ -778,9 +778,9 @@ def _demo(args):
 #: a GPU.
 DEMO_DURATION_MS = {"cpu": 20.0, "gpu": 200.0}
 #: Longest (softened) settling of the demo, ms: the grid placement is close to a packing (150 ms:
-#: about 70 s on two CPU cores, bulk packing 0.85); on a GPU up to 300 ms, beyond the free-fall
+#: 70-90 s on two CPU cores, bulk packing 0.85); on a GPU up to 300 ms, beyond the free-fall
 #: time over the bed (about 240 ms), though on the H100 the bed had not yet met the rest criterion
-#: of loading.settle at 300 ms (24 s of settling, packing 0.876; benchmarks/README.md).
+#: of loading.settle at 300 ms (9.5 s of settling, packing 0.871; benchmarks/README.md).
 DEMO_SETTLE_MS = {"cpu": 150.0, "gpu": 300.0}
 
 

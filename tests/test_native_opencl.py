@@ -139,3 +139,34 @@ def test_native_gpu_resume_is_exact(scheme, tmp_path):
     for name in ("a0", "u3", "phi"):
         assert np.array_equal(resumed.integrator.getPerDofVariableByName(name),
                               whole.integrator.getPerDofVariableByName(name)), name
+
+
+@pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
+def test_spatial_sort_keeps_the_trajectory(scheme, monkeypatch):
+    """Where the System has the DEM contact force alone (fused mode: OpenMM never reorders its
+    atoms), the native integrator renumbers them along a Hilbert curve every
+    VIBRO_DEM_SORT_INTERVAL steps: the atom order changes, and the state and the events are the
+    unsorted run's to the bit (fixed-point force sums are exact in any order; the Adams history
+    and the force's per-particle data follow the order)."""
+    system = rocking_box()
+    engines = {}
+    for interval in ("40", "0"):
+        monkeypatch.setenv("VIBRO_DEM_SORT_INTERVAL", interval)
+        engines[interval] = OpenMMEngine(system, scheme, platform=GPU, precision="mixed",
+                                         fused=True)
+    start = atom_order(engines["40"])
+    _step(engines.values(), STEPS)  # sorted after every 40 steps; OpenMM never reorders here
+    sorted_run, plain = engines["40"], engines["0"]
+    assert not np.array_equal(atom_order(sorted_run), start)
+    assert np.array_equal(atom_order(plain), start)
+    for name in STATE:
+        assert np.array_equal(getattr(sorted_run, name), getattr(plain, name)), name
+    a, b = sorted_run.drain_events(), plain.drain_events()
+    assert len(a) > 0 and np.array_equal(np.sort(a, order=list(a.dtype.names)),
+                                         np.sort(b, order=list(b.dtype.names)))
+
+
+def test_sort_interval_is_checked(monkeypatch):
+    monkeypatch.setenv("VIBRO_DEM_SORT_INTERVAL", "-3")
+    with pytest.raises(openmm.OpenMMException, match="VIBRO_DEM_SORT_INTERVAL"):
+        OpenMMEngine(rocking_box(), "abm4_pece", platform=GPU, precision="mixed", fused=True)

@@ -35,6 +35,8 @@
 #   bash scripts/device/h100_session.sh check     after a kernel change: the CUDA tests, native
 #       against custom at 1e6 and 1e4, the engine's and the batch's CUDA tests, the impact case.
 #   bash scripts/device/h100_session.sh cases     every validation case on CUDA in double, the demo.
+#   bash scripts/device/h100_session.sh sort      the CUDA tests, then the 1e6 bed in a random order
+#       before and after the native integrator's spatial sort (scripts/device/sort_probe.py).
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
 #       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
 #       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
@@ -201,6 +203,11 @@ cases)
     cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
     tar czf "$PACK" -C "$OUT" .
     ;;
+sort)
+    tests_cuda 110
+    step 80 sort_1m python3 scripts/device/sort_probe.py --platform CUDA --precision mixed \
+        --media 1000000 --interval 4000 --output "$OUT/sort_1m_h100.json"
+    ;;
 sweep)
     step 200 kernel_sweep python3 scripts/device/kernel_sweep.py --platform CUDA --precision mixed \
         --sizes 1000000 10000 demo 1000 --block-s 0.3 --output "$OUT/kernel_sweep_h100.json" \
@@ -227,5 +234,5 @@ all)
     native_cuda_1m 120
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sweep|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sort|sweep|all"; exit 2 ;;
 esac

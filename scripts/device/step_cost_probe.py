@@ -89,17 +89,17 @@ def probe(n, variant, platform, precision, block_s, blocks=()):
     return rec
 
 
-def step_cost(engine, block_s):
+def step_cost(engine, block_s, k1=None):
     """Step cost of ``engine`` by difference of two block lengths (fields of a record).
 
     The block lengths come from a first estimate of the step time with the synchronisation taken
     out (at 1e6 media the read of the positions that ends a block costs about as much as 50
-    steps): k2 = 4 k1 steps take about ``block_s`` of stepping.
+    steps): k2 = 4 k1 steps take about ``block_s`` of stepping; or k1 is given.
     """
     benchlib.advance(engine, 10)
     sync = best_block(engine, 0)
     per_step = max(best_block(engine, 20, 1) - sync, 1e-7) / 20
-    k1 = max(5, int(0.25 * block_s / per_step))
+    k1 = k1 or max(5, int(0.25 * block_s / per_step))
     k2 = 4 * k1
     t1, t2 = best_block(engine, k1), best_block(engine, k2)
     cost = (t2 - t1) / (k2 - k1)

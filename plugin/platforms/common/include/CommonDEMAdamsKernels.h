@@ -81,6 +81,15 @@ private:
     void launchPredictor(double ts, bool predict);
     /** Do the pending corrector or push: the predictor launch without its prediction. */
     void completePending();
+    /**
+     * Renumber the atoms along a Hilbert curve over their bounding box (docs/gpu.md, "Atom
+     * order"): the context's arrays are permuted and the reorder listeners run, as for OpenMM's
+     * own reordering, which a System of DEM contact forces alone never gets. Every sortInterval
+     * steps where the System has no other force, no constraint and no virtual site.
+     */
+    void sortAtomsSpatially();
+    template <class Real4, class Mixed4>
+    void sortAtomsSpatially(bool correction);
     void startupStep(OpenMM::ContextImpl& context, double t);
     void adamsStep(OpenMM::ContextImpl& context, double t);
     OpenMM::ComputeContext& cc;
@@ -93,6 +102,10 @@ private:
     int numParticles, numHarmonics, numRotations, lawStride, groups, head;
     double dt, t0, time, gravityX, gravityY;
     long long nstep;
+    /** Steps between spatial sorts of the atoms where VIBRO_DEM_SORT_INTERVAL is unset. */
+    static const int DefaultSortInterval = 10000;
+    // steps between spatial sorts of the atoms (0: never), steps since the last sort or reordering
+    int sortInterval, stepsSinceSort;
     std::string sampleParameter;
     std::vector<DEMAdamsIntegrator::Body> bodies;
     // Per particle, System order: (mass, z mass, linear drag, angular drag), (X - c, c), body.

@@ -1,5 +1,7 @@
 #include "CommonDEMAdamsKernels.h"
 #include "CommonDEMKernelSources.h"
+#include "CommonEnvironment.h"
+#include "DEMContactForce.h"
 #include "internal/DEMAdamsIntegratorUtilities.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/common/ContextSelector.h"
@@ -40,7 +42,7 @@ private:
 CommonIntegrateDEMAdamsStepKernel::CommonIntegrateDEMAdamsStepKernel(string name, const Platform& platform, ComputeContext& cc)
     : IntegrateDEMAdamsStepKernel(name, platform), cc(cc), pec(false), rotation(true), useDouble(false), pendingPush(false), pendingCorrect(false),
       numParticles(0), numHarmonics(0), numRotations(0), lawStride(0), groups(-1), head(0), dt(0), t0(0), time(0),
-      gravityX(0), gravityY(0), nstep(0) {
+      gravityX(0), gravityY(0), nstep(0), sortInterval(0), stepsSinceSort(0) {
 }
 
 void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const DEMAdamsIntegrator& integrator) {
@@ -118,6 +120,17 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
     vector<vector<double> > zero(DEMAdamsIntegratorUtilities::NumPerDofArrays, vector<double>(3 * numParticles, 0.0));
     uploadState(lastOrder, zero);
     nstep = 0;
+    sortInterval = integerFromEnvironment("DEMAdamsIntegrator", "VIBRO_DEM_SORT_INTERVAL", 0, 1 << 30,
+                                          DefaultSortInterval, "every " + to_string(DefaultSortInterval) + " steps");
+    // Only the DEM contact force follows any permutation of the atoms (OpenMM's other forces keep
+    // per-atom data that only OpenMM's own reordering, among identical particles, respects).
+    bool onlyContactForces = (system.getNumConstraints() == 0);
+    for (int i = 0; i < system.getNumForces(); i++)
+        onlyContactForces = onlyContactForces && dynamic_cast<const DEMContactForce*>(&system.getForce(i)) != NULL;
+    for (int i = 0; i < system.getNumParticles(); i++)
+        onlyContactForces = onlyContactForces && !system.isVirtualSite(i);
+    if (!onlyContactForces)
+        sortInterval = 0;
     createKernels();
     cc.addReorderListener(new ReorderListener(*this));
 }
@@ -456,12 +469,91 @@ void CommonIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const DEMA
     time = t0 + (double) nstep * dt;
     cc.setStepCount(cc.getStepCount() + 1);
     cc.reorderAtoms();
-    if ((pendingPush || pendingCorrect) && cc.getAtomsWereReordered()) {
+    bool reordered = cc.getAtomsWereReordered();
+    stepsSinceSort = (reordered ? 0 : stepsSinceSort + 1);
+    if (sortInterval > 0 && stepsSinceSort >= sortInterval) {
+        sortAtomsSpatially();
+        stepsSinceSort = 0;
+        reordered = true;
+    }
+    if ((pendingPush || pendingCorrect) && reordered) {
         // the forces are in the old atom order: evaluate them again at the same state (the sample
         // parameter is unchanged, so no event sample is taken twice) and complete the step now
         evaluate(context);
         completePending();
     }
+}
+
+/** Index of the cell (x, y) of an n x n grid (n a power of 2) along the Hilbert curve. */
+static long long hilbertIndex(int n, int x, int y) {
+    long long d = 0;
+    for (int s = n / 2; s > 0; s /= 2) {
+        const int rx = (x & s) > 0, ry = (y & s) > 0;
+        d += (long long) s * s * ((3 * rx) ^ ry);
+        if (ry == 0) {
+            if (rx == 1) {
+                x = n - 1 - x;
+                y = n - 1 - y;
+            }
+            swap(x, y);
+        }
+    }
+    return d;
+}
+
+void CommonIntegrateDEMAdamsStepKernel::sortAtomsSpatially() {
+    if (cc.getUseDoublePrecision())
+        sortAtomsSpatially<mm_double4, mm_double4>(false);
+    else if (cc.getUseMixedPrecision())
+        sortAtomsSpatially<mm_float4, mm_double4>(true);
+    else
+        sortAtomsSpatially<mm_float4, mm_float4>(false);
+}
+
+template <class Real4, class Mixed4>
+void CommonIntegrateDEMAdamsStepKernel::sortAtomsSpatially(bool correction) {
+    const int n = cc.getNumAtoms();
+    vector<Real4> posq, posqCorrection;
+    vector<Mixed4> velm;
+    cc.getPosq().download(posq);
+    cc.getVelm().download(velm);
+    if (correction)
+        cc.getPosqCorrection().download(posqCorrection);
+    vector<double> x(n), y(n);
+    for (int i = 0; i < n; i++) {
+        x[i] = posq[i].x + (correction ? (double) posqCorrection[i].x : 0.0);
+        y[i] = posq[i].y + (correction ? (double) posqCorrection[i].y : 0.0);
+    }
+    const double minX = *min_element(x.begin(), x.end()), maxX = *max_element(x.begin(), x.end());
+    const double minY = *min_element(y.begin(), y.end()), maxY = *max_element(y.begin(), y.end());
+    // a grid of about 1 to 4 atoms per cell over the bounding box, at most 2^15 a side
+    int side = 1;
+    while (side < 32768 && (long long) side * side < n)
+        side *= 2;
+    const double scale = (side - 1) / max(max(maxX - minX, maxY - minY), 1e-300);
+    vector<pair<long long, int> > keys(n);
+    for (int i = 0; i < n; i++)
+        keys[i] = make_pair(hilbertIndex(side, (int) ((x[i] - minX) * scale), (int) ((y[i] - minY) * scale)), i);
+    sort(keys.begin(), keys.end());
+    vector<Real4> newPosq(posq), newCorrection(posqCorrection);
+    vector<Mixed4> newVelm(velm);
+    vector<int> index(cc.getAtomIndex());
+    vector<mm_int4> offsets(cc.getPosCellOffsets());
+    for (int i = 0; i < n; i++) {
+        const int from = keys[i].second;
+        newPosq[i] = posq[from];
+        newVelm[i] = velm[from];
+        if (correction)
+            newCorrection[i] = posqCorrection[from];
+        index[i] = cc.getAtomIndex()[from];
+        offsets[i] = cc.getPosCellOffsets()[from];
+    }
+    cc.getPosq().upload(newPosq);
+    cc.getVelm().upload(newVelm);
+    if (correction)
+        cc.getPosqCorrection().upload(newCorrection);
+    cc.setPosCellOffsets(offsets);
+    cc.setAtomIndex(index); // uploads the index and runs the reorder listeners (this kernel's, the force's)
 }
 
 void CommonIntegrateDEMAdamsStepKernel::finishSteps(ContextImpl& context) {

@@ -1,5 +1,6 @@
 #include "CommonDEMKernels.h"
 #include "CommonDEMKernelSources.h"
+#include "CommonEnvironment.h"
 #include "internal/DEMContactForceImpl.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/common/ComputeForceInfo.h"
@@ -225,19 +226,6 @@ void CommonCalcDEMContactForceKernel::uploadPairTable(const DEMContactForce& for
     uploadMixed(pairParams, table);
 }
 
-/** The integer value of the environment variable name (lo .. hi), or fallback where it is unset. */
-static int integerFromEnvironment(const char* name, int lo, int hi, int fallback) {
-    const char* value = getenv(name);
-    if (value == NULL)
-        return fallback;
-    char* end = NULL;
-    const long requested = strtol(value, &end, 10);
-    if (end == value || *end != '\0' || requested < lo || requested > hi)
-        throw OpenMMException("DEMContactForce: " + string(name) + " is '" + string(value) + "'; it must be an integer from " +
-                              to_string(lo) + " to " + to_string(hi) + " (unset: chosen by the system size)");
-    return (int) requested;
-}
-
 int CommonCalcDEMContactForceKernel::layCellLists() {
     // The torus of cell lists (docs/gpu.md), from the atoms' extent at the first evaluation:
     // columns and rows powers of two that cover the extent's cells plus a margin of 3. NUM_CELLS is
@@ -311,7 +299,8 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     // platform caps the work groups of a launch; they take the other chunks on demand. An evaluation
     // with energy has at most one work item per entry of the energy buffer.
     split = (int) min((long long) CellsPerAtom, max(1LL, ((long long) SplitTarget + cc.getNumAtoms() - 1) / max(1, cc.getNumAtoms())));
-    split = integerFromEnvironment("VIBRO_DEM_THREADS_PER_PARTICLE", 1, CellsPerAtom, split);
+    split = integerFromEnvironment("DEMContactForce", "VIBRO_DEM_THREADS_PER_PARTICLE", 1, CellsPerAtom, split,
+                                   "chosen by the system size");
     blockSize = 128;
     defines["GRID_BITS"] = cc.intToString(layCellLists());
     threads = (cc.getNumAtoms() * split + blockSize - 1) / blockSize * blockSize;

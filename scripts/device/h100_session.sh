@@ -93,6 +93,16 @@ scaling_1m_cuda() {  # the 1e6 bed in bench_scaling's blocks, CUDA only
     step "$1" scaling_1m python3 scripts/bench_scaling.py --out "$OUT" --tag _h100_1m \
         --sizes 1000000 --engines CUDA:mixed --block-s 0.4
 }
+validate_cuda_double() {  # every verification case on CUDA in double
+    step "$1" validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
+        --platform CUDA --precision double
+}
+demo_cuda() {  # the demo on CUDA, 20 ms of vibration, and its summary
+    step "$1" demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
+        --progress jsonl --out /tmp/demo
+    cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
+    tar czf "$PACK" -C "$OUT" .
+}
 validate_impact_cuda() {  # the impact-speed verification case on CUDA, mixed
     step "$1" validate_impact_cuda python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision mixed --case impact_speed
@@ -103,8 +113,7 @@ correct)
     step 40 test_batch_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_batch.py -k gpu_kernels
     test_engine_cuda 90
-    step 150 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
-        --platform CUDA --precision double
+    validate_cuda_double 150
     step 80 validate_cuda_mixed python3 -m vibro_openmm.cli validate --engine openmm \
         --platform CUDA --precision mixed --case hertz_impact --case restitution \
         --case oblique_impact --case vibrating_plate --case energy
@@ -115,10 +124,7 @@ speed)
     step 40 plugin_force_cuda python3 scripts/bench_plugin_force.py --platform CUDA \
         --precision mixed --output "$OUT/plugin_force_cuda_mixed.json"
     batch_h100 90 5 20
-    step 130 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
-        --progress jsonl --out /tmp/demo
-    cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
-    tar czf "$PACK" -C "$OUT" .
+    demo_cuda 130
     ;;
 probe)
     tests_cuda 60
@@ -196,12 +202,8 @@ check)
     validate_impact_cuda 30
     ;;
 cases)
-    step 150 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
-        --platform CUDA --precision double
-    step 100 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
-        --progress jsonl --out /tmp/demo
-    cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
-    tar czf "$PACK" -C "$OUT" .
+    validate_cuda_double 150
+    demo_cuda 100
     ;;
 sort)
     tests_cuda 110
@@ -225,12 +227,9 @@ all)
     tests_cuda 100
     native_cuda 50
     test_engine_cuda 60
-    step 90 demo_cuda python3 -m vibro_openmm.cli demo --platform CUDA --duration 20ms \
-        --progress jsonl --out /tmp/demo
-    cp /tmp/demo/summary.md "$OUT/demo_summary.md" 2>/dev/null
+    demo_cuda 90
     batch_h100 70 20
-    step 110 validate_cuda_double python3 -m vibro_openmm.cli validate --engine openmm \
-        --platform CUDA --precision double
+    validate_cuda_double 110
     native_cuda_1m 120
     ;;
 *)

@@ -141,18 +141,26 @@ def test_native_gpu_resume_is_exact(scheme, tmp_path):
                               whole.integrator.getPerDofVariableByName(name)), name
 
 
-@pytest.mark.parametrize("scheme", ["abm4_pece", "abm4_pec"])
-def test_spatial_sort_keeps_the_trajectory(scheme, monkeypatch):
+#: Sorted against unsorted run after STEPS steps (largest relative difference of the state). The
+#: forces are fixed-point sums, exact in any order, but the atom that computes a pair may change
+#: with the order, and with it the last bits of the pair's force: none seen in mixed and double,
+#: 5e-6 in single.
+SORT_TOLERANCE = {"single": 5e-5, "mixed": 1e-12, "double": 1e-12}
+
+
+@pytest.mark.parametrize("scheme, precision", [("abm4_pece", "mixed"), ("abm4_pec", "mixed"),
+                                               ("abm4_pece", "double"), ("abm4_pece", "single")])
+def test_spatial_sort_keeps_the_trajectory(scheme, precision, monkeypatch):
     """Where the System has the DEM contact force alone (fused mode: OpenMM never reorders its
     atoms), the native integrator renumbers them along a Hilbert curve every
     VIBRO_DEM_SORT_INTERVAL steps: the atom order changes, and the state and the events are the
-    unsorted run's to the bit (fixed-point force sums are exact in any order; the Adams history
-    and the force's per-particle data follow the order)."""
+    unsorted run's to rounding (SORT_TOLERANCE; the Adams history and the force's per-particle
+    data follow the order)."""
     system = rocking_box()
     engines = {}
     for interval in ("40", "0"):
         monkeypatch.setenv("VIBRO_DEM_SORT_INTERVAL", interval)
-        engines[interval] = OpenMMEngine(system, scheme, platform=GPU, precision="mixed",
+        engines[interval] = OpenMMEngine(system, scheme, platform=GPU, precision=precision,
                                          fused=True)
     start = atom_order(engines["40"])
     _step(engines.values(), STEPS)  # sorted after every 40 steps; OpenMM never reorders here
@@ -160,10 +168,11 @@ def test_spatial_sort_keeps_the_trajectory(scheme, monkeypatch):
     assert not np.array_equal(atom_order(sorted_run), start)
     assert np.array_equal(atom_order(plain), start)
     for name in STATE:
-        assert np.array_equal(getattr(sorted_run, name), getattr(plain, name)), name
+        assert _relative(getattr(sorted_run, name), getattr(plain, name)) <= \
+            SORT_TOLERANCE[precision], name
     a, b = sorted_run.drain_events(), plain.drain_events()
-    assert len(a) > 0 and np.array_equal(np.sort(a, order=list(a.dtype.names)),
-                                         np.sort(b, order=list(b.dtype.names)))
+    key = ["segment", "particle", "body"]
+    assert len(a) > 0 and np.array_equal(np.sort(a[key], order=key), np.sort(b[key], order=key))
 
 
 def test_sort_interval_is_checked(monkeypatch):

@@ -213,3 +213,23 @@ def test_shuffled_bed_is_the_same_bed_renumbered():
     assert np.array_equal(state(rows)[order], state(mixed)[np.lexsort(state(mixed).T)])
     assert not np.array_equal(state(rows), state(mixed))
     assert np.array_equal(rows.positions[~media], mixed.positions[~media])
+
+
+@needs_plugin
+def test_sort_probe_measures_both_sides_of_the_first_sort(tmp_path, monkeypatch):
+    """scripts/device/sort_probe.py on PoCL: the step cost before the first spatial sort and
+    after it, both between two sorts, and the block that holds the sort."""
+    import openmm
+    if "OpenCL" not in [openmm.Platform.getPlatform(k).getName()
+                        for k in range(openmm.Platform.getNumPlatforms())]:
+        pytest.skip("no OpenCL platform (install pocl-opencl-icd)")
+    sys.path.insert(0, os.path.join(ROOT, "scripts", "device"))
+    import sort_probe
+    monkeypatch.setenv("VIBRO_DEM_SORT_INTERVAL", "0")  # undone after the test, as the probe's own
+    out = tmp_path / "sort.json"
+    sort_probe.main(["--platform", "OpenCL", "--media", "400", "--interval", "300", "--k1", "5",
+                     "--output", str(out)])
+    rec = json.loads(out.read_text())
+    assert rec["interval"] == 300 and rec["sort_block_steps"] > 0
+    assert rec["before"]["step_cost_us"] > 0 and rec["after"]["step_cost_us"] > 0
+    assert rec["before"]["k1"] == rec["after"]["k1"] == 5

@@ -535,18 +535,21 @@ void CommonIntegrateDEMAdamsStepKernel::sortAtomsSpatially(bool correction) {
     for (int i = 0; i < n; i++)
         keys[i] = make_pair(hilbertIndex(side, (int) ((x[i] - minX) * scale), (int) ((y[i] - minY) * scale)), i);
     sort(keys.begin(), keys.end());
+    // the padding atoms past n keep their places
     vector<Real4> newPosq(posq), newCorrection(posqCorrection);
     vector<Mixed4> newVelm(velm);
-    vector<int> index(cc.getAtomIndex());
-    vector<mm_int4> offsets(cc.getPosCellOffsets());
+    const vector<int>& oldIndex = cc.getAtomIndex();
+    const vector<mm_int4>& oldOffsets = cc.getPosCellOffsets();
+    vector<int> index(oldIndex);
+    vector<mm_int4> offsets(oldOffsets);
     for (int i = 0; i < n; i++) {
         const int from = keys[i].second;
         newPosq[i] = posq[from];
         newVelm[i] = velm[from];
         if (correction)
             newCorrection[i] = posqCorrection[from];
-        index[i] = cc.getAtomIndex()[from];
-        offsets[i] = cc.getPosCellOffsets()[from];
+        index[i] = oldIndex[from];
+        offsets[i] = oldOffsets[from];
     }
     cc.getPosq().upload(newPosq);
     cc.getVelm().upload(newVelm);

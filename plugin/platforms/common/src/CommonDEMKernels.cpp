@@ -4,9 +4,9 @@
 #include "internal/DEMContactForceImpl.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/common/ComputeForceInfo.h"
-#include "openmm/common/NonbondedUtilities.h"
 #include "openmm/common/ComputeVectorTypes.h"
 #include "openmm/common/ContextSelector.h"
+#include "openmm/common/NonbondedUtilities.h"
 #include "openmm/internal/ContextImpl.h"
 #include <algorithm>
 #include <cmath>

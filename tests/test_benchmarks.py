@@ -219,9 +219,8 @@ def test_shuffled_bed_is_the_same_bed_renumbered():
 def test_sort_probe_measures_both_sides_of_the_first_sort(tmp_path, monkeypatch):
     """scripts/device/sort_probe.py on PoCL: the step cost before the first spatial sort and
     after it, both between two sorts, and the block that holds the sort."""
-    import openmm
-    if "OpenCL" not in [openmm.Platform.getPlatform(k).getName()
-                        for k in range(openmm.Platform.getNumPlatforms())]:
+    from vibro_openmm.engine.platforms import available_platforms
+    if "OpenCL" not in available_platforms():
         pytest.skip("no OpenCL platform (install pocl-opencl-icd)")
     sys.path.insert(0, os.path.join(ROOT, "scripts", "device"))
     import sort_probe

@@ -197,7 +197,6 @@ def test_stiffening_starts_the_settled_bed_at_rest(tmp_path, monkeypatch):
     stages (job.stiffen) it starts at rest: the same run stays far below the threshold."""
     from vibro_openmm import job, loading
     from vibro_openmm.engine.runner import OpenMMEngine
-    from vibro_openmm.motion import MotionLaw
     from vibro_openmm.scene import load_scene
     from vibro_openmm.section import build_section
     path = tmp_path / "box.toml"
@@ -217,12 +216,7 @@ def test_stiffening_starts_the_settled_bed_at_rest(tmp_path, monkeypatch):
         np.sum(soft.mass[:n] * np.linalg.norm(soft.gravity) * soft.radius[:n]))
 
     def held_kinetic_energy(system):
-        held = dataclasses.replace(
-            system, motions=[MotionLaw() for _ in system.motions],
-            positions=np.vstack([system.positions[:n], system.body_frame[n:]]),
-            velocities=np.vstack([system.velocities[:n], np.zeros((system.n_boundary, 2))]),
-            omega=np.concatenate([system.omega[:n], np.zeros(system.n_boundary)]))
-        engine = OpenMMEngine(held, "abm4_pece", section.dt, platform="CPU")
+        engine = OpenMMEngine(loading.hold_bodies(system), "abm4_pece", section.dt, platform="CPU")
         engine.run(30.0 * float(np.nanmin(system.table.contact_time)))
         return float(engine.kinetic_energy())
 

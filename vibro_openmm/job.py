@@ -31,7 +31,6 @@ from . import __version__, atomic, loading
 from .contact import effective_modulus
 from .errors import UserError
 from .events import concatenate_events
-from .motion import MotionLaw
 from .section import build_section, check_start, initial_overlaps
 from .technology import models
 from .technology.fields import FieldAverager
@@ -342,9 +341,8 @@ def stiffen(system, softening, scheme, dt, opts):
     _say(opts, {"phase": "stiffen", "stages": len(factors)},
          f"stiffening the settled bed to the real moduli in {len(factors)} stages...")
     positions = system.positions[:n]
-    rest = dataclasses.replace(
-        system, motions=[MotionLaw() for _ in system.motions],
-        velocities=np.zeros_like(system.velocities), omega=np.zeros_like(system.omega))
+    rest = loading.hold_bodies(dataclasses.replace(
+        system, velocities=np.zeros_like(system.velocities), omega=np.zeros_like(system.omega)))
     for factor in factors:
         table = softened_table(system.table, factor)
         tc = float(np.nanmin(table.contact_time))
@@ -352,7 +350,7 @@ def stiffen(system, softening, scheme, dt, opts):
         stage = dataclasses.replace(
             rest, table=table, drag_linear=system.drag_linear + drag,
             drag_angular=system.drag_angular + drag,
-            positions=np.vstack([positions, system.body_frame[n:]]))
+            positions=np.vstack([positions, rest.positions[n:]]))
         engine = _make_engine(stage, scheme, dt * tc / real_tc, opts)
         engine.run(STIFFEN_CONTACT_TIMES * tc)
         positions = np.array(engine.positions[:n])

@@ -497,6 +497,21 @@ def _serial_factory(system):
     return SerialEngine(system, integrator="verlet")
 
 
+def hold_bodies(system):
+    """``system`` with every body held at rest in its body frame, at time 0.
+
+    Motion laws replaced by ``MotionLaw()``, boundary pseudo-particles at their body-frame points
+    with zero velocities and spins; the media keep their state. The state of :func:`settle` and of
+    the stiffening that follows it (``job.stiffen``).
+    """
+    n = system.n_media
+    return dataclasses.replace(
+        system, motions=[MotionLaw() for _ in system.motions],
+        positions=np.vstack([system.positions[:n], system.body_frame[n:]]),
+        velocities=np.vstack([system.velocities[:n], np.zeros((system.n_boundary, 2))]),
+        omega=np.concatenate([system.omega[:n], np.zeros(system.n_boundary)]), time=0.0)
+
+
 def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, check_interval=None,
            max_time=None):
     """Let the media settle under gravity with the bodies held at rest.
@@ -532,11 +547,7 @@ def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, chec
     g = float(np.linalg.norm(system.gravity))
     if not g > 0:
         raise UserError("gravity is zero; settling needs gravity (default (0, -9.81e-3) mm/ms^2)")
-    rest = dataclasses.replace(
-        system, motions=[MotionLaw() for _ in system.motions],
-        positions=np.vstack([system.positions[:n], system.body_frame[n:]]),
-        velocities=np.vstack([system.velocities[:n], np.zeros((system.n_boundary, 2))]),
-        omega=np.concatenate([system.omega[:n], np.zeros(system.n_boundary)]), time=0.0)
+    rest = hold_bodies(system)
     r = system.radius[:n]
     threshold = ke_fraction * float(np.sum(system.mass[:n] * g * r))
     height = float(np.ptp(system.positions[:n, 1]) + 2.0 * r.max())

@@ -50,8 +50,7 @@ def settle_packed(sections, opts, scheme, dt, names=None):
         Each section's settled system (time 0) and its settle record, as ``job._settle`` returns.
     """
     from .. import job as J
-    from ..loading import KE_FRACTION, measure_bed
-    from ..motion import MotionLaw
+    from ..loading import KE_FRACTION, hold_bodies, measure_bed
 
     sections = list(sections)
     names = list(names) if names is not None else [f"sections[{k}]" for k in range(len(sections))]
@@ -72,11 +71,7 @@ def settle_packed(sections, opts, scheme, dt, names=None):
     table = J.softened_table(packed.table, softening)
     soft_dt = dt * np.nanmin(table.contact_time) / np.nanmin(packed.table.contact_time)
     n = packed.n_media
-    rest = dataclasses.replace(
-        packed, table=table, motions=[MotionLaw() for _ in packed.motions],
-        positions=np.vstack([packed.positions[:n], packed.body_frame[n:]]),
-        velocities=np.vstack([packed.velocities[:n], np.zeros((packed.n_boundary, 2))]),
-        omega=np.concatenate([packed.omega[:n], np.zeros(packed.n_boundary)]), time=0.0)
+    rest = dataclasses.replace(hold_bodies(packed), table=table)
     g = float(np.linalg.norm(packed.gravity))
     if not g > 0:
         raise UserError("gravity is zero; settling needs gravity (default (0, -9.81e-3) mm/ms^2)")

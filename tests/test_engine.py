@@ -83,13 +83,15 @@ def test_friction_box_matches_serial(scheme, platform, tolerance):
     assert _relative(engine.omega, serial.omega) < tolerance
     assert _relative(engine.angle, serial.angle) < tolerance
     assert engine.kinetic_energy() == pytest.approx(serial.kinetic_energy(), rel=tolerance)
+    serial.step(200)            # long enough for contacts with the walls to end
+    engine.step(200)
     a, b = engine.drain_events(), serial.drain_events()
     assert len(a) == len(b) > 0
     if platform == "Reference":
         a.sort(order=["particle", "segment"])
         b.sort(order=["particle", "segment"])
-        for name in a.dtype.names:
-            np.testing.assert_allclose(a[name], b[name], rtol=1e-9, atol=1e-15)
+        for name in a.dtype.names:  # the trajectories part to 1e-7 in 400 chaotic steps
+            np.testing.assert_allclose(a[name], b[name], rtol=1e-6, atol=1e-15)
 
 
 @pytest.mark.parametrize("platform,tolerance", [("Reference", 1e-9), ("CPU", 1e-3),
@@ -269,18 +271,17 @@ def test_midpoint_startup_caps_global_order_at_three():
 def test_restart_is_bit_identical_on_reference(scheme, tmp_path):
     system = friction_box()
     whole = OpenMMEngine(system, scheme, platform="Reference")
-    whole.step(200)
+    whole.step(400)             # long enough for contacts with the walls to end
     events_whole = whole.drain_events()
     first = OpenMMEngine(system, scheme, platform="Reference")
     first.step(2)
-    first.step(98)
+    first.step(198)
     path = tmp_path / "state.pkl"
-    save_checkpoint(path, first.get_state())
-    events_first = first.drain_events()
+    save_checkpoint(path, first.get_state())    # holds the open contacts and the undrained events
     resumed = OpenMMEngine(system, scheme, platform="Reference")
     resumed.set_state(load_checkpoint(path))
-    resumed.step(100)
-    events = np.concatenate([events_first, resumed.drain_events()])
+    resumed.step(200)
+    events = resumed.drain_events()
     assert resumed.time == whole.time
     for name in ("positions", "velocities", "omega", "angle"):
         assert np.array_equal(getattr(resumed, name), getattr(whole, name)), name

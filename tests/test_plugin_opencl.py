@@ -163,9 +163,13 @@ def test_reordered_atoms_keep_their_data():
     evaluate(context)
     i, j, _ = pairs
     boundary = scene["is_boundary"][j]
-    expected = sorted(zip(scene["segment"][j[boundary]], i[boundary]))
+    touched = {}  # one contact per (medium, body), named by one of the segments it touches
+    for medium, other in zip(i[boundary], j[boundary]):
+        touched.setdefault((int(scene["body"][other]), int(medium)), set()).add(int(scene["segment"][other]))
     events = drain_events(force, context)
-    assert sorted(zip(events["segment"], events["particle"])) == expected
+    assert sorted(zip(events["body"].tolist(), events["particle"].tolist())) == sorted(touched)
+    assert all(int(seg) in touched[(int(b), int(p))]
+               for seg, b, p in zip(events["segment"], events["body"], events["particle"]))
     # A new configuration is reordered again.
     set_state(context, swapped)
     f, t, _ = evaluate(context)
@@ -531,9 +535,14 @@ def test_repeated_evaluation_samples_once():
     events = drain_events(force, context)
     i, j, p = pairs
     boundary = scene["is_boundary"][j]
-    assert len(events) == np.count_nonzero(boundary) > 20
+    # one contact per (medium, body), its force the magnitude of the summed normal force vectors
+    keys = i[boundary] * (scene["body"].max() + 1) + scene["body"][j[boundary]]
+    unique, rows = np.unique(keys, return_inverse=True)
+    fx = np.bincount(rows, weights=p.fn[boundary] * p.nx[boundary])
+    fy = np.bincount(rows, weights=p.fn[boundary] * p.ny[boundary])
+    assert len(events) == len(unique) > 20
     np.testing.assert_array_equal(events["t_start"], 1.0)
-    np.testing.assert_allclose(np.sort(events["f_max"]), np.sort(p.fn[boundary]), rtol=1e-6)
+    np.testing.assert_allclose(np.sort(events["f_max"]), np.sort(np.hypot(fx, fy)), rtol=1e-6)
 
 
 @pytest.mark.parametrize("velocity_first", [True, False])

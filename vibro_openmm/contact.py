@@ -389,9 +389,9 @@ class PairForces:
     """Result of :func:`pair_forces`, arrays over pairs.
 
     fx, fy: force on i (N), its opposite acts on j; torque_i, torque_j: z torques (N mm);
-    fn: normal force magnitude (N, >= 0); ft: tangential force along t (N); delta: overlap (mm,
-    negative when apart); u_n, u_t: normal and tangential relative velocity of the contact points
-    (m/s); energy: elastic energy of the pair (mJ).
+    fn: normal force magnitude (N, >= 0); ft: tangential force along t (N); nx, ny: unit normal n
+    from j to i; delta: overlap (mm, negative when apart); u_n, u_t: normal and tangential
+    relative velocity of the contact points (m/s); energy: elastic energy of the pair (mJ).
     """
 
     fx: np.ndarray
@@ -400,6 +400,8 @@ class PairForces:
     torque_j: np.ndarray
     fn: np.ndarray
     ft: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
     delta: np.ndarray
     u_n: np.ndarray
     u_t: np.ndarray
@@ -478,5 +480,5 @@ def pair_forces(table, dx, dy, dvx, dvy, omega_i, omega_j, r_i, r_j, inv_m_i, in
         m_r = -table.mu_r[ti, tj] * r_star * fn * np.sign(np.asarray(omega_i) - np.asarray(omega_j))
         torque_i, torque_j = torque_i + m_r, torque_j - m_r
     return PairForces(fx=fn * nx + ft * tx, fy=fn * ny + ft * ty, torque_i=torque_i,
-                      torque_j=torque_j, fn=fn, ft=ft, delta=delta, u_n=u_n, u_t=u_t,
+                      torque_j=torque_j, fn=fn, ft=ft, nx=nx, ny=ny, delta=delta, u_n=u_n, u_t=u_t,
                       energy=np.where(touch, energy, 0.0))

@@ -53,10 +53,11 @@ namespace VibroOpenMM {
  * Energy: the elastic energy of boundary contacts, and of medium-medium contacts in fused mode
  * (Hertz family 2/5 k1 delta^(5/2), Linear 1/2 kn delta^2).
  *
- * Contact events (docs/model.md section 7, boundary contacts only): a sample is taken in a force
- * evaluation where the global parameter sampleTimeParameter() (ms; default -1) differs from its value
- * at the previous sample; accumulations use dt = this sample time - previous sample time. Finished
- * events are buffered in the context and drained with getEvents().
+ * Contact events (docs/model.md section 7; one per contact of a medium with a body surface): a
+ * sample is taken in a force evaluation where the global parameter sampleTimeParameter() (ms;
+ * default -1) differs from its value at the previous sample; accumulations use dt = this sample
+ * time - previous sample time. Finished events are buffered in the context and drained with
+ * getEvents().
  */
 class OPENMM_EXPORT_VIBRO DEMContactForce : public OpenMM::Force {
 public:
@@ -198,13 +199,17 @@ public:
      * Return and clear the finished contact events of a context: a flat vector of NumEventFields
      * doubles per event, fields in the order of EVENT_DTYPE (docs/interfaces.md): segment, body,
      * particle, t_start (ms), duration (ms), v_n (m/s), v_t (m/s), f_max (N), delta_max (mm),
-     * w_n (mJ), w_t (mJ). Particle indices are System indices.
+     * w_n (mJ), w_t (mJ). Particle indices are System indices. An event is one contact of a
+     * medium with a body surface, however many of the body's pseudo-particles it touched; segment
+     * is that of the pseudo-particle of first touch, f_max the largest magnitude of the summed
+     * normal force vector (docs/model.md section 7).
      */
     std::vector<double> getEvents(OpenMM::Context& context);
     /**
      * Get the open-contact state of a context (to checkpoint it): NumContactStateHeader doubles
      * (time of the last sample in ms, 1 if a sample was taken else 0), then NumContactStateFields
-     * doubles per open contact: particle, boundary particle (System indices), t_start (ms),
+     * doubles per open contact: particle, boundary particle of first touch (System indices; the
+     * contact is that of the particle with the boundary particle's body), t_start (ms),
      * v_n (m/s), v_t (m/s), f_max (N), delta_max (mm), w_n (mJ), w_t (mJ), n_steps.
      */
     std::vector<double> getContactState(OpenMM::Context& context);

@@ -85,8 +85,9 @@ private:
     bool hasSampled;
     int samples;
     OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams;
-    OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose;
-    OpenMM::ComputeArray newCount, newPartner, newA, newB, lostCount;
+    OpenMM::ComputeArray boundaryBody; // body of each System particle (-1 for media)
+    OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose; // open contacts with body surfaces
+    OpenMM::ComputeArray touchCount, touchPartner, touchA, touchB, lostCount; // the boundary pairs of a sample
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
     OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
     OpenMM::ComputeArray cellHead, cellNext; // cell lists: first atom + 1 of each, next atom + 1 (0: end of the list)

@@ -171,10 +171,11 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     slotA.initialize(cc, slots, 4 * mixedSize, "demSlotA");
     slotB.initialize(cc, slots, 4 * mixedSize, "demSlotB");
     slotClose.initialize(cc, slots, mixedSize, "demSlotClose");
-    newCount.initialize<int>(cc, max(1, numParticles), "demNewCount");
-    newPartner.initialize<int>(cc, slots, "demNewPartner");
-    newA.initialize(cc, slots, 4 * mixedSize, "demNewA");
-    newB.initialize(cc, slots, 4 * mixedSize, "demNewB");
+    boundaryBody.initialize<int>(cc, max(1, numParticles), "demBoundaryBody");
+    touchCount.initialize<int>(cc, max(1, numParticles), "demTouchCount");
+    touchPartner.initialize<int>(cc, slots, "demTouchPartner");
+    touchA.initialize(cc, slots, 4 * mixedSize, "demTouchA");
+    touchB.initialize(cc, slots, 4 * mixedSize, "demTouchB");
     lostCount.initialize<int>(cc, 1, "demLostCount");
     eventCount.initialize<int>(cc, 1, "demEventCount");
     maxOverlap.initialize<int>(cc, 1, "demMaxOverlap");
@@ -195,9 +196,13 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     for (size_t k = 0; k < rotations.getSize(); k++)
         cs[2 * k] = 1.0;
     uploadMixed(rotations, cs);
+    vector<int> bodies(boundaryBody.getSize(), -1);
+    for (int i = 0; i < numParticles; i++)
+        bodies[i] = (role[i] == DEMContactForce::Boundary ? body[i] : -1);
+    boundaryBody.upload(bodies);
     slotPartner.upload(vector<int>(slots, -1));
     slotSeen.upload(vector<int>(slots, 0));
-    newCount.upload(vector<int>(newCount.getSize(), 0));
+    touchCount.upload(vector<int>(touchCount.getSize(), 0));
     lostCount.upload(vector<int>(1, 0));
     eventCount.upload(vector<int>(1, 0));
     maxOverlap.upload(vector<int>(1, 0));
@@ -341,37 +346,33 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
         pairKernel->addArg(); // 9-12: normalLaw, tangentialLaw, rollingLaw, cutoffSquared
     pairKernel->addArg();     // 13: includeEnergy
     pairKernel->addArg(cc.getAtomIndexArray());
-    for (int i = 0; i < 4; i++)
-        pairKernel->addArg(); // 15-18: doSample, serial, sampleTime, sampleDt
-    pairKernel->addArg(slotPartner);
-    pairKernel->addArg(slotSeen);
-    pairKernel->addArg(slotA);
-    pairKernel->addArg(slotB);
-    pairKernel->addArg(newCount);
-    pairKernel->addArg(newPartner);
-    pairKernel->addArg(newA);
-    pairKernel->addArg(newB);
+    pairKernel->addArg();     // 15: doSample
+    pairKernel->addArg(touchCount);
+    pairKernel->addArg(touchPartner);
+    pairKernel->addArg(touchA);
+    pairKernel->addArg(touchB);
     pairKernel->addArg(lostCount);
     pairKernel->addArg(cellHead);
     pairKernel->addArg(cellNext);
-    pairKernel->addArg(); // 30: invCellSize
+    pairKernel->addArg(); // 23: invCellSize
     pairKernel->addArg(radiusRole);
-    pairKernel->addArg(); // 32: checkSquared
+    pairKernel->addArg(); // 25: checkSquared
     pairKernel->addArg(maxOverlap);
     pairKernel->addArg(split);
     pairKernel->addArg(nextChunk);
 
-    for (int i = 0; i < 3; i++)
-        closeKernel->addArg(); // 0-2: mode, serial, sampleDt
+    for (int i = 0; i < 4; i++)
+        closeKernel->addArg(); // 0-3: mode, serial, sampleTime, sampleDt
+    closeKernel->addArg(boundaryBody);
     closeKernel->addArg(slotPartner);
     closeKernel->addArg(slotSeen);
     closeKernel->addArg(slotA);
     closeKernel->addArg(slotB);
     closeKernel->addArg(slotClose);
-    closeKernel->addArg(newCount);
-    closeKernel->addArg(newPartner);
-    closeKernel->addArg(newA);
-    closeKernel->addArg(newB);
+    closeKernel->addArg(touchCount);
+    closeKernel->addArg(touchPartner);
+    closeKernel->addArg(touchA);
+    closeKernel->addArg(touchB);
     closeKernel->addArg(lostCount);
     closeKernel->addArg(eventCount);
     closeKernel->addArg(eventCapacity);
@@ -434,23 +435,21 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     pairKernel->setArg(11, rollingLaw);
     pairKernel->setArg(13, (int) includeEnergy);
     pairKernel->setArg(15, (int) requestSample);
-    pairKernel->setArg(16, samples);
     setMixedArg(pairKernel, 12, cutoff * cutoff);
-    setMixedArg(pairKernel, 17, sampleTime);
-    setMixedArg(pairKernel, 18, sampleDt);
     const double check = candidateReach * candidateReach;
     if (cc.getUseDoublePrecision())
-        pairKernel->setArg(32, check);
+        pairKernel->setArg(25, check);
     else
-        pairKernel->setArg(32, (float) check);
+        pairKernel->setArg(25, (float) check);
     setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
-    setMixedArg(pairKernel, 30, 1.0 / cellSize);
+    setMixedArg(pairKernel, 23, 1.0 / cellSize);
     linkCellsKernel->execute(numParticles);
     pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {
         closeKernel->setArg(0, 0);
         closeKernel->setArg(1, samples);
-        setMixedArg(closeKernel, 2, sampleDt);
+        setMixedArg(closeKernel, 2, sampleTime);
+        setMixedArg(closeKernel, 3, sampleDt);
         closeKernel->execute(numParticles);
     }
     return 0.0;
@@ -499,6 +498,7 @@ void CommonCalcDEMContactForceKernel::drainEvents(ContextImpl& context, vector<d
         closeKernel->setArg(0, 1);
         closeKernel->setArg(1, samples);
         setMixedArg(closeKernel, 2, 0.0);
+        setMixedArg(closeKernel, 3, 0.0);
         closeKernel->execute(numParticles);
     }
     vector<int> lost;
@@ -507,9 +507,10 @@ void CommonCalcDEMContactForceKernel::drainEvents(ContextImpl& context, vector<d
         throw OpenMMException("DEMContactForce: " + to_string(lost[0]) + " boundary contacts could not be recorded "
                               "because a particle touched more than " + to_string(SlotsPerParticle) +
                               " boundary pseudo-particles at once; coarsen the boundary segments");
-    sort(records.begin(), records.end(), [](const tuple<int, int, int, vector<double> >& x,
-                                            const tuple<int, int, int, vector<double> >& y) {
-        return make_tuple(get<0>(x), get<1>(x), get<2>(x)) < make_tuple(get<0>(y), get<1>(y), get<2>(y));
+    // in order of the closing sample, then of the key (medium, body) as the Reference kernel
+    sort(records.begin(), records.end(), [this](const tuple<int, int, int, vector<double> >& x,
+                                                const tuple<int, int, int, vector<double> >& y) {
+        return make_tuple(get<0>(x), get<2>(x), body[get<1>(x)]) < make_tuple(get<0>(y), get<2>(y), body[get<1>(y)]);
     });
     for (const auto& r : records) {
         const int j = get<1>(r), i = get<2>(r);
@@ -533,14 +534,14 @@ void CommonCalcDEMContactForceKernel::getContactState(ContextImpl& context, vect
     slotPartner.download(partner);
     downloadMixed(slotA, a);
     downloadMixed(slotB, b);
-    vector<pair<pair<int, int>, int> > open; // ((boundary, medium), slot)
+    vector<pair<pair<int, int>, int> > open; // ((medium, body), slot), in the Reference kernel's order
     for (size_t k = 0; k < partner.size(); k++)
         if (partner[k] >= 0)
-            open.push_back(make_pair(make_pair(partner[k], (int) (k / SlotsPerParticle)), (int) k));
+            open.push_back(make_pair(make_pair((int) (k / SlotsPerParticle), body[partner[k]]), (int) k));
     sort(open.begin(), open.end());
     for (const auto& entry : open) {
         const int k = entry.second;
-        double record[DEMContactForce::NumContactStateFields] = {(double) entry.first.second, (double) entry.first.first,
+        double record[DEMContactForce::NumContactStateFields] = {(double) entry.first.first, (double) partner[k],
                 a[4 * k], a[4 * k + 1], a[4 * k + 2], a[4 * k + 3], b[4 * k], b[4 * k + 1], b[4 * k + 2], b[4 * k + 3]};
         state.insert(state.end(), record, record + DEMContactForce::NumContactStateFields);
     }
@@ -559,8 +560,9 @@ void CommonCalcDEMContactForceKernel::setContactState(ContextImpl& context, cons
         if (i < 0 || i >= numParticles || j < 0 || j >= numParticles || role[j] != DEMContactForce::Boundary)
             throw OpenMMException("DEMContactForce.setContactState: contact (" + to_string(i) + ", " + to_string(j) +
                                   ") is not a (medium, boundary) pair of this System");
+        // a repeated (medium, body) keeps its last record, as in the Reference kernel
         int s = i * SlotsPerParticle;
-        while (s < (i + 1) * SlotsPerParticle && partner[s] != -1)
+        while (s < (i + 1) * SlotsPerParticle && partner[s] != -1 && body[partner[s]] != body[j])
             s++;
         if (s == (i + 1) * SlotsPerParticle)
             throw OpenMMException("DEMContactForce.setContactState: particle " + to_string(i) + " has more than " +
@@ -578,7 +580,7 @@ void CommonCalcDEMContactForceKernel::setContactState(ContextImpl& context, cons
     slotSeen.upload(seen);
     uploadMixed(slotA, a);
     uploadMixed(slotB, b);
-    newCount.upload(vector<int>(newCount.getSize(), 0));
+    touchCount.upload(vector<int>(touchCount.getSize(), 0));
     lastSampleTime = state[0];
     hasSampled = (state[1] != 0.0);
 }

@@ -41,13 +41,17 @@ public:
     void getContactState(OpenMM::ContextImpl& context, std::vector<double>& state);
     void setContactState(OpenMM::ContextImpl& context, const std::vector<double>& state);
     double getMaxOverlapFraction(OpenMM::ContextImpl& context);
-    /** The per-pair quantities of one boundary contact that enter the event statistics. */
+    /** The per-pair quantities of one boundary pair in contact that enter the event statistics. */
     struct BoundaryContact {
         int medium, boundary;
-        double fn, ft, un, ut, delta;
+        double fn, ft, un, ut, nx, ny, delta;
     };
-    /** An open boundary contact (docs/model.md section 7). */
+    /**
+     * An open contact of a medium with a body surface (docs/model.md section 7); boundary is the
+     * pseudo-particle of first touch, which names the event's segment.
+     */
     struct OpenContact {
+        int boundary;
         double tStart, vn, vt, fMax, deltaMax, wn, wt;
         int nSteps;
     };
@@ -111,7 +115,7 @@ private:
     std::vector<std::vector<BoundaryContact> > threadContacts;
     bool wantContacts;
     // events
-    std::vector<std::pair<std::pair<int, int>, OpenContact> > openContacts; // sorted by key (boundary, medium)
+    std::vector<std::pair<std::pair<int, int>, OpenContact> > openContacts; // sorted by key (medium, body)
     std::vector<double> events;
     double lastSampleTime;
     bool hasSampled;

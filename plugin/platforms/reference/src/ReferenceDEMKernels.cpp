@@ -372,7 +372,7 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
             fj[1] -= fy;
             fj[2] += mj;
             if (boundary && wantContacts)
-                contacts.push_back(BoundaryContact{order[i], order[j], fn, ft, un, ut, delta});
+                contacts.push_back(BoundaryContact{order[i], order[j], fn, ft, un, ut, nx, ny, delta});
         }
         n = 0;
     };
@@ -498,36 +498,54 @@ void ReferenceCalcDEMContactForceKernel::sample(double time) {
     vector<BoundaryContact> current;
     for (int t = 0; t < numThreads; t++)
         current.insert(current.end(), threadContacts[t].begin(), threadContacts[t].end());
-    sort(current.begin(), current.end(), [](const BoundaryContact& a, const BoundaryContact& b) {
-        return a.boundary < b.boundary || (a.boundary == b.boundary && a.medium < b.medium);
+    // One contact per (medium, body): the pairs of a key together, in order of the pseudo-particle.
+    sort(current.begin(), current.end(), [this](const BoundaryContact& a, const BoundaryContact& b) {
+        return make_tuple(a.medium, body[a.boundary], a.boundary) < make_tuple(b.medium, body[b.boundary], b.boundary);
     });
-    // Merge the sorted current contacts with the sorted open ones: open contacts without a current
-    // pair close (an event), current pairs without an open contact open, the others go on.
+    // Merge the contacts of this sample with the sorted open ones: open contacts without a pair
+    // now close (an event), keys without an open contact open, the others go on.
     vector<pair<pair<int, int>, OpenContact> > next;
     next.reserve(current.size());
     size_t open = 0;
     auto close = [&](const pair<pair<int, int>, OpenContact>& entry) {
         const OpenContact& c = entry.second;
-        const int j = entry.first.first, i = entry.first.second;
-        double record[DEMContactForce::NumEventFields] = {(double) segment[j], (double) body[j], (double) i,
-                c.tStart, c.nSteps * dt, c.vn, c.vt, c.fMax, c.deltaMax, c.wn, c.wt};
+        double record[DEMContactForce::NumEventFields] = {(double) segment[c.boundary], (double) entry.first.second,
+                (double) entry.first.first, c.tStart, c.nSteps * dt, c.vn, c.vt, c.fMax, c.deltaMax, c.wn, c.wt};
         events.insert(events.end(), record, record + DEMContactForce::NumEventFields);
     };
-    for (const BoundaryContact& b : current) {
-        const pair<int, int> key(b.boundary, b.medium);
+    for (size_t first = 0, last; first < current.size(); first = last) {
+        const pair<int, int> key(current[first].medium, body[current[first].boundary]);
+        // the key's pairs: summed normal force vector, normal and slip power, largest overlap, and
+        // the pair of first touch (largest normal force, the first of equal ones)
+        double fx = 0.0, fy = 0.0, powerN = 0.0, powerT = 0.0, delta = 0.0;
+        size_t touch = first;
+        for (last = first; last < current.size() && current[last].medium == key.first &&
+                body[current[last].boundary] == key.second; last++) {
+            const BoundaryContact& b = current[last];
+            fx += b.fn * b.nx;
+            fy += b.fn * b.ny;
+            powerN += b.fn * (-b.un);
+            powerT += fabs(b.ft * b.ut);
+            delta = max(delta, b.delta);
+            if (b.fn > current[touch].fn)
+                touch = last;
+        }
+        const double fn = sqrt(fx * fx + fy * fy);
         while (open < openContacts.size() && openContacts[open].first < key)
             close(openContacts[open++]);
         if (open < openContacts.size() && openContacts[open].first == key) {
             OpenContact c = openContacts[open++].second;
-            c.fMax = max(c.fMax, b.fn);
-            c.deltaMax = max(c.deltaMax, b.delta);
-            c.wn += b.fn * (-b.un) * dt;
-            c.wt += fabs(b.ft * b.ut) * dt;
+            c.fMax = max(c.fMax, fn);
+            c.deltaMax = max(c.deltaMax, delta);
+            c.wn += powerN * dt;
+            c.wt += powerT * dt;
             c.nSteps += 1;
             next.emplace_back(key, c);
         }
-        else
-            next.emplace_back(key, OpenContact{time, -b.un, b.ut, b.fn, b.delta, 0.0, 0.0, 1});
+        else {
+            const BoundaryContact& b = current[touch];
+            next.emplace_back(key, OpenContact{b.boundary, time, -b.un, b.ut, fn, delta, 0.0, 0.0, 1});
+        }
     }
     while (open < openContacts.size())
         close(openContacts[open++]);
@@ -547,7 +565,7 @@ void ReferenceCalcDEMContactForceKernel::getContactState(ContextImpl& context, v
     state.push_back(hasSampled ? 1.0 : 0.0);
     for (const auto& entry : openContacts) {
         const OpenContact& c = entry.second;
-        double record[DEMContactForce::NumContactStateFields] = {(double) entry.first.second, (double) entry.first.first,
+        double record[DEMContactForce::NumContactStateFields] = {(double) entry.first.first, (double) c.boundary,
                 c.tStart, c.vn, c.vt, c.fMax, c.deltaMax, c.wn, c.wt, (double) c.nSteps};
         state.insert(state.end(), record, record + DEMContactForce::NumContactStateFields);
     }
@@ -564,10 +582,10 @@ void ReferenceCalcDEMContactForceKernel::setContactState(ContextImpl& context, c
         if (i < 0 || i >= numParticles || j < 0 || j >= numParticles || role[j] != DEMContactForce::Boundary)
             throw OpenMMException("DEMContactForce.setContactState: contact (" + to_string(i) + ", " + to_string(j) +
                                   ") is not a (medium, boundary) pair of this System");
-        restored.emplace_back(make_pair(j, i), OpenContact{state[k + 2], state[k + 3], state[k + 4], state[k + 5],
-                                                           state[k + 6], state[k + 7], state[k + 8], (int) state[k + 9]});
+        restored.emplace_back(make_pair(i, body[j]), OpenContact{j, state[k + 2], state[k + 3], state[k + 4], state[k + 5],
+                                                                 state[k + 6], state[k + 7], state[k + 8], (int) state[k + 9]});
     }
-    // sorted by key, a repeated pair keeping its last record
+    // sorted by key, a repeated (medium, body) keeping its last record
     stable_sort(restored.begin(), restored.end(),
                 [](const pair<pair<int, int>, OpenContact>& a, const pair<pair<int, int>, OpenContact>& b) {
                     return a.first < b.first;

@@ -18,7 +18,7 @@
  * five cells are shared by up to 5 work items. Work groups take chunks of work items on demand.
  *
  * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, WORK_GROUP_SIZE, NUM_TYPES, NUM_CELLS,
- * SLOTS (open-contact slots per medium particle), FUSED (elastic term of medium pairs computed
+ * SLOTS (open contacts, and touches of one sample, per medium particle), FUSED (elastic term of medium pairs computed
  * here), USE_MIXED_PRECISION, DEM_CUDA (the CUDA platform: its atomic and bit-cast functions).
  *
  * Geometry and force law are evaluated in `mixed` (double in mixed and double precision, with the
@@ -113,8 +113,10 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
  * Compute the contact of atom1 (the calling thread's) with atom2 (sorted indices), once for the
  * pair: the force and torque on atom1, in 2^-32 fixed point, go to f1 (x, y, z = torque), those on
  * atom2 atomically to the force buffer; fixed-point sums do not depend on the order in which the
- * contacts are added. The pair's elastic energy goes to *energy. At a sample, a boundary contact
- * updates or opens its medium's per-contact state.
+ * contacts are added. The pair's elastic energy goes to *energy. At a sample, a boundary pair in
+ * contact is appended to its medium's touches of the sample (closeDEMContacts merges them into
+ * contacts with body surfaces): the boundary particle (System index), touchA = (F_n n_x, F_n n_y,
+ * u_n, u_t), touchB = (F_n, delta, |F_t u_t|, 0).
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
         mm_long* f1x, mm_long* f1y, mm_long* f1z, GLOBAL mm_ulong* RESTRICT forceBuffers, mixed* energy,
@@ -122,10 +124,8 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
         GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
-        int doSample, int serial, mixed sampleTime, mixed sampleDt,
-        GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
-        GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
-        GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
+        int doSample, GLOBAL int* RESTRICT touchCount, GLOBAL int* RESTRICT touchPartner,
+        GLOBAL mixed4* RESTRICT touchA, GLOBAL mixed4* RESTRICT touchB, GLOBAL int* RESTRICT lostCount,
         mixed* worst) {
     // info: type + 65536*role. p: (x, y, radius, -); v: (vx, vy, omega, 1/m).
     const int role1 = info1 >> 16, role2 = info2 >> 16;
@@ -230,33 +230,15 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     ATOMIC_ADD(&forceBuffers[atom2+PADDED_NUM_ATOMS], demToFixed(-sign1*fy));
     ATOMIC_ADD(&forceBuffers[atom2+2*PADDED_NUM_ATOMS], demToFixed(swapped ? mi : mj));
     if (boundary && doSample) {
-        const int medium = atomIndex[swapped ? atom2 : atom1], partner = atomIndex[sortedJ];
-        const int base = medium*SLOTS;
-        int found = -1;
-        for (int k = 0; k < SLOTS; k++)
-            if (slotPartner[base+k] == partner)
-                found = base+k;
-        if (found >= 0) {
-            mixed4 a = slotA[found], b = slotB[found];
-            a.w = max(a.w, fn);
-            b.x = max(b.x, delta);
-            b.y += fn*(-un)*sampleDt;
-            b.z += fabs(ft*ut)*sampleDt;
-            b.w += 1;
-            slotA[found] = a;
-            slotB[found] = b;
-            slotSeen[found] = serial;
+        const int medium = atomIndex[swapped ? atom2 : atom1];
+        const int k = ATOMIC_ADD(&touchCount[medium], 1);
+        if (k < SLOTS) {
+            touchPartner[medium*SLOTS+k] = atomIndex[sortedJ];
+            touchA[medium*SLOTS+k] = make_mixed4(fn*nx, fn*ny, un, ut);
+            touchB[medium*SLOTS+k] = make_mixed4(fn, delta, fabs(ft*ut), 0);
         }
-        else {
-            int k = ATOMIC_ADD(&newCount[medium], 1);
-            if (k < SLOTS) {
-                newPartner[base+k] = partner;
-                newA[base+k] = make_mixed4(sampleTime, -un, ut, fn);
-                newB[base+k] = make_mixed4(delta, 0, 0, 1);
-            }
-            else
-                ATOMIC_ADD(lostCount, 1);
-        }
+        else
+            ATOMIC_ADD(lostCount, 1);
     }
 }
 
@@ -333,10 +315,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, int includeEnergy,
         GLOBAL const int* RESTRICT atomIndex,
-        int doSample, int serial, mixed sampleTime, mixed sampleDt,
-        GLOBAL const int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
-        GLOBAL mixed4* RESTRICT slotB, GLOBAL int* RESTRICT newCount, GLOBAL int* RESTRICT newPartner,
-        GLOBAL mixed4* RESTRICT newA, GLOBAL mixed4* RESTRICT newB, GLOBAL int* RESTRICT lostCount,
+        int doSample, GLOBAL int* RESTRICT touchCount, GLOBAL int* RESTRICT touchPartner,
+        GLOBAL mixed4* RESTRICT touchA, GLOBAL mixed4* RESTRICT touchB, GLOBAL int* RESTRICT lostCount,
         GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
         GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split,
         GLOBAL int* RESTRICT nextChunk) {
@@ -371,8 +351,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
                     demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
                     demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, forceBuffers, &energy,
                             particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                            cutoffSquared, atomIndex, doSample, serial, sampleTime, sampleDt, slotPartner, slotSeen,
-                            slotA, slotB, newCount, newPartner, newA, newB, lostCount, &worst);
+                            cutoffSquared, atomIndex, doSample, touchCount, touchPartner, touchA, touchB, lostCount,
+                            &worst);
                 }
             }
             if (fx != 0 || fy != 0 || fz != 0) {
@@ -406,17 +386,23 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
 }
 
 /**
- * Event bookkeeping after the pair kernel, one thread per System particle. mode 0 (a sample, whose
- * number is serial): close the open contacts not seen in this sample (appending their events),
- * retry the pending ones, and move the contacts opened in this sample into free slots. mode 1 (a
- * drain; serial unused): retry the pending contacts only.
+ * Event bookkeeping after the pair kernel, one thread per System particle (docs/model.md section
+ * 7). A contact is one medium touching one body surface: the open contact slots of a medium hold
+ * the boundary particle of first touch (slotPartner, System index; boundaryBody names its body),
+ * slotA = (t_start, v_n, v_t, f_max) and slotB = (delta_max, w_n, w_t, n_steps). mode 0 (a sample,
+ * whose number is serial): retry the pending events; merge the sample's touches (the pair
+ * kernel's, taken in order of the boundary particle, so that the sums do not depend on the order
+ * of the pair kernel's atomics) per body into the open contact of that body, which goes on, or
+ * into a new one; close the open contacts whose body the medium no longer touches (appending
+ * their events). mode 1 (a drain; serial and the times unused): retry the pending contacts only.
  */
-KERNEL void closeDEMContacts(int mode, int serial, mixed sampleDt,
-        GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen, GLOBAL mixed4* RESTRICT slotA,
-        GLOBAL mixed4* RESTRICT slotB, GLOBAL mixed* RESTRICT slotClose, GLOBAL int* RESTRICT newCount,
-        GLOBAL const int* RESTRICT newPartner, GLOBAL const mixed4* RESTRICT newA, GLOBAL const mixed4* RESTRICT newB,
-        GLOBAL int* RESTRICT lostCount, GLOBAL int* RESTRICT eventCount, int eventCapacity, GLOBAL int4* RESTRICT eventIds,
-        GLOBAL mixed4* RESTRICT eventA, GLOBAL mixed4* RESTRICT eventB) {
+KERNEL void closeDEMContacts(int mode, int serial, mixed sampleTime, mixed sampleDt,
+        GLOBAL const int* RESTRICT boundaryBody, GLOBAL int* RESTRICT slotPartner, GLOBAL int* RESTRICT slotSeen,
+        GLOBAL mixed4* RESTRICT slotA, GLOBAL mixed4* RESTRICT slotB, GLOBAL mixed* RESTRICT slotClose,
+        GLOBAL int* RESTRICT touchCount, GLOBAL const int* RESTRICT touchPartner, GLOBAL const mixed4* RESTRICT touchA,
+        GLOBAL const mixed4* RESTRICT touchB, GLOBAL int* RESTRICT lostCount, GLOBAL int* RESTRICT eventCount,
+        int eventCapacity, GLOBAL int4* RESTRICT eventIds, GLOBAL mixed4* RESTRICT eventA,
+        GLOBAL mixed4* RESTRICT eventB) {
     for (int medium = GLOBAL_ID; medium < NUM_ATOMS; medium += GLOBAL_SIZE) {
         const int base = medium*SLOTS;
         for (int k = base; k < base+SLOTS; k++) {
@@ -427,7 +413,51 @@ KERNEL void closeDEMContacts(int mode, int serial, mixed sampleDt,
                         slotA[k].x, slotClose[k], slotA[k], slotB[k]))
                     slotPartner[k] = -1;
             }
-            else if (mode == 0 && partner >= 0 && slotSeen[k] != serial) {
+        }
+        if (mode != 0)
+            continue;
+        // the sample's touches in order of their boundary particle (an insertion sort of indices)
+        const int touches = min(touchCount[medium], SLOTS);
+        int order[SLOTS];
+        for (int n = 0; n < touches; n++) {
+            int m = n;
+            for (; m > 0 && touchPartner[base+order[m-1]] > touchPartner[base+n]; m--)
+                order[m] = order[m-1];
+            order[m] = n;
+        }
+        int merged = 0; // bit n: touch n belongs to a contact
+        for (int k = base; k < base+SLOTS; k++) {
+            const int partner = slotPartner[k];
+            if (partner < 0)
+                continue;
+            const int body = boundaryBody[partner];
+            mixed fx = 0, fy = 0, powerN = 0, powerT = 0, delta = 0;
+            bool touched = false;
+            for (int n = 0; n < touches; n++) {
+                const int t = order[n];
+                if (boundaryBody[touchPartner[base+t]] != body)
+                    continue;
+                const mixed4 a = touchA[base+t], b = touchB[base+t];
+                fx += a.x;
+                fy += a.y;
+                powerN += b.x*(-a.z);
+                powerT += b.z;
+                delta = max(delta, b.y);
+                merged |= 1 << t;
+                touched = true;
+            }
+            if (touched) {
+                mixed4 a = slotA[k], b = slotB[k];
+                a.w = max(a.w, sqrt(fx*fx+fy*fy));
+                b.x = max(b.x, delta);
+                b.y += powerN*sampleDt;
+                b.z += powerT*sampleDt;
+                b.w += 1;
+                slotA[k] = a;
+                slotB[k] = b;
+                slotSeen[k] = serial;
+            }
+            else {
                 const mixed duration = slotB[k].w*sampleDt;
                 if (demAppendEvent(eventCount, eventCapacity, eventIds, eventA, eventB, medium, partner, serial,
                         slotA[k].x, duration, slotA[k], slotB[k]))
@@ -440,23 +470,39 @@ KERNEL void closeDEMContacts(int mode, int serial, mixed sampleDt,
                 }
             }
         }
-        if (mode != 0)
-            continue;
-        const int opened = min(newCount[medium], SLOTS);
+        // new contacts: the remaining touches, one contact per body, opened at its first touch (the
+        // largest normal force, the first of equal ones)
         int k = base;
-        for (int n = 0; n < opened; n++) {
+        for (int n = 0; n < touches; n++) {
+            if ((merged >> order[n]) & 1)
+                continue;
+            const int body = boundaryBody[touchPartner[base+order[n]]];
+            int first = order[n];
+            mixed fx = 0, fy = 0, delta = 0;
+            for (int m = n; m < touches; m++) {
+                const int t = order[m];
+                if (((merged >> t) & 1) || boundaryBody[touchPartner[base+t]] != body)
+                    continue;
+                fx += touchA[base+t].x;
+                fy += touchA[base+t].y;
+                delta = max(delta, touchB[base+t].y);
+                if (touchB[base+t].x > touchB[base+first].x)
+                    first = t;
+                merged |= 1 << t;
+            }
             while (k < base+SLOTS && slotPartner[k] != -1)
                 k++;
             if (k == base+SLOTS) {
-                ATOMIC_ADD(lostCount, opened-n);
-                break;
+                ATOMIC_ADD(lostCount, 1);
+                continue;
             }
-            slotPartner[k] = newPartner[base+n];
+            const mixed4 a = touchA[base+first];
+            slotPartner[k] = touchPartner[base+first];
             slotSeen[k] = serial;
-            slotA[k] = newA[base+n];
-            slotB[k] = newB[base+n];
+            slotA[k] = make_mixed4(sampleTime, -a.z, a.w, sqrt(fx*fx+fy*fy));
+            slotB[k] = make_mixed4(delta, 0, 0, 1);
         }
-        newCount[medium] = 0;
+        touchCount[medium] = 0;
     }
 }
 

@@ -287,15 +287,11 @@ class SegmentStatistics:
         """
         if t_now is not None:
             self.t_end = max(self.t_end, float(t_now))
-        events = np.asarray(events)
-        events = events[events["t_start"] >= self.t_start]
+        events, carried = self._split(events)
         m = len(self.segments)
-        carried = open_at_start(events, self.recording_start) if self.recording_start is not None \
-            else np.zeros(len(events), dtype=bool)
-        if carried.any():
-            self.carried_contacts += np.bincount(self.segments.rows_of(events["segment"][carried]),
+        if carried.size:
+            self.carried_contacts += np.bincount(self.segments.rows_of(carried["segment"]),
                                                  minlength=m)
-            events = events[~carried]
         if events.size == 0:
             return
         rows = self.segments.rows_of(events["segment"])
@@ -317,6 +313,36 @@ class SegmentStatistics:
                                                  ).reshape(m, q.n_bins)
         if self.series_dt is not None and rows.size:
             self._update_series(rows, events["t_start"][hit], values["energy"])
+
+    def _split(self, events):
+        """The events of a block inside the window: (not carried over, carried over)."""
+        events = np.asarray(events)
+        events = events[events["t_start"] >= self.t_start]
+        carried = open_at_start(events, self.recording_start) if self.recording_start is not None \
+            else np.zeros(len(events), dtype=bool)
+        return events[~carried], events[carried]
+
+    def impacts(self, events):
+        """The impacts of a block, as :meth:`update` counts them.
+
+        Events before ``t_start``, carried-over contacts and contacts slower than ``min_speed``
+        are left out.
+
+        Returns
+        -------
+        rows : ndarray of int
+            Segment-table row of each impact.
+        t : ndarray
+            Start time of each impact, ms.
+        values : dict of ndarray
+            :meth:`event_quantities` of each impact.
+        """
+        events = self._split(events)[0]
+        values = self.event_quantities(events)
+        hit = values["v_n"] >= self.min_speed
+        return (self.segments.rows_of(events["segment"][hit]),
+                np.asarray(events["t_start"][hit], dtype=float),
+                {k: v[hit] for k, v in values.items()})
 
     _STATE = ("t_end", "contacts", "carried_contacts", "count", "sums", "low", "high", "histograms",
               "series_count", "series_energy")

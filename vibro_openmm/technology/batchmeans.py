@@ -1,0 +1,220 @@
+"""Arc-length bin statistics with 95% confidence intervals from batch means over vibration periods.
+
+Impacts within one vibration period are correlated (a whole bed lifts and lands together), so the
+impacts are not independent samples. Each bin's impacts are tallied per period (a *batch*: count,
+sum of v_n, sum of impact energy); the batch totals of successive periods are treated as
+independent, identically distributed (the batch-means method: Law & Kelton, *Simulation Modeling
+and Analysis*, section 9.5.3; Flyvbjerg & Petersen, J. Chem. Phys. 91 (1989) 461). From P
+complete batches:
+
+- rate r = mean(n_p) / T, half-width t_{0.975, P-1} s(n_p) / (sqrt(P) T);
+- energy flux = mean(e_p) / (T L), half-width likewise from s(e_p);
+- mean v_n, the ratio estimator R = sum(v_p) / sum(n_p), half-width by the delta method,
+  t_{0.975, P-1} s(d_p) / (sqrt(P) mean(n_p)) with d_p = v_p - R n_p;
+
+T the period (ms), L the bin length (mm), s the sample standard deviation. With fewer than two
+complete batches every interval (and the ratio with no impact) is NaN. Method in
+docs/technology.md section 2.2.
+
+Units: ms, mm, m/s, mJ; rates 1/ms, energy flux mJ/(ms mm) = W/mm.
+"""
+
+import numpy as np
+from scipy import stats as _scipy_stats
+
+#: Batch length where the container does not move (no vibration period), ms.
+STILL_BATCH_MS = 10.0
+
+#: Confidence level of the intervals.
+CONFIDENCE = 0.95
+
+#: Columns of :meth:`BinStatistics.bin_table` and their units (``<name>_hw``: the half-width).
+BIN_UNITS = {"body": "", "contour": "", "closed": "", "s_lo": "mm", "s_hi": "mm", "length": "mm",
+             "count": "", "rate": "1/ms", "rate_density": "1/(ms mm)", "mean_v_n": "m/s",
+             "energy_flux": "mJ/(ms mm) = W/mm"}
+
+#: The estimated columns that carry a half-width.
+ESTIMATES = ("rate", "rate_density", "mean_v_n", "energy_flux")
+
+
+def batch_period(law):
+    """Batch length of a container's motion law: one period of its lowest harmonic, ms.
+
+    Parameters
+    ----------
+    law : vibro_openmm.motion.MotionLaw or None
+        The container's law; None or a body at rest gives :data:`STILL_BATCH_MS`.
+    """
+    if law is None or law.is_fixed:
+        return STILL_BATCH_MS
+    freqs = [h.frequency for h in law.translation if np.any(np.asarray(h.amplitude) != 0)]
+    freqs += [h.frequency for h in law.rotation if h.amplitude != 0]
+    return 1.0 / min(freqs)
+
+
+def batch_estimates(n, v, e, period, length):
+    """Estimates and 95% half-widths from per-batch totals (rows: bins or bodies).
+
+    Parameters
+    ----------
+    n, v, e : ndarray (R, P)
+        Per complete batch: impact count, sum of v_n (m/s), sum of impact energy (mJ).
+    period : float
+        Batch length T, ms.
+    length : ndarray (R,)
+        Length of each row's stretch of boundary, mm.
+
+    Returns
+    -------
+    dict of ndarray (R,)
+        rate, rate_density, mean_v_n, energy_flux and each one's ``_hw`` (NaN where P < 2).
+    """
+    n, v, e = (np.asarray(x, dtype=float) for x in (n, v, e))
+    p = n.shape[1]
+    length = np.asarray(length, dtype=float)
+    quantile = _scipy_stats.t.ppf(0.5 + 0.5 * CONFIDENCE, p - 1) if p >= 2 else np.nan
+
+    def half_width(x):
+        if p < 2:
+            return np.full(len(x), np.nan)
+        return quantile * x.std(axis=1, ddof=1) / np.sqrt(p)
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_mean = n.mean(axis=1) if p else np.full(len(n), np.nan)
+        e_mean = e.mean(axis=1) if p else np.full(len(e), np.nan)
+        ratio = np.where(n.sum(axis=1) > 0, v.sum(axis=1) / n.sum(axis=1), np.nan)
+        out = {"rate": n_mean / period, "rate_hw": half_width(n) / period,
+               "energy_flux": e_mean / (period * length),
+               "energy_flux_hw": half_width(e) / (period * length),
+               "mean_v_n": ratio, "mean_v_n_hw": half_width(v - ratio[:, None] * n) / n_mean}
+    out["rate_density"] = out["rate"] / length
+    out["rate_density_hw"] = out["rate_hw"] / length
+    return out
+
+
+class BinStatistics:
+    """Streamed per-period tallies of the impacts of each arc-length bin.
+
+    Parameters
+    ----------
+    stats : vibro_openmm.technology.stats.SegmentStatistics
+        The segment statistics fed the same blocks: its :meth:`~SegmentStatistics.impacts` picks
+        the impacts (window, carried contacts, impact speed) and its ``t_start`` is the start of the
+        first batch.
+    bins : vibro_openmm.technology.arcbins.ArcBins
+        Bins of ``stats.segments``.
+    period : float
+        Batch length, ms (:func:`batch_period`).
+    """
+
+    def __init__(self, stats, bins, period):
+        if not period > 0:
+            raise ValueError(f"batch period = {period!r} ms; give a positive length")
+        self.stats = stats
+        self.bins = bins
+        self.period = float(period)
+        self.t_end = float(stats.t_start)
+        shape = (len(bins), 0)
+        self.count = np.zeros(shape, dtype=np.int64)
+        self.sum_v_n = np.zeros(shape)
+        self.sum_energy = np.zeros(shape)
+
+    @property
+    def t_start(self):
+        """Start of the first batch, ms: the segment statistics' window start."""
+        return self.stats.t_start
+
+    @property
+    def complete_batches(self):
+        """Number of whole periods between ``t_start`` and the time reached."""
+        return max(0, int(np.floor((self.t_end - self.t_start) / self.period + 1e-9)))
+
+    def update(self, events, t_now=None):
+        """Add one block of events (the block given to ``stats.update``).
+
+        Parameters
+        ----------
+        events : ndarray of EVENT_DTYPE
+        t_now : float or None
+            Simulated time reached, ms.
+        """
+        if t_now is not None:
+            self.t_end = max(self.t_end, float(t_now))
+        rows, t, values = self.stats.impacts(events)
+        if rows.size == 0:
+            return
+        batch = np.floor((t - self.t_start) / self.period).astype(np.int64)
+        n_batches = int(batch.max()) + 1
+        if n_batches > self.count.shape[1]:
+            pad = ((0, 0), (0, n_batches - self.count.shape[1]))
+            self.count, self.sum_v_n, self.sum_energy = (
+                np.pad(x, pad) for x in (self.count, self.sum_v_n, self.sum_energy))
+        width = self.count.shape[1]
+        flat = self.bins.of_segment[rows] * width + batch
+        size = len(self.bins) * width
+        self.count += np.bincount(flat, minlength=size).reshape(-1, width)
+        self.sum_v_n += np.bincount(flat, weights=values["v_n"], minlength=size).reshape(-1, width)
+        self.sum_energy += np.bincount(flat, weights=values["energy"],
+                                       minlength=size).reshape(-1, width)
+
+    _STATE = ("t_end", "count", "sum_v_n", "sum_energy")
+
+    def state(self):
+        """The accumulated state (copies), for checkpoints: restore with :meth:`set_state`."""
+        return {name: np.copy(getattr(self, name)) for name in self._STATE}
+
+    def set_state(self, state):
+        """Restore a :meth:`state` of an accumulator built with the same arguments."""
+        for name in self._STATE:
+            setattr(self, name, np.copy(state[name]))
+        self.t_end = float(self.t_end)
+
+    def _batches(self, x):
+        p = self.complete_batches
+        out = np.zeros((x.shape[0], p), dtype=x.dtype)
+        k = min(p, x.shape[1])
+        out[:, :k] = x[:, :k]
+        return out
+
+    def bin_table(self):
+        """Per-bin estimates over the complete batches.
+
+        Returns
+        -------
+        dict of ndarray (K,)
+            body, contour, closed, s_lo, s_hi, length (mm), count (every impact fed, the trailing
+            incomplete period included) and :data:`ESTIMATES` with their ``_hw`` half-widths;
+            units in :data:`BIN_UNITS`.
+        """
+        b = self.bins
+        cols = {"body": b.body, "contour": b.contour, "closed": b.closed, "s_lo": b.s_lo,
+                "s_hi": b.s_hi, "length": b.length, "count": self.count.sum(axis=1)}
+        cols.update(batch_estimates(self._batches(self.count), self._batches(self.sum_v_n),
+                                    self._batches(self.sum_energy), self.period, b.length))
+        return cols
+
+    def body_table(self):
+        """Part-level estimates: each body's bins added up per batch.
+
+        Returns
+        -------
+        dict of ndarray (number of bodies,)
+            body, length (mm), count and :data:`ESTIMATES` with their ``_hw`` half-widths.
+        """
+        b = self.bins
+        bodies = np.unique(b.body)
+
+        def per_body(x):
+            return np.stack([x[b.body == body].sum(axis=0) for body in bodies])
+
+        length = np.array([b.length[b.body == body].sum() for body in bodies])
+        cols = {"body": bodies, "length": length, "count": per_body(self.count).sum(axis=1)}
+        cols.update(batch_estimates(self._batches(per_body(self.count)),
+                                    self._batches(per_body(self.sum_v_n)),
+                                    self._batches(per_body(self.sum_energy)), self.period, length))
+        return cols
+
+
+def bin_units(name):
+    """Unit of a bin or part-level column (a ``_hw`` half-width takes its estimate's unit)."""
+    return BIN_UNITS[name[:-3] if name.endswith("_hw") else name]

@@ -36,6 +36,8 @@ from .technology import models
 from .technology.fields import FieldAverager
 from .technology.segments import SegmentTable
 from .technology.sections import section_plane
+from .technology.arcbins import arc_bins, check_bin_length
+from .technology.batchmeans import BinStatistics, batch_period
 from .technology.stats import SegmentStatistics, elastic_limit_speed
 from .timestep import ACCURACY_WARNINGS, check_stability
 
@@ -45,7 +47,7 @@ PROGRESS_MODES = ("bar", "quiet", "jsonl")
 MAX_BLOCK_STEPS = 2000
 CHECKPOINT = "checkpoint.pkl"
 #: Keys of the scene's technology table that set the statistics, not the models.
-STATISTICS_KEYS = ("min_impact_speed_m_s",)
+STATISTICS_KEYS = ("min_impact_speed_m_s", "bin_length_mm")
 RESULTS = "results.h5"
 
 
@@ -393,6 +395,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     _check_options(opts)
     section = build_section(scene)
     check_start(section.system)
+    bin_length(section)
     scheme = scene.data["integrator"]["scheme"]
     check_stability(scheme, section.dt, section.contact_time, opts.force,
                     name="integrator.time_step_ms")
@@ -443,12 +446,13 @@ def run_job(scene, out_dir, opts=None):
         engine = _make_engine(system, scheme, dt, opts)
         engine.set_state(saved["engine"])
         stats, fields, done = saved["stats"], saved["fields"], saved["steps"]
+        bins = saved["bins"]
         settle_record, all_events = saved["settle"], saved["events"]
         wall_before, traj_frames = saved["wall_time"], saved["trajectory_frames"]
     else:
         system, settle_record = _settle(section, opts, scheme, dt)
         engine = _make_engine(system, scheme, dt, opts)
-        stats, fields = job_statistics(section, system, total, dt)
+        stats, fields, bins = job_statistics(section, system, total, dt)
         done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out_dir / "scene.toml", scene.to_toml())
@@ -468,7 +472,7 @@ def run_job(scene, out_dir, opts=None):
             traj.flush()
         atomic.write_pickle(ckpt_path, {
             "fingerprint": job["fingerprint"], "system": system, "engine": engine.get_state(),
-            "stats": stats, "fields": fields, "steps": done, "settle": settle_record,
+            "stats": stats, "fields": fields, "bins": bins, "steps": done, "settle": settle_record,
             "events": all_events, "wall_time": wall_before + _time.perf_counter() - wall_start,
             "trajectory_frames": traj.frames if traj is not None else 0, "version": __version__})
 
@@ -477,6 +481,7 @@ def run_job(scene, out_dir, opts=None):
 
     def record(done, events):
         stats.update(events, engine.time)
+        bins.update(events, engine.time)
         if keep_log and len(events):
             all_events.append(events)
         if done % field_every == 0:
@@ -491,7 +496,7 @@ def run_job(scene, out_dir, opts=None):
     wall = wall_before + _time.perf_counter() - wall_start
     provenance = engine_provenance(engine, opts, scheme, dt, done, wall, settle_record)
     return write_job_outputs(scene, out_dir, system, stats, fields,
-                             concatenate_events(all_events) if keep_log else None, provenance)
+                             concatenate_events(all_events) if keep_log else None, provenance, bins)
 
 
 def run_blocks(engine, done, total, every, record, save, progress, interval, begin=None,
@@ -551,7 +556,8 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
 
 
 def job_statistics(section, system, total_steps, dt):
-    """Fresh statistics of a section's vibration run: segment statistics and field averager.
+    """Fresh statistics of a section's vibration run: segment statistics, field averager and the
+    arc-length bins' batch tallies (:func:`job_bins`).
 
     Parameters
     ----------
@@ -564,7 +570,7 @@ def job_statistics(section, system, total_steps, dt):
 
     Returns
     -------
-    (SegmentStatistics, FieldAverager)
+    (SegmentStatistics, FieldAverager, BinStatistics)
     """
     n = system.n_media
     stats = SegmentStatistics(SegmentTable.from_segments(section.segments), system.mass[:n],
@@ -572,7 +578,36 @@ def job_statistics(section, system, total_steps, dt):
                               min_speed=min_impact_speed(section.scene),
                               series_dt=max(1.0, total_steps * dt / 50.0),
                               recording_start=system.time)
-    return stats, _field_grid(section)
+    return stats, _field_grid(section), job_bins(section, stats)
+
+
+def bin_length(section):
+    """The scene's ``technology.bin_length_mm``, mm, checked against the section's segments; by
+    default the mean media diameter (bins of about one segment).
+
+    Raises
+    ------
+    UserError
+        A given length below the shortest segment or above the shortest contour
+        (:func:`~vibro_openmm.technology.arcbins.check_bin_length`).
+    """
+    value = section.scene.data["technology"]["bin_length_mm"]
+    if value is None:
+        n = section.system.n_media
+        return 2.0 * float(np.mean(section.system.radius[:n])) if n else \
+            section.scene.data["media"]["diameter_mm"]
+    check_bin_length(SegmentTable.from_segments(section.segments), value)
+    return float(value)
+
+
+def job_bins(section, stats):
+    """The arc-length bin accumulator of a run: bins of :func:`bin_length`, batches of one period
+    of the container's lowest harmonic (:func:`~vibro_openmm.technology.batchmeans.batch_period`;
+    a scene without a moving container: the fixed batch length) from ``stats.t_start`` on."""
+    bodies = section.scene.data["bodies"]
+    roles = [b["role"] for b in bodies]
+    law = section.scene.motion_laws()[roles.index("container")] if "container" in roles else None
+    return BinStatistics(stats, arc_bins(stats.segments, bin_length(section)), batch_period(law))
 
 
 def min_impact_speed(scene):
@@ -601,7 +636,7 @@ def engine_provenance(engine, opts, scheme, dt, steps, wall, settle_record=None)
     return provenance
 
 
-def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance):
+def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance, bins):
     """Technology, results.h5, plots and summary.md of a finished run; its :class:`JobSummary`.
 
     results.h5 records the scene's section plane
@@ -620,6 +655,8 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance)
         The event log (None: not kept).
     provenance : dict
         From :func:`engine_provenance` (simulated_time, wall_time and steps are read back).
+    bins : BinStatistics
+        The arc-length bins' batch tallies (the ``/bins`` group).
     """
     from . import report, results as results_io
     out_dir = Path(out_dir)
@@ -635,7 +672,7 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance)
     res = results_io.from_statistics(stats, scene.to_toml(), provenance, technology=tech,
                                      technology_inputs=inputs,
                                      fields=fields.result() if fields.n_snapshots else None,
-                                     events=events, section=section_plane(scene))
+                                     events=events, section=section_plane(scene), bins=bins)
     results_path = out_dir / RESULTS
     results_io.write_results(results_path, res)
     plots = report.make_report([results_path], out_dir)

@@ -55,6 +55,13 @@ class Results:
         The raw event log (when asked for).
     technology : dict
         Scalar inputs of the technology models and notes (strings, numbers).
+    bins : dict or None
+        Arc-length bins (docs/technology.md section 2.2): ``arc`` (per bin: body, contour, closed,
+        s_lo, s_hi, length, count and the estimates rate, rate_density, mean_v_n, energy_flux with
+        their 95% half-widths ``<name>_hw``), ``part`` (the same estimates per body), ``units``
+        (of their columns) and ``attrs`` (bin_length and period, ms or mm; t_start, ms;
+        complete_batches; confidence). The segment table's column ``bin`` is each segment's row
+        in ``arc``.
     section : dict
         The section plane in the part's 3-D frame: origin (3,), axis_x (3,), axis_y (3,), mm; a
         part's segment midpoint (x, y), its scene placement undone, is at
@@ -71,6 +78,7 @@ class Results:
     fields: dict | None = None
     events: np.ndarray | None = None
     technology: dict = field(default_factory=dict)
+    bins: dict | None = None
     section: dict = field(default_factory=lambda: {
         "origin": np.zeros(3), "axis_x": np.array([1.0, 0.0, 0.0]),
         "axis_y": np.array([0.0, 1.0, 0.0])})
@@ -128,6 +136,11 @@ def _write(f, res):
     if res.events is not None:
         f.create_dataset("events", data=res.events, compression="gzip", chunks=True)
     _write_attrs(f.create_group("technology"), res.technology)
+    if res.bins is not None:
+        g = f.create_group("bins")
+        _write_attrs(g, res.bins["attrs"])
+        _write_table(g.create_group("arc"), res.bins["arc"], res.bins["units"])
+        _write_table(g.create_group("part"), res.bins["part"], res.bins["units"])
 
 
 def write_results(path, results):
@@ -186,6 +199,12 @@ def read_results(path):
                              "unit": _str(g.attrs["unit"]), "log": bool(g.attrs["log"])}
                       for name, g in f["histograms"].items()}
         series = _read_table(f["time_series"])[0] if "time_series" in f else None
+        bins = None
+        if "bins" in f:
+            arc, units_bins = _read_table(f["bins/arc"])
+            part, part_units = _read_table(f["bins/part"])
+            bins = {"arc": arc, "part": part, "units": {**units_bins, **part_units},
+                    "attrs": _read_attrs(f["bins"])}
         fields = None
         if "fields" in f:
             fields = {**_read_table(f["fields"])[0], **_read_attrs(f["fields"])}
@@ -194,11 +213,11 @@ def read_results(path):
             segments=segments, units=units, bodies=bodies, histograms=histograms,
             time_series=series, fields=fields,
             events=f["events"][()] if "events" in f else None,
-            technology=_read_attrs(f["technology"]), section=_read_attrs(f["section"]))
+            technology=_read_attrs(f["technology"]), bins=bins, section=_read_attrs(f["section"]))
 
 
 def from_statistics(stats, scene_toml, provenance, technology=None, technology_inputs=None,
-                    fields=None, events=None, section=None):
+                    fields=None, events=None, section=None, bins=None):
     """Assemble :class:`Results` from streamed statistics and technology columns.
 
     Parameters
@@ -214,6 +233,8 @@ def from_statistics(stats, scene_toml, provenance, technology=None, technology_i
         Recorded (scalars) in the ``technology`` group with the extrapolation note.
     fields, events, section : optional
         See :class:`Results`.
+    bins : vibro_openmm.technology.batchmeans.BinStatistics or None
+        The arc-length bins of the same stream (the ``bins`` of :class:`Results`).
     """
     from .technology.models import TECHNOLOGY_UNITS
     from .technology.stats import column_units
@@ -250,4 +271,14 @@ def from_statistics(stats, scene_toml, provenance, technology=None, technology_i
     res.units.update({k: column_units(k) for k in res.bodies})
     if section is not None:
         res.section = dict(section)
+    if bins is not None:
+        from .technology.batchmeans import CONFIDENCE, bin_units
+        arc, part = bins.bin_table(), bins.body_table()
+        res.segments["bin"] = bins.bins.of_segment
+        res.units["bin"] = ""
+        res.bins = {"arc": arc, "part": part,
+                    "units": {k: bin_units(k) for k in (*arc, *part)},
+                    "attrs": {"bin_length": bins.bins.target, "period": bins.period,
+                              "t_start": bins.t_start, "complete_batches": bins.complete_batches,
+                              "confidence": CONFIDENCE}}
     return res

@@ -202,6 +202,10 @@ SCENE_SCHEMA = {
         "min_impacts": Key("int", 30, "a segment's problem is confirmed from this many impacts; "
                            "below it the report lists it as unconfirmed (run longer)",
                            check=lambda v: v >= 1, allowed="an integer >= 1"),
+        "bin_length_mm": Key("float", None, "length of the arc-length bins the results and the "
+                             "report's problem areas are given in, mm; a bin is a run of whole "
+                             "segments, one set per contour (default: the mean media diameter; "
+                             "between the shortest segment and the shortest contour)", **POSITIVE),
     }, "technology models and problem-area targets (docs/technology.md)"),
     "output": Table({
         "trajectory_interval_steps": Key("int", 0, "write media and boundary positions every K "

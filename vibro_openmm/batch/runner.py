@@ -146,8 +146,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         engine = J._make_engine(packed, scheme, dt, opts)
         members = []
         for j, (system, settle_record) in zip(jobs, settled):
-            stats, fields = J.job_statistics(j["section"], system, total, dt)
-            members.append({"stats": stats, "fields": fields, "settle": settle_record,
+            stats, fields, bins = J.job_statistics(j["section"], system, total, dt)
+            members.append({"stats": stats, "fields": fields, "bins": bins, "settle": settle_record,
                             "events": [], "trajectory_frames": 0})
         done, wall_before = 0, 0.0
     coordinate, resolution = check_precision(packed, layout, precision)
@@ -206,6 +206,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             positions, velocities = engine.positions, engine.velocities
         for k, (m, ev) in enumerate(zip(members, per_section)):
             m["stats"].update(ev, engine.time)
+            m["bins"].update(ev, engine.time)
             if keep_log[k] and len(ev):
                 m["events"].append(ev)
             if field_due[k]:
@@ -233,5 +234,5 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             "batch_max_coordinate_mm": coordinate, "batch_position_resolution_mm": resolution})
         summaries.append(J.write_job_outputs(
             scene, d, systems[k], m["stats"], m["fields"],
-            concatenate_events(m["events"]) if keep_log[k] else None, provenance))
+            concatenate_events(m["events"]) if keep_log[k] else None, provenance, m["bins"]))
     return summaries

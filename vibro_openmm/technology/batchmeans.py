@@ -12,8 +12,10 @@ complete batches:
 - mean v_n, the ratio estimator R = sum(v_p) / sum(n_p), half-width by the delta method,
   t_{0.975, P-1} s(d_p) / (sqrt(P) mean(n_p)) with d_p = v_p - R n_p;
 
-T the period (ms), L the bin length (mm), s the sample standard deviation. With fewer than two
-complete batches every interval (and the ratio with no impact) is NaN. Method in
+T the period (ms), L the bin length (mm), s the sample standard deviation. A row without any impact
+has no spread to measure: its rate interval is the exact Poisson one of a zero count, [0,
+-ln(0.025) / (P T)] (Garwood 1936), and its energy flux and mean v_n intervals are NaN. With fewer
+than two complete batches every interval (and the ratio with no impact) is NaN. Method in
 docs/technology.md section 2.2.
 
 Units: ms, mm, m/s, mJ; rates 1/ms, energy flux mJ/(ms mm) = W/mm.
@@ -87,6 +89,10 @@ def batch_estimates(n, v, e, period, length):
                "energy_flux": e_mean / (period * length),
                "energy_flux_hw": half_width(e) / (period * length),
                "mean_v_n": ratio, "mean_v_n_hw": half_width(v - ratio[:, None] * n) / n_mean}
+    if p >= 2:
+        out["rate_hw"] = np.where(n.sum(axis=1) > 0, out["rate_hw"],
+                                  -np.log(0.5 - 0.5 * CONFIDENCE) / (p * period))
+        out["energy_flux_hw"] = np.where(n.sum(axis=1) > 0, out["energy_flux_hw"], np.nan)
     out["rate_density"] = out["rate"] / length
     out["rate_density_hw"] = out["rate_hw"] / length
     return out

@@ -187,7 +187,9 @@ def test_results_bins_equal_a_recount_of_the_event_log(tmp_path):
     assert arc["count"].sum() == seg["count"].sum() and n.sum() > 20
     tq = scipy_stats.t.ppf(0.975, p - 1)
     np.testing.assert_allclose(arc["rate"], n.mean(axis=1) / period)
-    np.testing.assert_allclose(arc["rate_hw"], tq * n.std(axis=1, ddof=1) / np.sqrt(p) / period)
+    zero_bound = -np.log(0.025) / (p * period)         # Poisson bound of a zero count
+    np.testing.assert_allclose(arc["rate_hw"], np.where(
+        n.sum(axis=1) > 0, tq * n.std(axis=1, ddof=1) / np.sqrt(p) / period, zero_bound))
     np.testing.assert_allclose(arc["energy_flux"], e.mean(axis=1) / period / arc["length"],
                                rtol=1e-6)
     hit = n.sum(axis=1) > 0
@@ -215,3 +217,31 @@ def test_bad_bin_length_exits_2_and_writes_nothing(tmp_path, capsys, value, mess
     err = capsys.readouterr().err
     assert f"technology.bin_length_mm = {value!r} mm" in err and message in err
     assert "Traceback" not in err and not out.exists()
+
+
+def test_a_bin_without_impacts_gets_the_poisson_bound_of_a_zero_count():
+    table = _table([[2.0, 2.0]], [False])
+    acc = BinStatistics(SegmentStatistics(table, 0.1, 1.0), arc_bins(table, 2.0), 5.0)
+    acc.update(_events([0, 0, 0], [1.0, 6.0, 12.0], [0.5, 0.5, 0.5]), 20.0)
+    b = acc.bin_table()
+    # P = 4 periods of 5 ms, no impact on segment 1: P(0 | rate) = exp(-rate 20 ms) = 0.025
+    assert b["rate"][1] == 0.0 and b["rate_hw"][1] == pytest.approx(-np.log(0.025) / 20.0)
+    assert np.isnan(b["energy_flux_hw"][1]) and np.isnan(b["mean_v_n"][1])
+
+
+def test_only_bins_whose_interval_lies_below_the_target_are_problem_areas():
+    from vibro_openmm.report import bin_problem_areas
+    from vibro_openmm.results import Results
+    flux = np.array([1.0, 1.0, 3.0])
+    hw = np.array([0.5, 1.5, 0.5])        # upper ends 1.5, 2.5, 3.5 W/mm; thickness 1 mm
+    arc = {"body": np.ones(3, int), "contour": np.zeros(3, int), "s_lo": np.arange(3.0),
+           "s_hi": np.arange(1.0, 4.0), "count": np.full(3, 9), "energy_flux": flux,
+           "energy_flux_hw": hw}
+    res = Results(scene_toml='[[bodies]]\nrole = "container"\n[[bodies]]\nrole = "part"\n',
+                  provenance={}, segments={"body": np.ones(3, int)}, units={},
+                  technology={"section_thickness": 1.0, "target_intensity": 2.0,
+                              "target_coverage": ""},
+                  bins={"arc": arc, "part": {}, "units": {}, "attrs": {}})
+    probs = bin_problem_areas(res)
+    assert [p["bin"] for p in probs] == [0] and probs[0]["missed"] == ["intensity"]
+    assert probs[0]["intensity_high"] == 1.5

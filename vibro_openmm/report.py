@@ -131,6 +131,92 @@ def problem_areas(res, confirmed=True):
     return out
 
 
+#: Bin estimates with an interval (docs/technology.md section 2.2), besides the ones derived here.
+_BIN_ESTIMATES = ("rate", "rate_density", "mean_v_n", "energy_flux")
+
+
+def bin_values(res, column):
+    """A column per arc-length bin of ``res.bins``, with its 95% interval where one is known.
+
+    The batch-means estimates (rate, rate_density, mean_v_n, energy_flux) carry their own
+    intervals; intensity is the energy flux over the section thickness, and coverage
+    1 - exp(-J t_p) with J the bin's length-weighted dent-area flux, its interval from J scaled by
+    the impact rate's relative interval (the dent area per impact taken as known). Any other
+    column is the length-weighted mean of the bin's segments, without an interval.
+
+    Returns
+    -------
+    value, low, high : ndarray (K,)
+        In the column's stored unit; low and high NaN where no interval is known.
+    """
+    arc = res.bins["arc"]
+    if column in _BIN_ESTIMATES:
+        v, hw = arc[column], arc[f"{column}_hw"]
+        return v, v - hw, v + hw
+    if column == "intensity" and "section_thickness" in res.technology:
+        b = float(res.technology["section_thickness"])
+        v, hw = arc["energy_flux"] / b, arc["energy_flux_hw"] / b
+        return v, v - hw, v + hw
+    seg = res.segments
+    length = np.bincount(seg["bin"], weights=seg["length"], minlength=len(arc["body"]))
+
+    def weighted(x):
+        ok = np.isfinite(x)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.bincount(seg["bin"][ok], weights=(x * seg["length"])[ok],
+                               minlength=len(length)) / np.bincount(
+                seg["bin"][ok], weights=seg["length"][ok], minlength=len(length))
+
+    if column == "coverage" and "dent_area_flux" in seg:
+        t_p = float(res.technology["processing_time"])
+        j = weighted(np.asarray(seg["dent_area_flux"], float))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = arc["rate_hw"] / arc["rate"]
+        cov = -np.expm1(-j * t_p)
+        return (cov, -np.expm1(-np.maximum(j * (1 - rel), 0.0) * t_p),
+                -np.expm1(-j * (1 + rel) * t_p))
+    v = weighted(np.asarray(seg[column], float))
+    return v, np.full(len(v), np.nan), np.full(len(v), np.nan)
+
+
+def bin_problem_areas(res):
+    """Part bins whose 95% interval lies wholly below a target (coverage, intensity).
+
+    A bin is flagged only where the upper end of its interval misses the target; a bin without an
+    interval (fewer than two complete batches) is never flagged.
+
+    Returns
+    -------
+    list of dict
+        bin (row of ``res.bins["arc"]``), body, contour, s_lo, s_hi (mm), count (impacts), missed
+        (names) and each missed column's value and upper bound (stored units).
+    """
+    if res.bins is None:
+        return []
+    arc = res.bins["arc"]
+    part = np.isin(arc["body"], part_bodies(res))
+    found = {}
+    for name, column in (("coverage", "coverage"), ("intensity", "intensity")):
+        target = _target(res, f"target_{name}")
+        known = column in res.segments or (column == "intensity"
+                                           and "section_thickness" in res.technology)
+        if target is None or not known:
+            continue
+        value, _, high = bin_values(res, column)
+        for k in np.flatnonzero(part & (high < target)):
+            row = found.setdefault(int(k), {
+                "bin": int(k), "body": int(arc["body"][k]), "contour": int(arc["contour"][k]),
+                "s_lo": float(arc["s_lo"][k]), "s_hi": float(arc["s_hi"][k]),
+                "count": int(arc["count"][k]), "missed": []})
+            row["missed"].append(name)
+            row[name], row[f"{name}_high"] = float(value[k]), float(high[k])
+    return [found[k] for k in sorted(found)]
+
+
+#: Legend text of the bins flagged as problem areas.
+PROBLEM_LABEL = "problem area: 95% interval below the target"
+
+
 def _segment_lines(seg, rows):
     mid = np.column_stack([seg["x"][rows], seg["y"][rows]])
     tangent = np.column_stack([-seg["ny"][rows], seg["nx"][rows]]) * 0.5 * seg["length"][rows, None]
@@ -154,7 +240,14 @@ def _frame(ax, res):
 
 
 def plot_section(res, column, path):
-    """The section: the part's contour coloured by ``column`` (colour bar, units), problems marked."""
+    """The section: the part's contour coloured by ``column`` (colour bar, units), problems marked.
+
+    With arc-length bins the contour is a continuous band coloured by each bin's value
+    (:func:`bin_values`) and the bins of :func:`bin_problem_areas` are outlined in red; without,
+    each segment has its own colour and the confirmed problem segments are crossed.
+    """
+    if res.bins is not None:
+        return _plot_section_bins(res, column, path)
     seg = res.segments
     label, value, unit = _display(res, column)
     part = np.flatnonzero(_part_mask(res))
@@ -179,8 +272,45 @@ def plot_section(res, column, path):
     return path
 
 
+def _plot_section_bins(res, column, path):
+    seg = res.segments
+    label, factor, unit = DISPLAY.get(column, (column, 1.0, res.units.get(column, "")))
+    value = factor * bin_values(res, column)[0]
+    part = np.flatnonzero(_part_mask(res))
+    fig = Figure(figsize=(7, 6), dpi=100)
+    ax = fig.add_subplot()
+    _draw_boundary(ax, res, "0.75")
+    bad = [p["bin"] for p in bin_problem_areas(res)]
+    marked = part[np.isin(seg["bin"][part], bad)]
+    if marked.size:
+        ax.add_collection(LineCollection(_segment_lines(seg, marked), colors="red",
+                                         linewidths=9.0, label=PROBLEM_LABEL))
+    shown = value[seg["bin"][part]]
+    finite = shown[np.isfinite(shown)]
+    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+    band = LineCollection(_segment_lines(seg, part), array=shown, cmap="viridis", norm=norm,
+                          linewidths=5.0, capstyle="round")
+    band.cmap.set_bad("0.6")
+    ax.add_collection(band)
+    fig.colorbar(band, ax=ax, label=f"{label}, {unit}")
+    if marked.size:
+        ax.legend(loc="best")
+    _frame(ax, res)
+    length = float(res.bins["attrs"]["bin_length"])
+    ax.set_title(f"{label} (bins of {length:.3g} mm)")
+    fig.savefig(path, dpi=fig.dpi)
+    return path
+
+
 def plot_along_arc(res, column, path):
-    """``column`` against the arc length s, one line per part body, problem areas marked."""
+    """``column`` against the arc length s, one line per part contour, problem areas marked.
+
+    With arc-length bins: each bin's value (:func:`bin_values`) over its stretch of s and its 95%
+    interval as a band, the bins of :func:`bin_problem_areas` shaded red; without, the
+    per-segment values.
+    """
+    if res.bins is not None:
+        return _plot_arc_bins(res, column, path)
     seg = res.segments
     label, value, unit = _display(res, column)
     fig = Figure(figsize=(8, 4), dpi=100)
@@ -195,6 +325,41 @@ def plot_along_arc(res, column, path):
     ax.set_xlabel("arc length s, mm")
     ax.set_ylabel(f"{label}, {unit}")
     ax.legend()
+    fig.savefig(path, dpi=fig.dpi)
+    return path
+
+
+def _plot_arc_bins(res, column, path):
+    arc = res.bins["arc"]
+    label, factor, unit = DISPLAY.get(column, (column, 1.0, res.units.get(column, "")))
+    value, low, high = (factor * x for x in bin_values(res, column))
+    bad = {p["bin"] for p in bin_problem_areas(res)}
+    fig = Figure(figsize=(9, 4.5), dpi=100)
+    ax = fig.add_subplot()
+    flagged = False
+    for b in part_bodies(res):
+        for c in np.unique(arc["contour"][arc["body"] == b]):
+            rows = np.flatnonzero((arc["body"] == b) & (arc["contour"] == c))
+            rows = rows[np.argsort(arc["s_lo"][rows])]
+            edges = np.append(arc["s_lo"][rows], arc["s_hi"][rows[-1]])
+            line = ax.stairs(value[rows], edges, baseline=None, lw=1.5,
+                             label=f"body {b}, contour {c}")
+            if np.any(np.isfinite(low[rows])):
+                ax.stairs(high[rows], edges, baseline=low[rows], fill=True, alpha=0.25,
+                          color=line.get_edgecolor())
+            for k in rows:
+                if k in bad:
+                    ax.axvspan(arc["s_lo"][k], arc["s_hi"][k], color="red", alpha=0.15,
+                               lw=0, label=None if flagged else PROBLEM_LABEL)
+                    flagged = True
+    length = float(res.bins["attrs"]["bin_length"])
+    batches = int(res.bins["attrs"]["complete_batches"])
+    ax.set_title(f"{label}: bins of {length:.3g} mm, band: 95% interval from {batches} "
+                 "vibration periods", fontsize=10)
+    ax.set_xlabel("arc length s along the contour, mm")
+    ax.set_ylabel(f"{label}, {unit}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
     fig.savefig(path, dpi=fig.dpi)
     return path
 
@@ -350,6 +515,43 @@ def technology_rows(res):
     return lines
 
 
+def bin_rows(res):
+    """The summary's part-level intervals and problem areas from the arc-length bins (markdown
+    lines)."""
+    attrs, part = res.bins["attrs"], res.bins["part"]
+    batches = int(attrs["complete_batches"])
+    lines = ["", "## Part level, 95% intervals", "",
+             f"Batch means over {batches} complete vibration periods of {float(attrs['period']):.4g}"
+             f" ms from t = {float(attrs['t_start']):.4g} ms (docs/technology.md section 2.2; "
+             "'-': fewer than two periods).", "",
+             "| body | impacts | rate, 1/s | mean v_n, m/s | energy flux, W/mm |",
+             "| --- " * 5 + "|"]
+    for k in range(len(part["body"])):
+        cells = [f"{_fmt(part[c][k] * f)} ± {_fmt(part[c + '_hw'][k] * f, '{:.2g}')}"
+                 for c, f in (("rate", 1e3), ("mean_v_n", 1.0), ("energy_flux", 1.0))]
+        lines.append(f"| {part['body'][k]} | {part['count'][k]} | {' | '.join(cells)} |")
+    probs = bin_problem_areas(res)
+    targets = {k: _target(res, f"target_{k}") for k in ("coverage", "intensity")}
+    lines += ["", "## Problem areas", "",
+              "Targets: " + ", ".join(f"{k} {_fmt(v)}" for k, v in targets.items()) +
+              f" (coverage fraction, intensity W/mm^2). A bin of {float(attrs['bin_length']):.3g} "
+              "mm of the part's contour is a problem area where the upper end of its 95% "
+              "interval is below the target; the residual stress has no interval and flags no "
+              "bin.", ""]
+    if not probs:
+        return lines + ["No part bin misses a target beyond its 95% interval."]
+    lines += [f"{len(probs)} part bins miss a target:", "",
+              "| body | contour | s, mm | impacts | misses | coverage, % (upper) | "
+              "intensity, W/mm^2 (upper) |", "| --- " * 7 + "|"]
+    for q in probs:
+        cov = f"{_fmt(100 * q['coverage'])} ({_fmt(100 * q['coverage_high'])})" \
+            if "coverage" in q else "-"
+        inten = f"{_fmt(q['intensity'])} ({_fmt(q['intensity_high'])})" if "intensity" in q else "-"
+        lines.append(f"| {q['body']} | {q['contour']} | {q['s_lo']:.1f} to {q['s_hi']:.1f} | "
+                     f"{q['count']} | {', '.join(q['missed'])} | {cov} | {inten} |")
+    return lines
+
+
 def summary_markdown(results, paths, plots, notes=()):
     """The markdown summary: provenance, per-body statistics, technology, problem areas, notes
     (such as why there is no 3-D map) and the plots."""
@@ -385,6 +587,10 @@ def summary_markdown(results, paths, plots, notes=()):
                          f"{_fmt(b['p90_v_n'][k])} | {_fmt(b['mean_energy'][k])} | "
                          f"{_fmt(b['energy_flux'][k])} |")
         lines += technology_rows(res)
+        if res.bins is not None:
+            lines += bin_rows(res)
+            lines.append("")
+            continue
         probs = problem_areas(res)
         unconfirmed = problem_areas(res, confirmed=False)
         targets = {k: _target(res, f"target_{k}") for k in ("coverage", "intensity",

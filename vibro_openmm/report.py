@@ -172,9 +172,9 @@ def bin_values(res, column):
         j = weighted(np.asarray(seg["dent_area_flux"], float))
         with np.errstate(invalid="ignore", divide="ignore"):
             rel = arc["rate_hw"] / arc["rate"]
-        cov = -np.expm1(-j * t_p)
-        return (cov, -np.expm1(-np.maximum(j * (1 - rel), 0.0) * t_p),
-                -np.expm1(-j * (1 + rel) * t_p))
+            cov = -np.expm1(-j * t_p)
+            return (cov, -np.expm1(-np.maximum(j * (1 - rel), 0.0) * t_p),
+                    -np.expm1(-j * (1 + rel) * t_p))
     v = weighted(np.asarray(seg[column], float))
     return v, np.full(len(v), np.nan), np.full(len(v), np.nan)
 
@@ -288,9 +288,9 @@ def _plot_section_bins(res, column, path):
     shown = value[seg["bin"][part]]
     finite = shown[np.isfinite(shown)]
     norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
-    band = LineCollection(_segment_lines(seg, part), array=shown, cmap="viridis", norm=norm,
+    band = LineCollection(_segment_lines(seg, part), array=shown,
+                          cmap=colormaps["viridis"].with_extremes(bad="0.6"), norm=norm,
                           linewidths=5.0, capstyle="round")
-    band.cmap.set_bad("0.6")
     ax.add_collection(band)
     fig.colorbar(band, ax=ax, label=f"{label}, {unit}")
     if marked.size:

@@ -133,6 +133,13 @@ class MotionLaw:
         rel = (X - c) @ _rotation(self.angle(t)).T
         return c + rel + self.displacement(t)
 
+    def body_frame(self, x, t):
+        """Body-frame positions (M, 2) of the world points ``x`` (M, 2) at time ``t`` (ms), mm: the
+        inverse of :meth:`position`."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        c = np.asarray(self.centre, dtype=float)
+        return c + (x - c - self.displacement(t)) @ _rotation(self.angle(t))
+
     def velocity(self, X, t):
         """World velocities (M, 2), m/s, of body-frame points ``X``: d' + theta' z x (R (X - c))."""
         X = np.asarray(X, dtype=float).reshape(-1, 2)
@@ -141,6 +148,14 @@ class MotionLaw:
         w = self.angular_velocity(t)
         spin = w * np.column_stack([-rel[:, 1], rel[:, 0]])
         return spin + sum((h.velocity(t) for h in self.translation), np.zeros(2))
+
+    def relative_velocity(self, x, v, t):
+        """Velocities (M, 2), m/s, of world points ``x`` (M, 2) moving at ``v`` (M, 2) relative to
+        the body at time ``t`` (ms), in the body frame's axes: Rot(-theta) (v - (d' + theta' z x
+        (x - c(t)))), c(t) the centre's world position."""
+        X = self.body_frame(x, t)
+        rel = np.asarray(v, dtype=float).reshape(-1, 2) - self.velocity(X, t)
+        return rel @ _rotation(self.angle(t))
 
     def acceleration(self, X, t):
         """World accelerations (M, 2), mm/ms^2, of body-frame points ``X``."""

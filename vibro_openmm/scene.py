@@ -21,6 +21,7 @@ from .errors import UserError
 from .motion import Harmonic, MotionLaw, RotationHarmonic
 from .schema import REQUIRED, Key, Table, check, reference_markdown
 from .technology.models import DEFAULT_CUTTING_FRACTION, DEFAULT_WEAR_COEFFICIENT
+from .technology.window import DEFAULT_OBSERVE_PERIODS
 
 INTEGRATORS = ("abm4_pece", "abm4_pec", "verlet")
 POSITIVE = dict(check=lambda v: v > 0, allowed="a positive number")
@@ -199,6 +200,21 @@ SCENE_SCHEMA = {
                                     "below which a Hertz impact of the media leaves the part "
                                     "elastic, Johnson 1985 section 11.4; 0: every contact)",
                                     **NON_NEGATIVE),
+        "observe_from_ms": Key("float", None, "start of the statistics and fields after the "
+                               "start of the vibration run, ms (default: observe_from_periods' "
+                               "default; give one of observe_from_ms and observe_from_periods; "
+                               "at or past the run's end: an error; docs/technology.md 8)",
+                               **NON_NEGATIVE),
+        "observe_from_periods": Key("float", None, "start of the statistics and fields after the "
+                                    "start of the vibration run, vibration periods (1 / the "
+                                    "lowest harmonic frequency of the container's motion law; "
+                                    "the container: the first body with role = \"container\"; "
+                                    "default " + f"{DEFAULT_OBSERVE_PERIODS:g}" + ", the whole "
+                                    "run with a warning where that starts at or past the run's "
+                                    "end; docs/technology.md 8)", **NON_NEGATIVE),
+        "fields_frame": Key("str", "container", "frame of the media fields: the container's "
+                            "(positions in its body frame, velocities relative to its rigid-body "
+                            "motion) or the fixed lab frame", choices=("container", "lab")),
         "min_impacts": Key("int", 30, "a segment's problem is confirmed from this many impacts; "
                            "below it the report lists it as unconfirmed (run longer)",
                            check=lambda v: v >= 1, allowed="an integer >= 1"),
@@ -327,6 +343,11 @@ def _validate_cross_references(scene):
             raise UserError(f"bodies[{i}] ({b['name']}): give a shape = {{type = ...}} or "
                             f"[[bodies.walls]]")
     _validate_section_plane(data["bodies"])
+    tech = data["technology"]
+    if tech["observe_from_ms"] is not None and tech["observe_from_periods"] is not None:
+        raise UserError(f"technology.observe_from_ms = {tech['observe_from_ms']!r} and "
+                        f"technology.observe_from_periods = {tech['observe_from_periods']!r}: "
+                        "both give the start of the observation window; give only one")
     for p in data["contact"]["pairs"]:
         for m in p["materials"]:
             scene.material(m)

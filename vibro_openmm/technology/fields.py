@@ -14,7 +14,7 @@ of freedom about the local time-averaged velocity ((m/s)^2). The kernel is separ
 regular grid the sums are exact matrix products (no cutoff).
 
 The fields are averaged in a frame given by a rigid-body motion law (the container's, by default of
-a run; docs/technology.md section 8): a medium at r with velocity v at time t enters at its body-frame
+a run; docs/technology.md section 7): a medium at r with velocity v at time t enters at its body-frame
 position X (``MotionLaw.body_frame``) with the velocity relative to the frame's rigid-body motion,
 Rot(-theta(t)) (v - (d'(t) + theta'(t) z x (r - c(t)))), in the body frame's axes; without a motion
 law, in the lab frame as given. Only snapshots from the window start on count, and with a period
@@ -114,7 +114,7 @@ class FieldAverager:
                                  "start or period is set)")
         elif time < self.t_start:
             return False
-        if self.period is not None and time is not None:
+        if self.period is not None:
             k = int(np.floor((time - self.t_start) / self.period))
             if k > self._open_period:
                 self._close_period()

@@ -198,9 +198,13 @@ def test_batched_trajectories_equal_single_runs_on_the_gpu_kernels():
 def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
     """Each batched section's results.h5 holds the impact counts of its own run, per segment and
     per body, and the mean impact speed to 1e-9; the directory has the same files (batch.json and
-    the batch checkpoint for checkpoint.pkl) and the batch's provenance."""
+    the batch checkpoint for checkpoint.pkl) and the batch's provenance. The second section's
+    statistics start at its technology.observe_from_ms; the others' default window falls back to
+    the whole (short) run."""
     import h5py
     scenes = [box_scene(*args) for args in SECTIONS]
+    scenes[1] = box_scene(*SECTIONS[1],
+                          edit=lambda doc: doc["technology"].update(observe_from_ms=0.25))
     opts = JobOptions(platform="Reference", progress="quiet", trajectory_interval=250)
     batch_dirs = [tmp_path / f"batch{k}" for k in range(len(scenes))]
     batched = run_batched(scenes, batch_dirs, opts)
@@ -234,6 +238,8 @@ def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
         assert prov["batch_size"] == 3 and prov["batch_index"] == k
         assert prov["batch_members"].split(";") == [str(d) for d in batch_dirs]
         assert "batch_size" not in a.provenance
+        assert b.technology["observation_start"] == (0.25 if k == 1 else 0.0)
+        assert prov["observation_rule"] == ("observe_from_ms" if k == 1 else "default (whole run)")
     assert (batch_dirs[0] / BATCH_CHECKPOINT).is_file()
 
 

@@ -115,6 +115,14 @@ def test_run_end_to_end_on_cpu(scene_file, tmp_path):
     ({"integrator": {"time_step_ms": 0.05}}, [], "past the stability limit"),
     ({"media": {"count": 0, "particles": [{"x_mm": 0.0, "y_mm": -10.0},
                                           {"x_mm": 1.0, "y_mm": -10.0}]}}, [], "overlapping start"),
+    ({"technology": {"observe_from_ms": 5.0}}, ["--duration", "4ms"],
+     "technology.observe_from_ms = 5.0 ms starts the observation window at 5 ms, at or after the "
+     "end of the 4 ms vibration run"),
+    ({"technology": {"observe_from_periods": 0.5}}, [],
+     "technology.observe_from_periods = 0.5 periods of 16.67 ms starts the observation window at "
+     "8.333 ms, at or after the end of the 8 ms vibration run"),
+    ({"technology": {"observe_from_ms": 1.0, "observe_from_periods": 0.1}}, [],
+     "technology.observe_from_ms = 1.0 and technology.observe_from_periods = 0.1"),
 ])
 def test_user_errors_exit_2_and_write_nothing(tmp_path, capsys, edit, args, message):
     doc = tomllib.loads(BOX)
@@ -260,7 +268,8 @@ def test_pec_run_warns_about_dense_beds(scene_file, tmp_path, capsys):
         assert main(["run", str(path), "--platform", "CPU", "--out", str(out), "--duration",
                      "0.2ms", "--progress", "jsonl"]) == 0
         lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
-        warnings = [x["warning"] for x in lines if x.get("phase") == "warning"]
+        warnings = [x["warning"] for x in lines
+                    if x.get("phase") == "warning" and "abm4_pec" in x["warning"]]
         assert bool(warnings) == warned
         if warned:
             assert "abm4_pec" in warnings[0] and "abm4_pece" in warnings[0]

@@ -37,6 +37,7 @@ from .technology.fields import FieldAverager
 from .technology.segments import SegmentTable
 from .technology.sections import section_plane
 from .technology.stats import SegmentStatistics, elastic_limit_speed
+from .technology.window import container_body, observation_window
 from .timestep import ACCURACY_WARNINGS, check_stability
 
 ENGINES = ("openmm", "serial")
@@ -45,7 +46,8 @@ PROGRESS_MODES = ("bar", "quiet", "jsonl")
 MAX_BLOCK_STEPS = 2000
 CHECKPOINT = "checkpoint.pkl"
 #: Keys of the scene's technology table that set the statistics, not the models.
-STATISTICS_KEYS = ("min_impact_speed_m_s",)
+STATISTICS_KEYS = ("min_impact_speed_m_s", "observe_from_ms", "observe_from_periods",
+                   "fields_frame")
 RESULTS = "results.h5"
 
 
@@ -367,7 +369,9 @@ def stiffen(system, softening, scheme, dt, opts):
                    "start_overlap_mm": overlap}
 
 
-def _field_grid(section):
+def _field_grid(section, t_start, period):
+    """The section's field averager: a grid over the bodies' bounds at rest, in the container's
+    frame (``technology.fields_frame``) or the lab's, from ``t_start`` (ms) over whole periods."""
     scene = section.scene
     d = scene.data["media"]["diameter_mm"]
     spacing = scene.data["output"]["field_grid_mm"] or 2.0 * d
@@ -376,7 +380,11 @@ def _field_grid(section):
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     x = np.arange(lo[0], hi[0] + 0.5 * spacing, spacing)
     y = np.arange(lo[1], hi[1] + 0.5 * spacing, spacing)
-    return FieldAverager(x, y, spacing)
+    k = container_body(scene.data["bodies"])
+    if scene.data["technology"]["fields_frame"] == "container" and k is not None:
+        return FieldAverager(x, y, spacing, frame=scene.motion_laws()[k], frame_name="container",
+                             t_start=t_start, period=period)
+    return FieldAverager(x, y, spacing, t_start=t_start, period=period)
 
 
 def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
@@ -388,7 +396,8 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     Returns
     -------
     dict
-        section, scheme, dt, duration, total_steps, fingerprint.
+        section, scheme, dt, duration, total_steps, fingerprint, window (the
+        :class:`~vibro_openmm.technology.window.ObservationWindow`).
     """
     _check_options(opts)
     section = build_section(scene)
@@ -401,6 +410,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     if total < 1:
         raise UserError(f"--duration {duration} ms is shorter than one time step "
                         f"({section.dt:.4g} ms)")
+    window = observation_window(scene, duration)
     out_dir = Path(out_dir)
     checkpoint = out_dir / checkpoint_name
     fingerprint = _fingerprint(scene.to_toml(), opts, duration)
@@ -415,7 +425,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
         from .engine.platforms import choose_platform
         choose_platform(opts.platform, opts.precision)
     return dict(section=section, scheme=scheme, dt=section.dt, duration=duration,
-                total_steps=total, fingerprint=fingerprint)
+                total_steps=total, fingerprint=fingerprint, window=window)
 
 
 def run_job(scene, out_dir, opts=None):
@@ -426,6 +436,9 @@ def run_job(scene, out_dir, opts=None):
     if scheme in ACCURACY_WARNINGS:
         _say(opts, {"phase": "warning", "warning": ACCURACY_WARNINGS[scheme]},
              "warning: " + ACCURACY_WARNINGS[scheme])
+    if job["window"].warning:
+        _say(opts, {"phase": "warning", "warning": job["window"].warning},
+             "warning: " + job["window"].warning)
     out_dir = Path(out_dir)
     ckpt_path = out_dir / CHECKPOINT
     traj_every = opts.trajectory_interval if opts.trajectory_interval is not None else \
@@ -448,7 +461,7 @@ def run_job(scene, out_dir, opts=None):
     else:
         system, settle_record = _settle(section, opts, scheme, dt)
         engine = _make_engine(system, scheme, dt, opts)
-        stats, fields = job_statistics(section, system, total, dt)
+        stats, fields = job_statistics(section, system, total, dt, job["window"])
         done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out_dir / "scene.toml", scene.to_toml())
@@ -481,7 +494,7 @@ def run_job(scene, out_dir, opts=None):
             all_events.append(events)
         if done % field_every == 0:
             fields.add(engine.positions[:n], engine.velocities[:n], system.mass[:n],
-                       system.radius[:n])
+                       system.radius[:n], engine.time)
         if traj is not None and done % traj_every == 0:
             write_frame()
 
@@ -490,6 +503,7 @@ def run_job(scene, out_dir, opts=None):
 
     wall = wall_before + _time.perf_counter() - wall_start
     provenance = engine_provenance(engine, opts, scheme, dt, done, wall, settle_record)
+    provenance.update(job["window"].record())
     return write_job_outputs(scene, out_dir, system, stats, fields,
                              concatenate_events(all_events) if keep_log else None, provenance)
 
@@ -550,8 +564,9 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
     return done
 
 
-def job_statistics(section, system, total_steps, dt):
-    """Fresh statistics of a section's vibration run: segment statistics and field averager.
+def job_statistics(section, system, total_steps, dt, window):
+    """Fresh statistics of a section's vibration run: segment statistics and field averager, both
+    from the window start (``window.start`` after the vibration's start, ``system.time``).
 
     Parameters
     ----------
@@ -561,18 +576,21 @@ def job_statistics(section, system, total_steps, dt):
     total_steps : int
     dt : float
         Time step, ms (with ``total_steps`` it sets the time-series bins, ms).
+    window : ObservationWindow
+        From :func:`prepare_job`.
 
     Returns
     -------
     (SegmentStatistics, FieldAverager)
     """
     n = system.n_media
+    t_start = system.time + window.start
     stats = SegmentStatistics(SegmentTable.from_segments(section.segments), system.mass[:n],
-                              system.radius[:n], t_start=0.0,
+                              system.radius[:n], t_start=t_start,
                               min_speed=min_impact_speed(section.scene),
                               series_dt=max(1.0, total_steps * dt / 50.0),
                               recording_start=system.time)
-    return stats, _field_grid(section)
+    return stats, _field_grid(section, t_start, window.period)
 
 
 def min_impact_speed(scene):

@@ -200,7 +200,8 @@ def plot_along_arc(res, column, path):
 
 
 def plot_fields(res, path):
-    """Circulation field: mean media velocity (streamlines) over the packing fraction."""
+    """Circulation field: mean media velocity (streamlines) over the packing fraction, in the
+    frame the fields were averaged in (results files without a ``frame``: the lab's)."""
     f = res.fields
     fig = Figure(figsize=(7, 6), dpi=100)
     ax = fig.add_subplot()
@@ -215,7 +216,8 @@ def plot_fields(res, path):
         fig.colorbar(lines, ax=ax, label="mean media speed, m/s")
     _draw_boundary(ax, res, "tab:blue")
     ax.set_aspect("equal")
-    ax.set_title(f"media circulation (Gaussian width {float(f['width']):g} mm)")
+    ax.set_title(f"media circulation, {f.get('frame', 'lab')} frame (Gaussian width "
+                 f"{float(f['width']):g} mm)")
     ax.set_xlabel("x, mm")
     ax.set_ylabel("y, mm")
     fig.savefig(path, dpi=fig.dpi)

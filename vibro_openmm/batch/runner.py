@@ -98,6 +98,10 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             raise UserError(f"{names[k]}: run.duration_ms = {j['duration']} ms differs from "
                             f"{names[0]}'s {jobs[0]['duration']} ms; batch only runs of one "
                             "duration (or give --duration)")
+    for k, j in enumerate(jobs):
+        if j["window"].warning:
+            J._say(opts, {"phase": "warning", "section": k, "warning": j["window"].warning},
+                   f"warning: {names[k]}: {j['window'].warning}")
     scheme, dt, total = jobs[0]["scheme"], jobs[0]["dt"], jobs[0]["total_steps"]
     if opts.engine == "serial":
         precision = "double"
@@ -146,7 +150,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         engine = J._make_engine(packed, scheme, dt, opts)
         members = []
         for j, (system, settle_record) in zip(jobs, settled):
-            stats, fields = J.job_statistics(j["section"], system, total, dt)
+            stats, fields = J.job_statistics(j["section"], system, total, dt, j["window"])
             members.append({"stats": stats, "fields": fields, "settle": settle_record,
                             "events": [], "trajectory_frames": 0})
         done, wall_before = 0, 0.0
@@ -212,7 +216,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
                 s, n = systems[k], systems[k].n_media
                 m["fields"].add(layout.section_positions(k, positions)[:n],
                                 layout.section_rows(k, velocities)[:n], s.mass[:n],
-                                s.radius[:n])
+                                s.radius[:n], engine.time)
         if any(t and done % t == 0 for t in traj_every):
             write_frames(lambda k: traj_every[k] and done % traj_every[k] == 0)
 
@@ -226,6 +230,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     summaries = []
     for k, (scene, d, m) in enumerate(zip(scenes, out_dirs, members)):
         provenance = J.engine_provenance(engine, opts, scheme, dt, done, wall, m["settle"])
+        provenance.update(jobs[k]["window"].record())
         provenance.update({
             "batch_size": layout.n_sections, "batch_index": k,
             "batch_members": ";".join(str(x) for x in out_dirs),

@@ -410,7 +410,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     if total < 1:
         raise UserError(f"--duration {duration} ms is shorter than one time step "
                         f"({section.dt:.4g} ms)")
-    window = observation_window(scene, duration)
+    window = observation_window(scene, total * section.dt)
     out_dir = Path(out_dir)
     checkpoint = out_dir / checkpoint_name
     fingerprint = _fingerprint(scene.to_toml(), opts, duration)

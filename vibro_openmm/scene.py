@@ -203,7 +203,7 @@ SCENE_SCHEMA = {
         "observe_from_ms": Key("float", None, "start of the statistics and fields after the "
                                "start of the vibration run, ms (default: observe_from_periods' "
                                "default; give one of observe_from_ms and observe_from_periods; "
-                               "at or past the run's end: an error; docs/technology.md 8)",
+                               "at or past the run's end: an error; docs/technology.md 7)",
                                **NON_NEGATIVE),
         "observe_from_periods": Key("float", None, "start of the statistics and fields after the "
                                     "start of the vibration run, vibration periods (1 / the "
@@ -211,7 +211,7 @@ SCENE_SCHEMA = {
                                     "the container: the first body with role = \"container\"; "
                                     "default " + f"{DEFAULT_OBSERVE_PERIODS:g}" + ", the whole "
                                     "run with a warning where that starts at or past the run's "
-                                    "end; docs/technology.md 8)", **NON_NEGATIVE),
+                                    "end; docs/technology.md 7)", **NON_NEGATIVE),
         "fields_frame": Key("str", "container", "frame of the media fields: the container's "
                             "(positions in its body frame, velocities relative to its rigid-body "
                             "motion) or the fixed lab frame", choices=("container", "lab")),

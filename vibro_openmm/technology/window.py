@@ -1,7 +1,7 @@
 """The steady-state observation window of a vibration run and the container's frame.
 
 The vibration run starts with the container at full speed at once; the bed takes a few vibration
-periods to reach its circulating state (docs/technology.md section 8). The statistics and the
+periods to reach its circulating state (docs/technology.md section 7). The statistics and the
 fields therefore begin at the window start, ``technology.observe_from_ms`` or
 ``technology.observe_from_periods`` after the start of the vibration run (default
 :data:`DEFAULT_OBSERVE_PERIODS` periods). The vibration period is 1 / the lowest frequency of the
@@ -16,9 +16,9 @@ import numpy as np
 from ..errors import UserError
 
 #: Default window start, vibration periods after the start of the vibration run: the small
-#: vibrating bed of docs/technology.md section 8 had stopped drifting in its part impact rate and
-#: bed kinetic energy after 2 periods.
-DEFAULT_OBSERVE_PERIODS = 3.0
+#: vibrating bed of docs/technology.md section 7 (scenes/small_bed.toml) had stopped drifting in
+#: its part impact rate and bed kinetic energy (within 15 % of the later periods' mean) after 6.
+DEFAULT_OBSERVE_PERIODS = 6.0
 
 
 def container_body(bodies):
@@ -99,7 +99,8 @@ def observation_window(scene, duration):
     ----------
     scene : Scene
     duration : float
-        Simulated time of the vibration run, ms (``--duration`` or ``run.duration_ms``).
+        Simulated time of the vibration run, ms (``--duration`` or ``run.duration_ms`` rounded to
+        whole time steps).
 
     Returns
     -------

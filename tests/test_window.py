@@ -1,5 +1,6 @@
 """The steady-state observation window and the fields in the container frame."""
 
+import dataclasses
 import tomllib
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from vibro_openmm.cli import main
 from vibro_openmm.errors import UserError
 from vibro_openmm.events import EVENT_DTYPE
+from vibro_openmm.job import JobOptions, job_statistics, prepare_job
 from vibro_openmm.motion import Harmonic, MotionLaw, RotationHarmonic
 from vibro_openmm.results import read_results
 from vibro_openmm.scene import parse_scene
@@ -42,6 +44,29 @@ def test_window_skips_exactly_the_events_that_start_before_it():
     np.testing.assert_array_equal(table["count"], [0, 2, 2])
     np.testing.assert_allclose(table["rate"], np.array([0, 2, 2]) / 10.0)
     np.testing.assert_allclose(table["mean_v_n"], [np.nan, 0.35, 0.65])
+
+
+def test_run_statistics_start_at_the_window_after_the_start_of_the_vibration(tmp_path):
+    """The statistics and fields of a run whose settled system's clock stands at 5 ms, observed
+    from 2 ms: they begin at 7 ms, and of a synthetic stream they count the events from 7 ms on."""
+    scene = parse_scene(_box(observe_from_ms=2.0))
+    job = prepare_job(scene, tmp_path / "out", JobOptions(platform="CPU"))
+    system = dataclasses.replace(job["section"].system, time=5.0)
+    stats, fields = job_statistics(job["section"], system, job["total_steps"], job["dt"],
+                                   job["window"])
+    assert stats.t_start == 7.0 and fields.t_start == 7.0 and fields.frame_name == "container"
+    ev = np.zeros(5, dtype=EVENT_DTYPE)
+    ev["segment"] = stats.segments.segment[0]
+    ev["t_start"] = [5.0, 6.0, 6.999, 7.0, 7.5]
+    ev["v_n"] = 1.0
+    stats.update(ev, t_now=9.0)
+    assert stats.segment_table()["contacts"][0] == 2 and stats.duration == 2.0
+    assert not (tmp_path / "out").exists()
+    lab = parse_scene(_box(fields_frame="lab"))
+    job = prepare_job(lab, tmp_path / "out", JobOptions(platform="CPU"))
+    _, fields = job_statistics(job["section"], job["section"].system, job["total_steps"],
+                               job["dt"], job["window"])
+    assert fields.frame is None and fields.frame_name == "lab"
 
 
 def test_default_window_is_whole_periods_of_the_container_or_the_whole_short_run():

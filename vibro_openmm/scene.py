@@ -209,6 +209,7 @@ SCENE_SCHEMA = {
                                     "start of the vibration run, vibration periods (1 / the "
                                     "lowest harmonic frequency of the container's motion law; "
                                     "the container: the first body with role = \"container\"; "
+                                    "where it is at rest, of any body's; "
                                     "default " + f"{DEFAULT_OBSERVE_PERIODS:g}" + ", the whole "
                                     "run with a warning where that starts at or past the run's "
                                     "end; docs/technology.md 7)", **NON_NEGATIVE),

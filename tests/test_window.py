@@ -192,3 +192,34 @@ def test_fields_average_whole_periods_from_the_window_start():
         every.add(X, np.zeros_like(X), 0.02, 0.4, t)
     assert every.result()["n_snapshots"] == 30
     assert np.nanmax(np.abs(every.result()["velocity"])) > 0.02 * law.peak_speed()
+
+
+def test_transient_script_measures_whole_periods(tmp_path):
+    """scripts/transient.py on the box of 100 media shaken at 500 Hz (period 2 ms) for 8 ms: four
+    periods, whose rates add up to the part's impacts in the event log, and the bed's energy
+    grows from the media placed at rest as they fall."""
+    import json
+    import os
+    import subprocess
+    import sys
+    doc = _box()
+    doc["media"]["count"] = 100
+    doc["bodies"][0]["motion"]["harmonics"][0]["frequency_hz"] = 500.0
+    doc["bodies"][0]["motion"]["harmonics"][0]["amplitude_mm"] = [0.1, 0.1]
+    path = tmp_path / "box.toml"
+    path.write_text(parse_scene(doc).to_toml())
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    subprocess.run([sys.executable, os.path.join(root, "scripts", "transient.py"), str(path),
+                    "--out", str(tmp_path / "run"), "--platform", "CPU"], check=True,
+                   env={**os.environ, "PYTHONPATH": root}, capture_output=True)
+    out = json.loads((tmp_path / "run" / "transient.json").read_text())
+    assert out["period"] == pytest.approx(2.0) and out["t0"] == 0.0
+    rows = out["periods"]
+    assert [r["period"] for r in rows] == [1, 2, 3, 4]
+    res = read_results(tmp_path / "run" / "results.h5")
+    ev = res.events
+    hits = (ev["body"] == 1) & (ev["v_n"] >= res.technology["min_speed"]) & (ev["t_start"] > 0)
+    end = 2.0 * len(rows)
+    impacts = np.sum(hits & (ev["t_start"] < end))
+    assert impacts > 0 and sum(r["rate"] * 2.0 for r in rows) == pytest.approx(impacts)
+    assert rows[0]["ke_lab"] < rows[1]["ke_lab"] < rows[2]["ke_lab"]

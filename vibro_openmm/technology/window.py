@@ -15,9 +15,9 @@ import numpy as np
 
 from ..errors import UserError
 
-#: Default window start, vibration periods after the start of the vibration run: the small
-#: vibrating bed of docs/technology.md section 7 (scenes/small_bed.toml) had stopped drifting in
-#: its part impact rate and bed kinetic energy (within 15 % of the later periods' mean) after 6.
+#: Default window start, vibration periods after the start of the vibration run: the bed kinetic
+#: energies of the small vibrating bed of docs/technology.md section 7 (scenes/small_bed.toml)
+#: stayed within 10 % of the later periods' mean after 6, its part impact rate within its scatter.
 DEFAULT_OBSERVE_PERIODS = 6.0
 
 

@@ -39,21 +39,6 @@ BIN_UNITS = {"body": "", "contour": "", "closed": "", "s_lo": "mm", "s_hi": "mm"
 ESTIMATES = ("rate", "rate_density", "mean_v_n", "energy_flux")
 
 
-def batch_period(law):
-    """Batch length of a container's motion law: one period of its lowest harmonic, ms.
-
-    Parameters
-    ----------
-    law : vibro_openmm.motion.MotionLaw or None
-        The container's law; None or a body at rest gives :data:`STILL_BATCH_MS`.
-    """
-    if law is None or law.is_fixed:
-        return STILL_BATCH_MS
-    freqs = [h.frequency for h in law.translation if np.any(np.asarray(h.amplitude) != 0)]
-    freqs += [h.frequency for h in law.rotation if h.amplitude != 0]
-    return 1.0 / min(freqs)
-
-
 def batch_estimates(n, v, e, period, length):
     """Estimates and 95% half-widths from per-batch totals (rows: bins or bodies).
 
@@ -110,7 +95,7 @@ class BinStatistics:
     bins : vibro_openmm.technology.arcbins.ArcBins
         Bins of ``stats.segments``.
     period : float
-        Batch length, ms (:func:`batch_period`).
+        Batch length, ms: one vibration period (``technology.window.vibration_period``).
     """
 
     def __init__(self, stats, bins, period):

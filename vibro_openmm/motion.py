@@ -9,11 +9,44 @@ offsets d(0) and theta(0) make every body start at its body-frame position whate
 media placed around the bodies at t = 0 never overlap them (DESIGN.md section 5 writes the law
 without them; a circular motion of amplitude a would otherwise start shifted by a). Velocities and accelerations are the
 analytic derivatives. Units: mm, ms, rad; frequencies in 1/ms (kHz).
+
+A ramp R > 0 (``MotionLaw.ramp``, ms; the scene key ``ramp_ms``) scales every harmonic of the body,
+translation and rotation, by the amplitude factor s(t) (:func:`ramp_factor`):
+
+    tau = min(max(t / R, 0), 1),  s = 10 tau^3 - 15 tau^4 + 6 tau^5,
+    d(t) = sum_k s(t) a_k sin(w_k t + p_k),
+    d'(t) = sum_k [s'(t) a_k sin(w_k t + p_k) + s(t) a_k w_k cos(w_k t + p_k)],
+    d''(t) = sum_k [s'' a_k sin + 2 s' a_k w_k cos - s a_k w_k^2 sin],
+
+s' = 30 tau^2 (1 - tau)^2 / R (1/ms), s'' = 60 tau (1 - tau) (1 - 2 tau) / R^2 (1/ms^2): position,
+velocity and acceleration are continuous at t = 0 and t = R, the body starts at rest (s(0) = s'(0) =
+0, so d(0) = 0 and theta(0) = 0: the offsets stay the values at t = 0). The time is the absolute
+time t, not the run's start time. R = 0 (the default) is s = 1: the unramped law.
 """
 
 from dataclasses import dataclass, field
 
 import numpy as np
+
+
+def ramp_factor(t, ramp):
+    """The ramp's amplitude factor s(t) and its derivatives s'(t) (1/ms), s''(t) (1/ms^2).
+
+    ``ramp`` R > 0: tau = min(max(t / R, 0), 1), s = tau^3 (10 + tau (-15 + 6 tau)), s' = 30 (tau
+    (1 - tau))^2 / R, s'' = 60 tau (1 - tau) (1 - 2 tau) / R^2 (the operations of the plugin's
+    DEMAdamsIntegratorUtilities::computeRamp, so that the engines agree to rounding); R = 0: 1, 0, 0.
+    ``t`` a float or an array (ms).
+    """
+    if not ramp > 0:
+        if np.ndim(t):
+            return np.ones(np.shape(t)), np.zeros(np.shape(t)), np.zeros(np.shape(t))
+        return 1.0, 0.0, 0.0
+    tau = np.clip(t / ramp, 0.0, 1.0)
+    s = tau * tau * tau * (10.0 + tau * (-15.0 + tau * 6.0))
+    q = tau * (1.0 - tau)
+    ds = 30.0 * q * q / ramp
+    dds = 60.0 * q * (1.0 - 2.0 * tau) / (ramp * ramp)
+    return s, ds, dds
 
 
 @dataclass(frozen=True)
@@ -40,21 +73,32 @@ class Harmonic:
         """Angular frequency w = 2 pi f, rad/ms."""
         return 2.0 * np.pi * self.frequency
 
-    def displacement(self, t):
-        """d(t), mm, shape (2,)."""
+    def _sine(self, t):
         w = self.omega
         return np.array([self.amplitude[0] * np.sin(w * t + self.phase[0]),
                          self.amplitude[1] * np.sin(w * t + self.phase[1])])
 
-    def velocity(self, t):
-        """d'(t), m/s, shape (2,)."""
+    def _cosine(self, t):
         w = self.omega
         return np.array([self.amplitude[0] * w * np.cos(w * t + self.phase[0]),
                          self.amplitude[1] * w * np.cos(w * t + self.phase[1])])
 
-    def acceleration(self, t):
-        """d''(t), mm/ms^2, shape (2,)."""
-        return -self.omega ** 2 * self.displacement(t)
+    def displacement(self, t, ramp=0.0):
+        """d(t) = s(t) (ax sin(w t + px), ay sin(w t + py)), mm, shape (2,); s the factor of a ramp
+        of ``ramp`` ms (:func:`ramp_factor`; 0: s = 1)."""
+        s = ramp_factor(t, ramp)[0]
+        return s * self._sine(t)
+
+    def velocity(self, t, ramp=0.0):
+        """d'(t) = s' a sin + s a w cos, m/s, shape (2,)."""
+        s, ds, _ = ramp_factor(t, ramp)
+        return ds * self._sine(t) + s * self._cosine(t)
+
+    def acceleration(self, t, ramp=0.0):
+        """d''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, mm/ms^2, shape (2,)."""
+        s, ds, dds = ramp_factor(t, ramp)
+        sine = self._sine(t)
+        return dds * sine + 2.0 * ds * self._cosine(t) - s * (self.omega ** 2 * sine)
 
 
 @dataclass(frozen=True)
@@ -70,17 +114,23 @@ class RotationHarmonic:
         """Angular frequency, rad/ms."""
         return 2.0 * np.pi * self.frequency
 
-    def angle(self, t):
-        """theta(t), rad."""
-        return self.amplitude * np.sin(self.omega * t + self.phase)
+    def angle(self, t, ramp=0.0):
+        """theta(t) = s(t) a sin(w t + p), rad; s the factor of a ramp of ``ramp`` ms."""
+        s = ramp_factor(t, ramp)[0]
+        return s * (self.amplitude * np.sin(self.omega * t + self.phase))
 
-    def rate(self, t):
-        """theta'(t), rad/ms."""
-        return self.amplitude * self.omega * np.cos(self.omega * t + self.phase)
+    def rate(self, t, ramp=0.0):
+        """theta'(t) = s' a sin + s a w cos, rad/ms."""
+        s, ds, _ = ramp_factor(t, ramp)
+        return ds * (self.amplitude * np.sin(self.omega * t + self.phase)) + \
+            s * (self.amplitude * self.omega * np.cos(self.omega * t + self.phase))
 
-    def rate2(self, t):
-        """theta''(t), rad/ms^2."""
-        return -self.omega ** 2 * self.angle(t)
+    def rate2(self, t, ramp=0.0):
+        """theta''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, rad/ms^2."""
+        s, ds, dds = ramp_factor(t, ramp)
+        sine = self.amplitude * np.sin(self.omega * t + self.phase)
+        return dds * sine + 2.0 * ds * (self.amplitude * self.omega * np.cos(self.omega * t + self.phase)) \
+            - s * (self.omega ** 2 * sine)
 
 
 def _rotation(theta):
@@ -92,12 +142,18 @@ def _rotation(theta):
 class MotionLaw:
     """Rigid motion of a body: translation harmonics plus optional rotation about ``centre``.
 
-    ``MotionLaw()`` is a body at rest.
+    ``MotionLaw()`` is a body at rest. ``ramp`` (ms, >= 0): every harmonic's amplitude rises from 0
+    to full over ``ramp`` (module docstring; 0: full amplitude from t = 0).
     """
 
     centre: tuple = (0.0, 0.0)
     translation: tuple = field(default_factory=tuple)
     rotation: tuple = field(default_factory=tuple)
+    ramp: float = 0.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.ramp) and self.ramp >= 0):
+            raise ValueError(f"MotionLaw.ramp = {self.ramp!r}: give a finite number of ms >= 0")
 
     @property
     def is_fixed(self):
@@ -111,20 +167,30 @@ class MotionLaw:
         return any(h.amplitude != 0 for h in self.rotation)
 
     def displacement(self, t):
-        """d(t) - d(0), mm."""
-        return sum((h.displacement(t) - h.displacement(0.0) for h in self.translation), np.zeros(2))
+        """d(t) - d(0), mm (ramped)."""
+        r = self.ramp
+        return sum((h.displacement(t, r) - h.displacement(0.0, r) for h in self.translation), np.zeros(2))
+
+    def translation_velocity(self, t):
+        """d'(t), m/s, shape (2,)."""
+        return sum((h.velocity(t, self.ramp) for h in self.translation), np.zeros(2))
+
+    def translation_acceleration(self, t):
+        """d''(t), mm/ms^2, shape (2,)."""
+        return sum((h.acceleration(t, self.ramp) for h in self.translation), np.zeros(2))
 
     def angle(self, t):
         """theta(t) - theta(0), rad."""
-        return float(sum(h.angle(t) - h.angle(0.0) for h in self.rotation))
+        r = self.ramp
+        return float(sum(h.angle(t, r) - h.angle(0.0, r) for h in self.rotation))
 
     def angular_velocity(self, t):
         """theta'(t), rad/ms."""
-        return float(sum(h.rate(t) for h in self.rotation))
+        return float(sum(h.rate(t, self.ramp) for h in self.rotation))
 
     def angular_acceleration(self, t):
         """theta''(t), rad/ms^2."""
-        return float(sum(h.rate2(t) for h in self.rotation))
+        return float(sum(h.rate2(t, self.ramp) for h in self.rotation))
 
     def position(self, X, t):
         """World positions (M, 2) of body-frame points ``X`` (M, 2) at time ``t`` (ms)."""
@@ -147,7 +213,7 @@ class MotionLaw:
         rel = (X - c) @ _rotation(self.angle(t)).T
         w = self.angular_velocity(t)
         spin = w * np.column_stack([-rel[:, 1], rel[:, 0]])
-        return spin + sum((h.velocity(t) for h in self.translation), np.zeros(2))
+        return spin + self.translation_velocity(t)
 
     def relative_velocity(self, x, v, t):
         """Velocities (M, 2), m/s, of world points ``x`` (M, 2) moving at ``v`` (M, 2) relative to
@@ -164,16 +230,35 @@ class MotionLaw:
         rel = (X - c) @ _rotation(self.angle(t)).T
         w, a = self.angular_velocity(t), self.angular_acceleration(t)
         perp = np.column_stack([-rel[:, 1], rel[:, 0]])
-        return a * perp - w * w * rel + sum((h.acceleration(t) for h in self.translation), np.zeros(2))
+        return a * perp - w * w * rel + self.translation_acceleration(t)
 
     def rotate(self, vectors, t):
         """Rotate body-frame direction vectors (M, 2) by theta(t)."""
         return np.asarray(vectors, dtype=float).reshape(-1, 2) @ _rotation(self.angle(t)).T
 
+    def _ramp_gain(self, omega, order):
+        """max over the ramp of |d'| / (|a| w) (order 1) or |d''| / (|a| w^2) (order 2) of one
+        harmonic, at least 1 (the full amplitude after the ramp): by Cauchy-Schwarz |s' a sin + s a
+        w cos| <= |a| sqrt(s'^2 + (s w)^2), |(s'' - s w^2) a sin + 2 s' a w cos| <= |a| sqrt((s'' -
+        s w^2)^2 + (2 s' w)^2), maximised on 2001 points of the ramp. 1 for ramps of more than about
+        half a period: the bounds of the unramped law hold."""
+        if not self.ramp > 0 or omega <= 0:
+            return 1.0
+        s, ds, dds = ramp_factor(np.linspace(0.0, self.ramp, 2001), self.ramp)
+        if order == 1:
+            gain = np.sqrt(ds * ds + (s * omega) ** 2) / omega
+        else:
+            gain = np.sqrt((dds - s * omega ** 2) ** 2 + (2.0 * ds * omega) ** 2) / omega ** 2
+        return max(1.0, float(gain.max()))
+
     def peak_speed(self):
-        """Upper bound of the translational speed, m/s (sum of a w over harmonics and axes)."""
-        return float(sum(np.hypot(*h.amplitude) * h.omega for h in self.translation))
+        """Upper bound of the translational speed, m/s (sum of a w over harmonics and axes; a ramp
+        shorter than about half a period raises it, :meth:`_ramp_gain`)."""
+        return float(sum(np.hypot(*h.amplitude) * h.omega * self._ramp_gain(h.omega, 1)
+                         for h in self.translation))
 
     def peak_acceleration(self):
-        """Upper bound of the translational acceleration, mm/ms^2."""
-        return float(sum(np.hypot(*h.amplitude) * h.omega ** 2 for h in self.translation))
+        """Upper bound of the translational acceleration, mm/ms^2 (a w^2 summed; ramps as
+        :meth:`peak_speed`)."""
+        return float(sum(np.hypot(*h.amplitude) * h.omega ** 2 * self._ramp_gain(h.omega, 2)
+                         for h in self.translation))

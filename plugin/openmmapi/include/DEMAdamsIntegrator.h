@@ -23,7 +23,9 @@ namespace VibroOpenMM {
  *   angle accumulates in the integrator (getAngles);
  * - boundary pseudo-particles are kinematic: position c + Rot(theta(t) - theta(0)) (X - c) + d(t) - d(0)
  *   and its time derivative, from the harmonic motion law of their body (addBody,
- *   addTranslationHarmonic, addRotationHarmonic); their z velocity is theta'(t);
+ *   addTranslationHarmonic, addRotationHarmonic); their z velocity is theta'(t); every harmonic of
+ *   a body with a ramp R > 0 (setBodyRamp) has its amplitude scaled by s(t) = 10 tau^3 - 15 tau^4
+ *   + 6 tau^5, tau = min(max(t / R, 0), 1), and its rate by the product rule (s' a sin + s a w cos);
  * - the acceleration of a media DOF is (f + m (g - c v)) / m with gravity g (x, y) and drag c.
  *
  * The time is t = t0 + n dt. Where a sample-time parameter is set (the DEMContactForce's), it is set
@@ -84,6 +86,16 @@ public:
      * @param theta0  its angle at t = 0 (rad), subtracted
      */
     void addRotationHarmonic(int body, double amplitude, double omega, double phase, double theta0);
+    /**
+     * Set the ramp of a body's motion law (default 0: full amplitude from t = 0): every harmonic's
+     * amplitude is scaled by s(t) = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = min(max(t / ramp, 0), 1)
+     * (t the absolute time, not t - t0), velocity and acceleration continuous. The offsets dx0, dy0
+     * and theta0 of its harmonics are the ramped values at t = 0 (0 for ramp > 0).
+     *
+     * @param ramp  the ramp duration R (ms), finite and >= 0
+     */
+    void setBodyRamp(int body, double ramp);
+    double getBodyRamp(int body) const;
     /** Name of the context parameter to set to the rotation angle of a body (rad); "" for none. */
     void setBodyAngleParameter(int body, const std::string& name);
     std::string getBodyAngleParameter(int body) const;
@@ -140,9 +152,9 @@ public:
     struct RotationHarmonic {
         double amplitude, omega, phase, theta0;
     };
-    /** A body: centre, harmonics and angle parameter name. */
+    /** A body: centre, ramp (ms), harmonics and angle parameter name. */
     struct Body {
-        double cx, cy;
+        double cx, cy, ramp;
         std::vector<TranslationHarmonic> translation;
         std::vector<RotationHarmonic> rotation;
         std::string angleParameter;

@@ -38,6 +38,7 @@ int DEMAdamsIntegrator::addBody(double cx, double cy) {
     Body body;
     body.cx = cx;
     body.cy = cy;
+    body.ramp = 0.0;
     bodies.push_back(body);
     return (int) bodies.size() - 1;
 }
@@ -64,6 +65,18 @@ void DEMAdamsIntegrator::addTranslationHarmonic(int body, double ax, double ay, 
 void DEMAdamsIntegrator::addRotationHarmonic(int body, double amplitude, double omega, double phase, double theta0) {
     checkBody(body, bodies.size());
     bodies[body].rotation.push_back({amplitude, omega, phase, theta0});
+}
+
+void DEMAdamsIntegrator::setBodyRamp(int body, double ramp) {
+    checkBody(body, bodies.size());
+    if (!(ramp >= 0) || !std::isfinite(ramp))
+        throw OpenMMException("DEMAdamsIntegrator: the ramp of a body must be finite and >= 0 (ms)");
+    bodies[body].ramp = ramp;
+}
+
+double DEMAdamsIntegrator::getBodyRamp(int body) const {
+    checkBody(body, bodies.size());
+    return bodies[body].ramp;
 }
 
 void DEMAdamsIntegrator::setBodyAngleParameter(int body, const string& name) {

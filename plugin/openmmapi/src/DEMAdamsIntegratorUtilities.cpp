@@ -18,12 +18,28 @@ void DEMAdamsIntegratorUtilities::getBodies(const DEMAdamsIntegrator& integrator
     }
 }
 
+void DEMAdamsIntegratorUtilities::computeRamp(double ramp, double t, double& s, double& ds) {
+    if (!(ramp > 0)) {
+        s = 1.0;
+        ds = 0.0;
+        return;
+    }
+    double tau = t / ramp;
+    tau = (tau < 0.0 ? 0.0 : (tau > 1.0 ? 1.0 : tau));
+    s = tau * tau * tau * (10.0 + tau * (-15.0 + tau * 6.0));
+    const double q = tau * (1.0 - tau);
+    ds = 30.0 * q * q / ramp;
+}
+
 void DEMAdamsIntegratorUtilities::computeRotation(const DEMAdamsIntegrator::Body& body, double ts, double& theta, double& omega) {
     theta = omega = 0.0;
+    double s, ds;
+    computeRamp(body.ramp, ts, s, ds);
     for (size_t r = 0; r < body.rotation.size(); r++) {
         const DEMAdamsIntegrator::RotationHarmonic& h = body.rotation[r];
-        const double term = h.amplitude * sin(h.omega * ts + h.phase) - h.theta0;
-        const double rate = h.amplitude * h.omega * cos(h.omega * ts + h.phase);
+        const double sine = h.amplitude * sin(h.omega * ts + h.phase);
+        const double term = s * sine - h.theta0;
+        const double rate = ds * sine + s * (h.amplitude * h.omega * cos(h.omega * ts + h.phase));
         theta = (r == 0 ? term : theta + term);
         omega = (r == 0 ? rate : omega + rate);
     }

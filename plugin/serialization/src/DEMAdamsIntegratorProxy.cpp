@@ -8,7 +8,8 @@ using namespace VibroOpenMM;
 using namespace OpenMM;
 using namespace std;
 
-static const int proxyVersion = 1;
+// Version 2: each Body carries its ramp (ms); version 1 files (no ramp) still load, with ramp 0.
+static const int proxyVersion = 2;
 
 DEMAdamsIntegratorProxy::DEMAdamsIntegratorProxy() : SerializationProxy("DEMAdamsIntegrator") {
 }
@@ -31,6 +32,7 @@ void DEMAdamsIntegratorProxy::serialize(const void* object, SerializationNode& n
         SerializationNode& n = bodies.createChildNode("Body");
         n.setDoubleProperty("cx", body.cx).setDoubleProperty("cy", body.cy);
         n.setStringProperty("angleParameter", body.angleParameter);
+        n.setDoubleProperty("ramp", body.ramp);
         for (const DEMAdamsIntegrator::TranslationHarmonic& h : body.translation)
             n.createChildNode("Translation").setDoubleProperty("ax", h.ax).setDoubleProperty("ay", h.ay)
                 .setDoubleProperty("omega", h.omega).setDoubleProperty("px", h.px).setDoubleProperty("py", h.py)
@@ -54,7 +56,8 @@ void DEMAdamsIntegratorProxy::serialize(const void* object, SerializationNode& n
 }
 
 void* DEMAdamsIntegratorProxy::deserialize(const SerializationNode& node) const {
-    if (node.getIntProperty("version") != proxyVersion)
+    const int version = node.getIntProperty("version");
+    if (version < 1 || version > proxyVersion)
         throw OpenMMException("Unsupported version number");
     unique_ptr<DEMAdamsIntegrator> integrator(new DEMAdamsIntegrator(node.getDoubleProperty("stepSize"),
         (DEMAdamsIntegrator::Scheme) node.getIntProperty("scheme"), node.getDoubleProperty("startTime")));
@@ -65,6 +68,8 @@ void* DEMAdamsIntegratorProxy::deserialize(const SerializationNode& node) const 
     for (const SerializationNode& n : node.getChildNode("Bodies").getChildren()) {
         int b = integrator->addBody(n.getDoubleProperty("cx"), n.getDoubleProperty("cy"));
         integrator->setBodyAngleParameter(b, n.getStringProperty("angleParameter"));
+        if (version >= 2)
+            integrator->setBodyRamp(b, n.getDoubleProperty("ramp"));
         for (const SerializationNode& h : n.getChildren()) {
             if (h.getName() == "Translation")
                 integrator->addTranslationHarmonic(b, h.getDoubleProperty("ax"), h.getDoubleProperty("ay"),

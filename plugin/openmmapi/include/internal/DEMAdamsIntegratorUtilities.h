@@ -32,8 +32,17 @@ public:
     static void getBodies(const DEMAdamsIntegrator& integrator, std::vector<DEMAdamsIntegrator::Body>& bodies,
                           int& numHarmonics, int& numRotations);
     /**
+     * The ramp factor of a body's harmonics at time t and its time derivative: ramp > 0:
+     * tau = min(max(t / ramp, 0), 1), s = tau*tau*tau*(10 + tau*(-15 + tau*6)) and
+     * s' = 30*q*q/ramp, q = tau*(1 - tau) (1/ms); ramp = 0: s = 1, s' = 0. The same operations as
+     * vibro_openmm.motion.ramp_factor, the CustomIntegrator and the common kernel.
+     */
+    static void computeRamp(double ramp, double t, double& s, double& ds);
+    /**
      * The rotation of a body at time ts: theta(ts) - theta(0) and theta'(ts), summed harmonic by
-     * harmonic in the CustomIntegrator's order (a body without rotation harmonics: 0 and 0).
+     * harmonic in the CustomIntegrator's order (a body without rotation harmonics: 0 and 0); with
+     * the ramp factor s of the body, term r is s*(a*sin(w ts + p)) - theta0 and its rate
+     * s'*(a*sin(w ts + p)) + s*(a*w*cos(w ts + p)).
      *
      * @param body   the body
      * @param ts     the stage time (ms)

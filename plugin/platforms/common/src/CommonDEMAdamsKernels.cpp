@@ -56,7 +56,7 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
     integrator.getGravity(gravityX, gravityY);
     rotation = integrator.getRotation();
     DEMAdamsIntegratorUtilities::getBodies(integrator, bodies, numHarmonics, numRotations);
-    lawStride = 7 * numHarmonics + 4 * numRotations;
+    lawStride = 7 * numHarmonics + 4 * numRotations + 1; // the harmonics, then the body's ramp (ms)
     dofData.resize(numParticles);
     kinData.resize(numParticles);
     bodyData.resize(numParticles);
@@ -106,6 +106,7 @@ void CommonIntegrateDEMAdamsStepKernel::initialize(const System& system, const D
             const double values[4] = {h.amplitude, h.omega, h.phase, h.theta0};
             copy(values, values + 4, law + 7 * numHarmonics + 4 * r);
         }
+        law[7 * numHarmonics + 4 * numRotations] = bodies[b].ramp;
         counts[b] = mm_int2((int) bodies[b].translation.size(), (int) bodies[b].rotation.size());
     }
     if (cc.getSupportsDoublePrecision())

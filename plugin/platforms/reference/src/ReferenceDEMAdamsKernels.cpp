@@ -179,10 +179,14 @@ void ReferenceIntegrateDEMAdamsStepKernel::stageTime(ContextImpl& context, doubl
         s.sinTheta = sin(theta);
         s.omega = omega;
         s.dx = s.dy = s.ux = s.uy = 0.0;
+        double ramp, rampRate;
+        DEMAdamsIntegratorUtilities::computeRamp(law.ramp, ts, ramp, rampRate);
         for (size_t k = 0; k < law.translation.size(); k++) {
             const DEMAdamsIntegrator::TranslationHarmonic& h = law.translation[k];
-            const double dx = h.ax * sin(h.omega * ts + h.px) - h.dx0, dy = h.ay * sin(h.omega * ts + h.py) - h.dy0;
-            const double ux = h.ax * h.omega * cos(h.omega * ts + h.px), uy = h.ay * h.omega * cos(h.omega * ts + h.py);
+            const double sx = h.ax * sin(h.omega * ts + h.px), sy = h.ay * sin(h.omega * ts + h.py);
+            const double dx = ramp * sx - h.dx0, dy = ramp * sy - h.dy0;
+            const double ux = rampRate * sx + ramp * (h.ax * h.omega * cos(h.omega * ts + h.px));
+            const double uy = rampRate * sy + ramp * (h.ay * h.omega * cos(h.omega * ts + h.py));
             s.dx = (k == 0 ? dx : s.dx + dx);
             s.dy = (k == 0 ? dy : s.dy + dy);
             s.ux = (k == 0 ? ux : s.ux + ux);

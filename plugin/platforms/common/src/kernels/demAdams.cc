@@ -24,7 +24,8 @@
  * on body and the z component kept.
  *
  * Defines set by the host: NUM_ATOMS, PADDED_NUM_ATOMS, NUM_HARMONICS, NUM_ROTATIONS (largest
- * numbers of translation and rotation harmonics of a body), LAW_STRIDE (values per body in laws),
+ * numbers of translation and rotation harmonics of a body), LAW_STRIDE (values per body in laws:
+ * 7 per translation and 4 per rotation harmonic, then the body's ramp),
  * RMASK (1 where media spins are integrated, else 0), AB0..AB3, AM0..AM3 (Adams weights),
  * USE_MIXED_PRECISION.
  */
@@ -86,9 +87,28 @@ inline DEVICE mixed4 adamsAcceleration(GLOBAL const mm_long* RESTRICT force, int
 }
 
 /**
+ * The ramp factor s of a body's harmonics at time t and its derivative ds (1/ms), the operations of
+ * DEMAdamsIntegratorUtilities::computeRamp: ramp > 0: tau = min(max(t/ramp, 0), 1),
+ * s = tau^3 (10 + tau (-15 + 6 tau)), ds = 30 (tau (1 - tau))^2/ramp; ramp = 0: s = 1, ds = 0.
+ */
+inline DEVICE void adamsRamp(lawreal ramp, lawreal t, lawreal* s, lawreal* ds) {
+    if (!(ramp > 0)) {
+        *s = 1;
+        *ds = 0;
+        return;
+    }
+    lawreal tau = t/ramp;
+    tau = (tau < 0 ? (lawreal) 0 : (tau > 1 ? (lawreal) 1 : tau));
+    *s = tau*tau*tau*((lawreal) 10 + tau*((lawreal) -15 + tau*(lawreal) 6));
+    const lawreal q = tau*((lawreal) 1 - tau);
+    *ds = (lawreal) 30*q*q/ramp;
+}
+
+/**
  * Position and velocity of a boundary atom at the stage time ts: c + Rot(theta) (X - c) + d and
  * theta' z x Rot(theta) (X - c) + d' (z: 0 and theta'), with theta = theta(ts) - theta(0) and
- * d = d(ts) - d(0) summed over the harmonics of body b. kin = (X - c, c).
+ * d = d(ts) - d(0) summed over the harmonics of body b, each scaled by the body's ramp factor
+ * (adamsRamp; the ramp is the last value of the body's law). kin = (X - c, c).
  */
 inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const lawreal* RESTRICT laws,
         GLOBAL const int2* RESTRICT lawCounts, mixed4* pos, mixed4* vel) {
@@ -97,13 +117,16 @@ inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const la
 #if NUM_ROTATIONS > 0 || NUM_HARMONICS > 0
     const int2 counts = lawCounts[b];
     GLOBAL const lawreal* law = laws + b*LAW_STRIDE;
+    lawreal ramp, rampRate;
+    adamsRamp(law[7*NUM_HARMONICS + 4*NUM_ROTATIONS], ts, &ramp, &rampRate);
 #endif
 #if NUM_ROTATIONS > 0
     lawreal theta = 0;
     for (int r = 0; r < counts.y; r++) {
         GLOBAL const lawreal* h = law + 7*NUM_HARMONICS + 4*r; // amplitude, omega, phase, theta(0)
-        const lawreal term = h[0]*sin(h[1]*ts + h[2]) - h[3];
-        const lawreal rate = h[0]*h[1]*cos(h[1]*ts + h[2]);
+        const lawreal sine = h[0]*sin(h[1]*ts + h[2]);
+        const lawreal term = ramp*sine - h[3];
+        const lawreal rate = rampRate*sine + ramp*(h[0]*h[1]*cos(h[1]*ts + h[2]));
         theta = (r == 0 ? term : theta + term);
         omega = (r == 0 ? rate : omega + rate);
     }
@@ -118,10 +141,12 @@ inline DEVICE void adamsKinematic(lawreal ts, int b, mixed4 kin, GLOBAL const la
     lawreal dx = 0, dy = 0, ux = 0, uy = 0;
     for (int k = 0; k < counts.x; k++) {
         GLOBAL const lawreal* h = law + 7*k; // ax, ay, omega, px, py, dx(0), dy(0)
-        const lawreal hx = h[0]*sin(h[2]*ts + h[3]) - h[5];
-        const lawreal hy = h[1]*sin(h[2]*ts + h[4]) - h[6];
-        const lawreal rx1 = h[0]*h[2]*cos(h[2]*ts + h[3]);
-        const lawreal ry1 = h[1]*h[2]*cos(h[2]*ts + h[4]);
+        const lawreal sx = h[0]*sin(h[2]*ts + h[3]);
+        const lawreal sy = h[1]*sin(h[2]*ts + h[4]);
+        const lawreal hx = ramp*sx - h[5];
+        const lawreal hy = ramp*sy - h[6];
+        const lawreal rx1 = rampRate*sx + ramp*(h[0]*h[2]*cos(h[2]*ts + h[3]));
+        const lawreal ry1 = rampRate*sy + ramp*(h[1]*h[2]*cos(h[2]*ts + h[4]));
         dx = (k == 0 ? hx : dx + hx);
         dy = (k == 0 ? hy : dy + hy);
         ux = (k == 0 ? rx1 : ux + rx1);

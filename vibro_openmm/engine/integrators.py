@@ -14,7 +14,8 @@ velocities follow the body's motion law (:mod:`vibro_openmm.motion`, model.md 2a
 x(t) = c + Rot(theta(t) - theta(0)) (X - c) + d(t) - d(0), encoded per DOF (centre ``kc``, rotation
 basis ``kp`` = X - c and ``kq`` = z x (X - c), harmonic amplitudes ``ha<k>``, angular frequencies
 ``hw<k>``, phases ``hp<k>`` and start offsets ``hd<k>``, rotation harmonics ``ra<r>``, ``rw<r>``,
-``rp<r>``, ``rd<r>``); their z velocity is theta'(t). Gravity and drag act inside the
+``rp<r>``, ``rd<r>``, and the body's ramp ``kr`` where a body has one: every harmonic scaled by
+s(ts), its rate by s' a sin + s a w cos); their z velocity is theta'(t). Gravity and drag act inside the
 integrator: a = (f + m (g - c v)) / m with per-DOF m (mass or inertia), g and c (c_v or c_w).
 
 The time is ``t = t0 + nstep dt`` (global variables). Contact events (plugin force) are sampled
@@ -67,12 +68,15 @@ class DofLayout:
         with zero amplitudes).
     rotation : bool
         Whether media spins are integrated (rmask set on the media z DOFs).
+    ramped : bool
+        Whether a moving body has a ramp (the per-DOF ``kr``, ms, its value on boundary DOFs).
     """
 
     values: dict = field(default_factory=dict)
     n_harmonics: int = 0
     n_rotations: int = 0
     rotation: bool = True
+    ramped: bool = False
 
 
 def dof_layout(system, rotation=True):
@@ -109,6 +113,9 @@ def dof_layout(system, rotation=True):
     for r in range(n_r):
         for name in ("ra", "rw", "rp", "rd"):
             v[f"{name}{r}"] = zeros()
+    ramped = any(law.ramp > 0 and not law.is_fixed for law in laws) and bool(n_h or n_r)
+    if ramped:
+        v["kr"] = zeros()
     for row in range(n, n_all):
         law = laws[system.body[row]]
         c = np.asarray(law.centre, dtype=float)
@@ -117,22 +124,36 @@ def dof_layout(system, rotation=True):
         v["kp"][row, 0:2] = rel
         v["kq"][row, 0:2] = (-rel[1], rel[0])
         v["kz"][row, 2] = 1.0
+        if ramped:
+            v["kr"][row] = law.ramp
         for k, h in enumerate(law.translation):
             v[f"ha{k}"][row, 0:2] = h.amplitude
             v[f"hw{k}"][row, 0:2] = h.omega
             v[f"hp{k}"][row, 0:2] = h.phase
-            v[f"hd{k}"][row, 0:2] = h.displacement(0.0)
+            v[f"hd{k}"][row, 0:2] = h.displacement(0.0, law.ramp)
         if law.rotates:
             for r, h in enumerate(law.rotation):
                 v[f"ra{r}"][row] = h.amplitude
                 v[f"rw{r}"][row] = h.omega
                 v[f"rp{r}"][row] = h.phase
-                v[f"rd{r}"][row] = h.angle(0.0)
-    return DofLayout(v, n_h, n_r, rotation)
+                v[f"rd{r}"][row] = h.angle(0.0, law.ramp)
+    return DofLayout(v, n_h, n_r, rotation, ramped)
 
 
-def kinematic_expressions(n_harmonics, n_rotations, time="ts"):
+def _ramp_definitions(ramp, time):
+    """Lepton definitions of the ramp factor ``rs`` and its rate ``rds`` (1/ms) at ``time`` for a
+    ramp ``ramp`` (a per-DOF variable or a literal, ms; 0: rs = 1, rds = 0), the operations of
+    :func:`vibro_openmm.motion.ramp_factor`."""
+    return (f"; rs = select({ramp}, rt*rt*rt*(10 + rt*(-15 + rt*6)), 1)"
+            f"; rds = select({ramp}, 30*rq*rq/{ramp}, 0)"
+            f"; rq = rt*(1 - rt)"
+            f"; rt = min(max({time}/{ramp}, 0), 1)")
+
+
+def kinematic_expressions(n_harmonics, n_rotations, time="ts", ramped=False):
     """Per-DOF expressions of the boundary positions and velocities at the global ``time``.
+
+    ``ramped``: every harmonic scaled by the ramp factor of the per-DOF ramp ``kr`` (ms).
 
     Returns
     -------
@@ -140,12 +161,21 @@ def kinematic_expressions(n_harmonics, n_rotations, time="ts"):
         c + Rot(theta) (X - c) + d and theta' z x Rot(theta) (X - c) + d' (+ theta' on z), with
         d = d(t) - d(0) and theta = theta(t) - theta(0).
     """
-    disp = " + ".join(f"(ha{k}*sin(hw{k}*{time}+hp{k}) - hd{k})" for k in range(n_harmonics))
-    rate = " + ".join(f"ha{k}*hw{k}*cos(hw{k}*{time}+hp{k})" for k in range(n_harmonics))
-    if n_rotations:
+    if ramped:
+        disp = " + ".join(f"(rs*(ha{k}*sin(hw{k}*{time}+hp{k})) - hd{k})" for k in range(n_harmonics))
+        rate = " + ".join(f"(rds*(ha{k}*sin(hw{k}*{time}+hp{k})) + rs*(ha{k}*hw{k}*cos(hw{k}*{time}+hp{k})))"
+                          for k in range(n_harmonics))
+        theta = "(" + " + ".join(f"(rs*(ra{r}*sin(rw{r}*{time}+rp{r})) - rd{r})"
+                                 for r in range(n_rotations)) + ")"
+        omega = "(" + " + ".join(f"(rds*(ra{r}*sin(rw{r}*{time}+rp{r})) + rs*(ra{r}*rw{r}*cos(rw{r}*{time}+rp{r})))"
+                                 for r in range(n_rotations)) + ")"
+    else:
+        disp = " + ".join(f"(ha{k}*sin(hw{k}*{time}+hp{k}) - hd{k})" for k in range(n_harmonics))
+        rate = " + ".join(f"ha{k}*hw{k}*cos(hw{k}*{time}+hp{k})" for k in range(n_harmonics))
         theta = "(" + " + ".join(f"(ra{r}*sin(rw{r}*{time}+rp{r}) - rd{r})"
                                  for r in range(n_rotations)) + ")"
         omega = "(" + " + ".join(f"ra{r}*rw{r}*cos(rw{r}*{time}+rp{r})" for r in range(n_rotations)) + ")"
+    if n_rotations:
         position = f"kc + (cos({theta})*kp + sin({theta})*kq)"
         velocity = f"{omega}*(cos({theta})*kq - sin({theta})*kp)"
         if rate:
@@ -156,11 +186,18 @@ def kinematic_expressions(n_harmonics, n_rotations, time="ts"):
         velocity = f"({rate})" if rate else "0"
     if disp:
         position += f" + ({disp})"
+    if ramped:
+        position += _ramp_definitions("kr", time)
+        velocity += _ramp_definitions("kr", time)
     return position, velocity
 
 
 def body_angle_expression(law, time="ts"):
     """Global expression of a body's rotation angle theta(t) - theta(0), rad, literal constants."""
+    if law.ramp > 0:
+        return " + ".join(f"(rs*({_num(h.amplitude)}*sin({_num(h.omega)}*{time}+{_num(h.phase)}))"
+                          f" - {_num(h.angle(0.0, law.ramp))})" for h in law.rotation) + \
+            _ramp_definitions(_num(law.ramp), time)
     return " + ".join(f"({_num(h.amplitude)}*sin({_num(h.omega)}*{time}+{_num(h.phase)})"
                       f" - {_num(h.angle(0.0))})" for h in law.rotation)
 
@@ -173,7 +210,8 @@ class _Builder:
         self.system = system
         self.sample = sample_parameter
         self.angles = angle_parameters
-        self.pos, self.vel = kinematic_expressions(layout.n_harmonics, layout.n_rotations)
+        self.pos, self.vel = kinematic_expressions(layout.n_harmonics, layout.n_rotations,
+                                                   ramped=layout.ramped)
         self.moving = bool(layout.n_harmonics or layout.n_rotations)
 
     def stage_time(self, offset):

@@ -83,15 +83,16 @@ def make_native_integrator(system, scheme, dt, rotation=True, sample_parameter=N
         integrator.setSampleTimeParameter(sample_parameter)
     for law in system.motions:
         body = integrator.addBody(*(float(c) for c in law.centre))
+        integrator.setBodyRamp(body, float(law.ramp))
         for h in law.translation:
-            d0 = h.displacement(0.0)
+            d0 = h.displacement(0.0, law.ramp)
             integrator.addTranslationHarmonic(body, float(h.amplitude[0]), float(h.amplitude[1]),
                                               float(h.omega), float(h.phase[0]), float(h.phase[1]),
                                               float(d0[0]), float(d0[1]))
         if law.rotates:
             for h in law.rotation:
                 integrator.addRotationHarmonic(body, float(h.amplitude), float(h.omega),
-                                               float(h.phase), float(h.angle(0.0)))
+                                               float(h.phase), float(h.angle(0.0, law.ramp)))
     for body, name in (angle_parameters or {}).items():
         integrator.setBodyAngleParameter(int(body), name)
     inertia = system.inertia

@@ -102,3 +102,19 @@ def test_ramp_survives_the_xml_round_trip():
     assert old != xml
     again = openmm.XmlSerializer.serialize(openmm.XmlSerializer.deserialize(old))
     assert 'ramp="0"' in again and 'ramp=".5"' not in again
+
+
+@pytest.mark.parametrize("value", ["-5.0", "inf", "nan"])
+def test_bad_ramp_ms_exits_2_through_the_cli(tmp_path, capsys, value):
+    from test_job import BOX
+    from vibro_openmm.cli import main
+    text = BOX.replace("[bodies.motion]\n", f"[bodies.motion]\nramp_ms = {value}\n", 1)
+    assert f"ramp_ms = {value}" in text and tomllib.loads(text)
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--out", str(out), "--platform", "CPU", "--progress", "quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "bodies[0].motion.ramp_ms" in err and "a finite number >= 0" in err
+    assert "Traceback" not in err and not out.exists()

@@ -97,3 +97,20 @@ def test_docs_scene_reference_is_generated_from_the_schema():
     from pathlib import Path
     path = Path(__file__).resolve().parents[1] / "docs" / "scene.md"
     assert path.read_text() == scene_reference(), "regenerate docs/scene.md from scene_reference()"
+
+
+def test_motion_ramp_ms_reaches_the_motion_law():
+    doc = tomllib.loads(WALL_SCENE)
+    assert parse_scene(doc).motion_laws()[0].ramp == 0.0  # default: no ramp
+    doc["bodies"][0]["motion"]["ramp_ms"] = 40.0
+    law = parse_scene(doc).motion_laws()[0]
+    assert law.ramp == 40.0
+    assert law.velocity([[0.0, 0.0]], 0.0).tolist() == [[0.0, 0.0]]
+
+
+@pytest.mark.parametrize("value", [-1.0, math.inf, math.nan])
+def test_motion_ramp_ms_must_be_finite_and_non_negative(value):
+    doc = tomllib.loads(WALL_SCENE)
+    doc["bodies"][0]["motion"]["ramp_ms"] = value
+    with pytest.raises(UserError, match=r"bodies\[0\]\.motion\.ramp_ms = .*: a finite number >= 0"):
+        parse_scene(doc)

@@ -65,6 +65,13 @@ MOTION_KEYS = {
     "harmonics": Table(HARMONIC_KEYS, "translation harmonics d(t) = (ax sin(w t + px), "
                                       "ay sin(w t + py)), summed", array=True),
     "rotation": Table(ROTATION_KEYS, "rotation harmonics theta(t), summed", array=True),
+    "ramp_ms": Key("float", 0.0, "ramp, ms: every harmonic's amplitude (translation and rotation) "
+                                 "rises from 0 to full over it as s(t) = 10 tau^3 - 15 tau^4 + "
+                                 "6 tau^5, tau = t / ramp_ms (velocity and acceleration "
+                                 "continuous, the body starts at rest); 0: full amplitude from "
+                                 "t = 0, the velocity jumping at the start (docs/model.md "
+                                 "section 2b; e.g. 2 periods, 66.7 at 30 Hz)",
+                   check=lambda v: math.isfinite(v) and v >= 0, allowed="a finite number >= 0"),
 }
 WALL_KEYS = {
     "start_mm": Key("list", REQUIRED, "start point (x, y), mm", length=2),
@@ -319,7 +326,8 @@ class Scene:
                 rotation=tuple(RotationHarmonic(r["frequency_hz"] * units.HZ,
                                                 math.radians(r["amplitude_deg"]),
                                                 math.radians(r["phase_deg"]))
-                               for r in m["rotation"])))
+                               for r in m["rotation"]),
+                ramp=m["ramp_ms"]))
         return laws
 
     def reference_speed(self):

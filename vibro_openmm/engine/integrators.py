@@ -167,7 +167,8 @@ def kinematic_expressions(n_harmonics, n_rotations, time="ts", ramped=False):
                           for k in range(n_harmonics))
         theta = "(" + " + ".join(f"(rs*(ra{r}*sin(rw{r}*{time}+rp{r})) - rd{r})"
                                  for r in range(n_rotations)) + ")"
-        omega = "(" + " + ".join(f"(rds*(ra{r}*sin(rw{r}*{time}+rp{r})) + rs*(ra{r}*rw{r}*cos(rw{r}*{time}+rp{r})))"
+        omega = "(" + " + ".join(f"(rds*(ra{r}*sin(rw{r}*{time}+rp{r}))"
+                                 f" + rs*(ra{r}*rw{r}*cos(rw{r}*{time}+rp{r})))"
                                  for r in range(n_rotations)) + ")"
     else:
         disp = " + ".join(f"(ha{k}*sin(hw{k}*{time}+hp{k}) - hd{k})" for k in range(n_harmonics))

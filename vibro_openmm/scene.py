@@ -20,6 +20,7 @@ from . import contact, units
 from .errors import UserError
 from .motion import Harmonic, MotionLaw, RotationHarmonic
 from .schema import REQUIRED, Key, Table, check, reference_markdown
+from .technology import convergence
 from .technology.models import DEFAULT_CUTTING_FRACTION, DEFAULT_WEAR_COEFFICIENT
 from .technology.window import DEFAULT_OBSERVE_PERIODS
 
@@ -237,7 +238,37 @@ SCENE_SCHEMA = {
                                   "minutes", **POSITIVE),
     }, "what the run writes"),
     "run": Table({
-        "duration_ms": Key("float", 100.0, "simulated time of the vibration run, ms", **POSITIVE),
+        "duration_ms": Key("float", 100.0, "simulated time of the vibration run, ms (with "
+                           "until_converged and no max_duration_ms: the longest)", **POSITIVE),
+        "until_converged": Key("bool", False, "after the observation window opens, run in blocks "
+                               "until the relative 95% half-widths of convergence_quantities at "
+                               "convergence_level are all below convergence_target, checked at "
+                               "whole vibration periods from the window start, or until "
+                               "max_duration_ms (also: vibro-openmm run --until-converged; "
+                               "docs/technology.md 8)"),
+        "convergence_target": Key("float", convergence.DEFAULT_TARGET, "with until_converged: "
+                                  "the largest relative 95% half-width (<q>_hw / <q>) allowed, "
+                                  "a fraction (0.05: 5%)",
+                                  check=lambda v: 0 < v < 1,
+                                  allowed="a number in (0, 1), the relative half-width as a "
+                                          "fraction, e.g. 0.05 for 5%"),
+        "convergence_quantities": Key("list", list(convergence.DEFAULT_QUANTITIES),
+                                      "with until_converged: the estimates of the bins "
+                                      "(docs/technology.md 2.2) that must converge",
+                                      check=lambda v: len(v) > 0 and all(
+                                          isinstance(q, str) and q in convergence.QUANTITIES
+                                          for q in v) and len(set(v)) == len(v),
+                                      allowed="a non-empty list of distinct names from "
+                                              + ", ".join(f'"{q}"' for q in
+                                                          convergence.QUANTITIES)),
+        "convergence_level": Key("str", convergence.DEFAULT_LEVEL, "with until_converged: what "
+                                 "must converge: \"bins\", every bin of the part bodies (role = "
+                                 "\"part\"; every body where none has it) with an impact in the "
+                                 "complete periods, and each part body; \"part\", each part body "
+                                 "only", choices=convergence.LEVELS),
+        "max_duration_ms": Key("float", None, "with until_converged: the longest simulated time "
+                               "of the vibration run, ms (default: duration_ms; --duration, "
+                               "where given, sets it)", **POSITIVE),
         "settle": Key("bool", True, "let placed media settle under gravity with the bodies at "
                       "rest before the vibration starts, until they are at rest "
                       "(vibro_openmm.loading.settle), then stiffened to the real moduli in "

@@ -38,6 +38,8 @@ from .technology.segments import SegmentTable
 from .technology.sections import section_plane
 from .technology.arcbins import arc_bins, check_bin_length
 from .technology.batchmeans import STILL_BATCH_MS, BinStatistics
+from .technology.convergence import (ConvergenceMonitor, convergence_rule, summary_line,
+                                     widest_rows)
 from .technology.stats import SegmentStatistics, elastic_limit_speed
 from .technology.window import container_body, observation_window
 from .timestep import ACCURACY_WARNINGS, check_stability
@@ -78,6 +80,9 @@ class JobOptions:
         The OpenMM engine's integrator: the plugin's DEMAdamsIntegrator (default; the
         CustomIntegrator where a scheme has no native kernel) or the CustomIntegrator, the
         readable definition of the scheme (docs/native.md).
+    until_converged : bool, optional
+        Run until the intervals converge (docs/technology.md 8); ``duration`` is then the
+        longest simulated time (default: the scene's run.until_converged).
     """
 
     engine: str = "openmm"
@@ -90,11 +95,13 @@ class JobOptions:
     force: bool = False
     device_index: int | None = None
     integrator_impl: str = "native"
+    until_converged: bool | None = None
 
 
 @dataclasses.dataclass
 class JobSummary:
-    """What a finished job reports: paths and headline numbers."""
+    """What a finished job reports: paths and headline numbers; ``convergence``: the record of a
+    run until converged (:meth:`ConvergenceMonitor.final`), else None."""
 
     out_dir: Path
     results: Path
@@ -104,6 +111,7 @@ class JobSummary:
     steps: int
     events: int
     headline: dict
+    convergence: dict | None = None
 
 
 def _check_options(opts):
@@ -130,9 +138,11 @@ def _make_engine(system, scheme, dt, opts):
                         integrator_impl=opts.integrator_impl)
 
 
-def _fingerprint(scene_toml, opts, duration):
+def _fingerprint(scene_toml, opts, duration, until_converged):
+    """The checkpoint's key: scene, engine options and duration (a run until converged: also
+    that, so a fixed-duration run keeps its key)."""
     key = json.dumps([scene_toml, opts.engine, opts.platform, opts.precision, duration,
-                      opts.integrator_impl])
+                      opts.integrator_impl] + (["until_converged"] if until_converged else []))
     return hashlib.sha256(key.encode()).hexdigest()
 
 
@@ -146,8 +156,9 @@ def _part_material(scene):
 class _Progress:
     """Progress reporting: a tqdm bar, nothing, or one JSON object per line on stdout."""
 
-    def __init__(self, mode, total_steps, dt, done=0):
+    def __init__(self, mode, total_steps, dt, done=0, convergence=None):
         self.mode, self.total, self.dt = mode, total_steps, dt
+        self.convergence = convergence
         self.t0, self.done0 = _time.perf_counter(), done
         self.events = 0
         self.bar = None
@@ -161,13 +172,19 @@ class _Progress:
         wall = max(_time.perf_counter() - self.t0, 1e-9)
         rate = (done - self.done0) / wall
         left = (self.total - done) / rate if rate > 0 else float("inf")
+        monitor = self.convergence
         if self.bar is not None:
             self.bar.update(done - self.bar.n)
-            self.bar.set_postfix_str(f"t={sim_time:.2f} ms, {self.events / wall:.0f} events/s")
+            self.bar.set_postfix_str(f"t={sim_time:.2f} ms, {self.events / wall:.0f} events/s"
+                                     + (f", {monitor.progress_text()}" if monitor else ""))
         elif self.mode == "jsonl":
-            print(json_line({"sim_time_ms": sim_time, "steps": done, "total_steps": self.total,
-                             "steps_per_s": rate, "events": self.events,
-                             "events_per_s": self.events / wall, "eta_s": left}), flush=True)
+            line = {"sim_time_ms": sim_time, "steps": done, "total_steps": self.total,
+                    "steps_per_s": rate, "events": self.events,
+                    "events_per_s": self.events / wall, "eta_s": left}
+            if monitor is not None:
+                line.update({"widest_half_width": monitor.last.overall if monitor.last else None,
+                             "convergence_target": monitor.rule.target})
+            print(json_line(line), flush=True)
 
     def close(self):
         if self.bar is not None:
@@ -395,11 +412,17 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     ``checkpoint_name`` is the file a resumed run needs in ``out_dir`` (a batched run's members
     hold ``batch.json`` instead, :mod:`vibro_openmm.batch`).
 
+    A run until converged (``opts.until_converged``, else ``run.until_converged``) runs at most
+    ``--duration``, else ``run.max_duration_ms``, else ``run.duration_ms``; one too short for an
+    interval is refused (:func:`~vibro_openmm.technology.convergence.convergence_rule`).
+
     Returns
     -------
     dict
-        section, scheme, dt, duration, total_steps, fingerprint, window (the
-        :class:`~vibro_openmm.technology.window.ObservationWindow`).
+        section, scheme, dt, duration (the longest, ms), total_steps, fingerprint, window (the
+        :class:`~vibro_openmm.technology.window.ObservationWindow`), convergence (the
+        :class:`~vibro_openmm.technology.convergence.ConvergenceRule`, None for a run of a fixed
+        duration).
     """
     _check_options(opts)
     section = build_section(scene)
@@ -408,15 +431,25 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     scheme = scene.data["integrator"]["scheme"]
     check_stability(scheme, section.dt, section.contact_time, opts.force,
                     name="integrator.time_step_ms")
-    duration = opts.duration if opts.duration is not None else scene.data["run"]["duration_ms"]
+    run = scene.data["run"]
+    until = opts.until_converged if opts.until_converged is not None else run["until_converged"]
+    cap = "--duration" if opts.duration is not None else (
+        "run.max_duration_ms" if until and run["max_duration_ms"] is not None else
+        "run.duration_ms")
+    duration = {"--duration": opts.duration, "run.max_duration_ms": run["max_duration_ms"],
+                "run.duration_ms": run["duration_ms"]}[cap]
     total = int(round(duration / section.dt))
     if total < 1:
         raise UserError(f"--duration {duration} ms is shorter than one time step "
                         f"({section.dt:.4g} ms)")
     window = observation_window(scene, total * section.dt)
+    rule = convergence_rule(
+        scene, window, total * section.dt, section.dt, cap=cap,
+        switch="--until-converged" if opts.until_converged else "run.until_converged = true") \
+        if until else None
     out_dir = Path(out_dir)
     checkpoint = out_dir / checkpoint_name
-    fingerprint = _fingerprint(scene.to_toml(), opts, duration)
+    fingerprint = _fingerprint(scene.to_toml(), opts, duration, until)
     if opts.resume:
         if not checkpoint.is_file():
             raise UserError(f"--resume: no {checkpoint_name} in {str(out_dir)!r}; run without "
@@ -428,7 +461,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
         from .engine.platforms import choose_platform
         choose_platform(opts.platform, opts.precision)
     return dict(section=section, scheme=scheme, dt=section.dt, duration=duration,
-                total_steps=total, fingerprint=fingerprint, window=window)
+                total_steps=total, fingerprint=fingerprint, window=window, convergence=rule)
 
 
 def run_job(scene, out_dir, opts=None):
@@ -459,13 +492,14 @@ def run_job(scene, out_dir, opts=None):
         engine = _make_engine(system, scheme, dt, opts)
         engine.set_state(saved["engine"])
         stats, fields, done = saved["stats"], saved["fields"], saved["steps"]
-        bins = saved["bins"]
+        bins, monitor = saved["bins"], saved.get("convergence")
         settle_record, all_events = saved["settle"], saved["events"]
         wall_before, traj_frames = saved["wall_time"], saved["trajectory_frames"]
     else:
         system, settle_record = _settle(section, opts, scheme, dt)
         engine = _make_engine(system, scheme, dt, opts)
         stats, fields, bins = job_statistics(section, system, total, dt, job["window"])
+        monitor = ConvergenceMonitor(job["convergence"]) if job["convergence"] else None
         done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out_dir / "scene.toml", scene.to_toml())
@@ -477,7 +511,7 @@ def run_job(scene, out_dir, opts=None):
                                 keep_frames=traj_frames if opts.resume else None)
     keep_log = scene.data["output"]["event_log"]
     interval = scene.data["output"]["checkpoint_minutes"] * 60.0
-    progress = _Progress(opts.progress, total, dt, done)
+    progress = _Progress(opts.progress, total, dt, done, convergence=monitor)
     n = system.n_media
 
     def save(done):
@@ -485,7 +519,8 @@ def run_job(scene, out_dir, opts=None):
             traj.flush()
         atomic.write_pickle(ckpt_path, {
             "fingerprint": job["fingerprint"], "system": system, "engine": engine.get_state(),
-            "stats": stats, "fields": fields, "bins": bins, "steps": done, "settle": settle_record,
+            "stats": stats, "fields": fields, "bins": bins, "convergence": monitor,
+            "steps": done, "settle": settle_record,
             "events": all_events, "wall_time": wall_before + _time.perf_counter() - wall_start,
             "trajectory_frames": traj.frames if traj is not None else 0, "version": __version__})
 
@@ -504,24 +539,32 @@ def run_job(scene, out_dir, opts=None):
             write_frame()
 
     done = run_blocks(engine, done, total, [field_every, traj_every], record, save, progress,
-                      interval, begin=write_frame if traj is not None and done == 0 else None)
+                      interval, begin=write_frame if traj is not None and done == 0 else None,
+                      next_stop=monitor.next_stop if monitor else None,
+                      stop=(lambda done: monitor.check(bins)) if monitor else None)
 
     wall = wall_before + _time.perf_counter() - wall_start
     provenance = engine_provenance(engine, opts, scheme, dt, done, wall, settle_record)
     provenance.update(job["window"].record())
-    return write_job_outputs(scene, out_dir, system, stats, fields,
-                             concatenate_events(all_events) if keep_log else None, provenance, bins)
+    convergence = monitor.final(bins, engine.time - system.time) if monitor else None
+    if convergence:
+        provenance.update(convergence)
+    summary = write_job_outputs(scene, out_dir, system, stats, fields,
+                                concatenate_events(all_events) if keep_log else None, provenance,
+                                bins)
+    return dataclasses.replace(summary, convergence=convergence)
 
 
 def run_blocks(engine, done, total, every, record, save, progress, interval, begin=None,
-               step=None):
+               step=None, next_stop=None, stop=None):
     """Step an engine from ``done`` to ``total`` steps in blocks: the loop of a run.
 
-    A block ends at the next multiple of each of ``every``, after MAX_BLOCK_STEPS steps, or at
-    ``total``, whichever comes first. After each block the events are drained and passed to
-    ``record``, the progress is updated and, once ``interval`` seconds of wall time have passed
-    since the last checkpoint, the checkpoint is written; at the end, and when anything raises,
-    the progress is closed and the checkpoint written.
+    A block ends at the next multiple of each of ``every``, after MAX_BLOCK_STEPS steps, at
+    ``next_stop(done)``, or at ``total``, whichever comes first. After each block the events are
+    drained and passed to ``record``, ``stop`` is asked whether to end the run there, the
+    progress is updated and, once ``interval`` seconds of wall time have passed since the last
+    checkpoint, the checkpoint is written; at the end, and when anything raises, the progress is
+    closed and the checkpoint written.
 
     Parameters
     ----------
@@ -541,24 +584,34 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
         Called first, under the same closing: the first trajectory frame of a run.
     step : callable, optional
         ``step(steps)``; default ``engine.step``.
+    next_stop : callable, optional
+        ``next_stop(done)``: a step after ``done`` at which a block must end (the next
+        convergence check).
+    stop : callable, optional
+        ``stop(done)`` -> bool, after each block's ``record`` and once before the first block
+        (a resumed run that had stopped takes no step): True ends the run there.
 
     Returns
     -------
     int
-        The steps taken, ``total``.
+        The steps taken: ``total``, or fewer where ``stop`` ended the run.
     """
     step = engine.step if step is None else step
     last_ckpt = _time.perf_counter()
     try:
         if begin is not None:
             begin()
-        while done < total:
+        stopped = stop is not None and stop(done)
+        while done < total and not stopped:
             stops = [total, done + MAX_BLOCK_STEPS] + [(done // e + 1) * e for e in every if e]
+            if next_stop is not None:
+                stops.append(next_stop(done))
             steps = min(stops) - done
             step(steps)
             done += steps
             events = engine.drain_events()
             record(done, events)
+            stopped = stop is not None and stop(done)
             progress.update(done, len(events), engine.time)
             if _time.perf_counter() - last_ckpt > interval:
                 save(done)
@@ -768,6 +821,10 @@ def _add_run_options(p):
                         "platform's choice)")
     p.add_argument("--integrator-impl", default="native", choices=("native", "custom"),
                    help="the plugin's native ABM4 integrator (default) or the CustomIntegrator")
+    p.add_argument("--until-converged", action="store_true", default=None,
+                   help="after the observation window opens, run until the 95%% intervals meet "
+                        "run.convergence_target, at most --duration (default: "
+                        "run.max_duration_ms, else run.duration_ms)")
 
 
 def _options(args):
@@ -775,7 +832,8 @@ def _options(args):
                       duration=None if args.duration is None else parse_duration(args.duration),
                       resume=args.resume, progress=args.progress,
                       trajectory_interval=args.trajectory, force=args.force,
-                      device_index=args.device, integrator_impl=args.integrator_impl)
+                      device_index=args.device, integrator_impl=args.integrator_impl,
+                      until_converged=args.until_converged)
 
 
 def _print_summary(summary, quiet):
@@ -795,8 +853,13 @@ def _print_summary(summary, quiet):
         f"problem areas: {h['problem_areas']} segments ({h['unconfirmed_problem_areas']} more "
         "unconfirmed: too few impacts)",
     ]
+    c = summary.convergence
+    if c is not None:
+        lines += [summary_line(c)] + [
+            f"  {level} {q}: widest ±{100 * value:.3g}%" + ("" if ok else " (not converged)")
+            for level, q, value, ok in widest_rows(c)]
     if quiet:
-        print(json_line({"results": str(summary.results), **h}))
+        print(json_line({"results": str(summary.results), **h, **(c or {})}))
     else:
         print("\n".join(lines))
 

@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 from . import atomic
 from .errors import UserError
 from .results import read_results
+from .technology.convergence import summary_line, widest_rows
 from .technology.models import PROBLEM_BITS
 from .technology.sections import surface_maps
 
@@ -554,6 +555,21 @@ def bin_rows(res):
     return lines
 
 
+def convergence_rows(provenance):
+    """The summary's lines on a run until converged (markdown): the stop, and per level and
+    quantity the widest relative 95% half-width against the target."""
+    lines = ["## Convergence", "", summary_line(provenance) + " (docs/technology.md section 8).",
+             "", "| level | quantity | widest 95% half-width, % | converged |",
+             "| --- " * 4 + "|"]
+    for level, q, value, ok in widest_rows(provenance):
+        lines.append(f"| {level} | {q} | {_fmt(100 * value, '{:.3g}')} | {'yes' if ok else 'no'} |")
+    unhit = int(provenance.get("unhit_part_bins", 0))
+    if provenance["convergence_level"] == "bins" and unhit:
+        lines += ["", f"{unhit} part bins without an impact in the complete periods are not "
+                  "checked."]
+    return lines + [""]
+
+
 def summary_markdown(results, paths, plots, notes=()):
     """The markdown summary: provenance, per-body statistics, technology, problem areas, notes
     (such as why there is no 3-D map) and the plots."""
@@ -570,6 +586,8 @@ def summary_markdown(results, paths, plots, notes=()):
                   f"| {p.get('program_version', '?')} | {p['platform']} | {p['precision']} | "
                   f"{p['integrator']} | {_fmt(float(p['dt']))} | {_fmt(float(p['simulated_time']))}"
                   f" | {_fmt(float(p['wall_time']))} |", ""]
+        if "convergence_target" in p:
+            lines += convergence_rows(p)
         if "note" in res.technology:
             lines += [f"**Processing time is extrapolated:** {res.technology['note']}.", ""]
         b = res.bodies

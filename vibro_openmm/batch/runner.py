@@ -71,7 +71,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     ------
     UserError
         Anything ``run_job`` refuses, and sections that cannot be batched (:func:`check_batchable`:
-        the field is named) or durations that differ.
+        the field is named), durations that differ, or a scene run until converged
+        (``run.until_converged``: its duration is not known in advance).
     """
     from .. import job as J
     from ..engine.runner import GuardError
@@ -91,6 +92,11 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     jobs = [J.prepare_job(scene, d, opts, checkpoint_name=BATCH_MEMBER)
             for scene, d in zip(scenes, out_dirs)]
     names = [f"scene {k} ({scene.data['scene']['name']!r})" for k, scene in enumerate(scenes)]
+    for k, j in enumerate(jobs):
+        if j["convergence"] is not None:
+            raise UserError(f"{names[k]}: run.until_converged = true (or --until-converged): the "
+                            "sections of a batch vibrate for one common duration; run this scene "
+                            "on its own (vibro-openmm run), or set run.until_converged = false")
     check_batchable([j["section"].system for j in jobs], dt=[j["dt"] for j in jobs],
                     scheme=[j["scheme"] for j in jobs], names=names)
     for k, j in enumerate(jobs):

@@ -444,7 +444,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
                         f"({section.dt:.4g} ms)")
     window = observation_window(scene, total * section.dt)
     rule = convergence_rule(
-        scene, window, total * section.dt, section.dt, cap=cap,
+        scene, window, duration, section.dt, cap=cap,
         switch="--until-converged" if opts.until_converged else "run.until_converged = true") \
         if until else None
     out_dir = Path(out_dir)

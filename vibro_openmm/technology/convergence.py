@@ -91,7 +91,8 @@ def convergence_rule(scene, window, duration, dt, switch="run.until_converged = 
     window : ObservationWindow
         The run's observation window (of a run of ``duration``).
     duration : float
-        Maximum simulated time of the vibration run, ms (whole time steps).
+        Maximum simulated time of the vibration run as given, ms (the run takes it in whole time
+        steps).
     dt : float
         Time step, ms.
     switch, cap : str
@@ -106,7 +107,8 @@ def convergence_rule(scene, window, duration, dt, switch="run.until_converged = 
     run = scene.data["run"]
     period = window.period if window.period is not None else STILL_BATCH_MS
     need = window.start + MIN_BATCHES * period
-    if duration < need - 1e-9 * period:
+    longest = int(round(duration / dt)) * dt
+    if longest < need - 1e-9 * period:
         raise UserError(
             f"{switch}: {cap} = {duration:.4g} ms ends before the observation window start "
             f"({window.start:.4g} ms) plus {MIN_BATCHES} whole vibration periods of "
@@ -118,7 +120,7 @@ def convergence_rule(scene, window, duration, dt, switch="run.until_converged = 
         tuple(range(len(bodies)))
     return ConvergenceRule(float(run["convergence_target"]), tuple(run["convergence_quantities"]),
                            run["convergence_level"], parts, float(window.start), float(period),
-                           float(dt), float(duration))
+                           float(dt), float(longest))
 
 
 def relative_half_widths(table, quantity):

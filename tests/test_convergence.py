@@ -1,0 +1,181 @@
+"""Runs until converged: the stop at the target against a batch-means recount of the event log,
+the stop at the maximum time, an exact resume after SIGKILL, and the refused inputs."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tomllib
+
+import h5py
+import numpy as np
+import pytest
+from scipy import stats as scipy_stats
+
+from vibro_openmm.cli import main
+from vibro_openmm.errors import UserError
+from vibro_openmm.job import JobOptions
+from vibro_openmm.results import read_results
+from vibro_openmm.scene import _dump_toml, parse_scene
+
+from test_job import BOX
+
+PERIOD = 2.0            # ms: the box below vibrates at 500 Hz
+WINDOW = 2.0            # ms: the window starts one period after the start of the vibration
+MASS = 1e-3 * np.pi / 6 * 4.0 ** 3      # g, the 4 mm balls of 1000 kg/m^3
+
+
+def _doc(**run):
+    """The box of test_job at 500 Hz, its event log kept, the window after one period."""
+    doc = tomllib.loads(BOX)
+    doc["bodies"][0]["motion"]["harmonics"] = [
+        {"frequency_hz": 500.0, "amplitude_mm": [0.3, 0.3], "phase_deg": [90.0, 0.0]}]
+    doc["output"]["event_log"] = True
+    doc["technology"]["observe_from_periods"] = 1.0
+    doc["run"].update(run)
+    return doc
+
+
+def _scene_file(tmp_path, **run):
+    path = tmp_path / "converge.toml"
+    path.write_text(_dump_toml(_doc(**run)))
+    return path
+
+
+def _recount_part(res, batches):
+    """Relative 95% half-widths of the part body's rate, mean v_n and energy flux, recomputed
+    by batch means over the first ``batches`` whole periods of the event log."""
+    ev = res.events
+    ev = ev[(ev["body"] == 1) & (ev["t_start"] >= WINDOW)]
+    batch = np.floor((ev["t_start"] - WINDOW) / PERIOD).astype(int)
+    inside = batch < batches
+    n = np.bincount(batch[inside], minlength=batches).astype(float)
+    v = np.bincount(batch[inside], weights=ev["v_n"][inside], minlength=batches)
+    e = np.bincount(batch[inside], weights=0.5 * MASS * ev["v_n"][inside] ** 2, minlength=batches)
+    t = scipy_stats.t.ppf(0.975, batches - 1) / np.sqrt(batches)
+    r = v.sum() / n.sum()
+    return {"rate": t * n.std(ddof=1) / n.mean(),
+            "mean_v_n": t * (v - r * n).std(ddof=1) / n.mean() / r,
+            "energy_flux": t * e.std(ddof=1) / e.mean()}
+
+
+def test_run_stops_at_the_first_whole_period_that_meets_the_target(tmp_path, capsys):
+    out = tmp_path / "run"
+    path = _scene_file(tmp_path, convergence_target=0.5, convergence_level="part",
+                       max_duration_ms=60.0)
+    assert main(["run", str(path), "--until-converged", "--platform", "CPU", "--out", str(out),
+                 "--progress", "quiet"]) == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed["converged"] is True and printed["stop_reason"] == "target"
+    res = read_results(out / "results.h5")
+    p, attrs = res.provenance, res.bins["attrs"]
+    stop, dt, k = float(p["simulated_time"]), float(p["dt"]), int(attrs["complete_batches"])
+    assert bool(p["converged"]) and p["stop_reason"] == "target"
+    assert float(p["stop_time"]) == stop < 60.0 - PERIOD
+    # the stop is the first time step at or after the end of batch k
+    assert 0.0 <= stop - (WINDOW + k * PERIOD) < dt + 1e-9
+    assert int(p["convergence_batches"]) == k
+    assert float(p["widest_half_width"]) < 0.5 == float(p["convergence_target"])
+    # the decision against an independent recount of the event log, period by period
+    widest = {j: max(_recount_part(res, j).values()) for j in range(2, k + 1)}
+    assert all(widest[j] >= 0.5 for j in range(2, k)) and widest[k] < 0.5
+    recount = _recount_part(res, k)
+    for q, value in recount.items():
+        assert float(p[f"widest_part_{q}"]) == pytest.approx(value, rel=1e-9)
+    assert float(p["widest_half_width"]) == pytest.approx(max(recount.values()), rel=1e-9)
+    assert "widest_bins_rate" not in p
+    summary = (out / "summary.md").read_text()
+    assert "## Convergence" in summary and "because the target was met" in summary
+
+
+def test_run_stops_at_the_maximum_time_where_the_target_is_out_of_reach(tmp_path):
+    out = tmp_path / "run"
+    path = _scene_file(tmp_path, until_converged=True, convergence_target=1e-6)
+    assert main(["run", str(path), "--duration", "9ms", "--platform", "CPU", "--out", str(out),
+                 "--progress", "quiet"]) == 0
+    with h5py.File(out / "results.h5") as f:
+        p = dict(f["provenance"].attrs)
+    assert not p["converged"] and p["stop_reason"] == "max_duration"
+    assert float(p["simulated_time"]) == pytest.approx(9.0, abs=float(p["dt"]))
+    assert float(p["max_duration"]) == pytest.approx(9.0, abs=float(p["dt"]))
+    assert p["convergence_level"] == "bins" and p["convergence_quantities"] == \
+        "rate,mean_v_n,energy_flux"
+    assert float(p["widest_half_width"]) > 1e-6
+    # level "bins": the part bins were checked besides the part
+    assert max(float(p[f"widest_bins_{q}"]) for q in ("rate", "mean_v_n", "energy_flux")) \
+        == float(p["widest_half_width"])
+    assert "maximum time" in (out / "summary.md").read_text()
+
+
+def _run_cli(args):
+    return subprocess.Popen([sys.executable, "-m", "vibro_openmm.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_sigkill_and_resume_of_a_converging_run_equal_the_uninterrupted_run(tmp_path):
+    path = _scene_file(tmp_path, convergence_target=0.5, convergence_level="part",
+                       max_duration_ms=60.0)
+    common = ["--until-converged", "--platform", "Reference", "--progress", "jsonl"]
+    whole = tmp_path / "whole"
+    p = _run_cli(["run", str(path), "--out", str(whole), *common])
+    stdout, stderr = p.communicate(timeout=600)
+    assert p.returncode == 0, stderr
+    lines = [json.loads(line) for line in stdout.splitlines()]
+    widths = [x["widest_half_width"] for x in lines if x.get("widest_half_width") is not None]
+    assert widths and widths[-1] < 0.5 <= widths[0]
+
+    cut = tmp_path / "cut"
+    p = _run_cli(["run", str(path), "--out", str(cut), *common])
+    for line in p.stdout:
+        if (json.loads(line).get("sim_time_ms") or 0.0) > WINDOW + 2.5 * PERIOD:
+            os.kill(p.pid, signal.SIGKILL)     # after the first check, before the stop
+            break
+    p.wait(timeout=60)
+    assert p.returncode == -signal.SIGKILL
+    assert not (cut / "results.h5").exists()
+    p = _run_cli(["run", str(path), "--out", str(cut), "--resume", *common])
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+
+    with h5py.File(whole / "results.h5") as a, h5py.File(cut / "results.h5") as b:
+        for key in ("simulated_time", "steps", "stop_time", "widest_half_width", "converged",
+                    "stop_reason"):
+            assert a["provenance"].attrs[key] == b["provenance"].attrs[key], key
+        for group in ("bins/arc", "bins/part", "segments"):
+            assert set(a[group]) == set(b[group])
+            for name in a[group]:
+                assert np.array_equal(a[group][name][()], b[group][name][()],
+                                      equal_nan=True), f"{group}/{name}"
+        assert dict(a["bins"].attrs) == dict(b["bins"].attrs)
+
+
+@pytest.mark.parametrize("run, args, message", [
+    ({"convergence_target": 1.5}, ["--until-converged"],
+     "run.convergence_target = 1.5: a number in (0, 1)"),
+    ({"convergence_target": 0.0}, ["--until-converged"],
+     "run.convergence_target = 0.0: a number in (0, 1)"),
+    ({"convergence_quantities": ["rate", "mean_vn"]}, ["--until-converged"],
+     "run.convergence_quantities = ['rate', 'mean_vn']: a non-empty list of distinct names from"),
+    ({}, ["--until-converged", "--duration", "5ms"],
+     "--until-converged: --duration = 5 ms ends before the observation window start (2 ms) plus "
+     "2 whole vibration periods of 2 ms, at 6 ms"),
+    ({"until_converged": True, "max_duration_ms": 3.0}, [],
+     "run.until_converged = true: run.max_duration_ms = 3 ms ends before"),
+])
+def test_bad_convergence_input_exits_2_and_writes_nothing(tmp_path, capsys, run, args, message):
+    out = tmp_path / "out"
+    code = main(["run", str(_scene_file(tmp_path, **run)), "--out", str(out), "--platform", "CPU",
+                 "--progress", "quiet", *args])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_batch_refuses_a_converging_scene_before_writing(tmp_path):
+    from vibro_openmm.batch import run_batched
+    scene = parse_scene(_doc(until_converged=True))
+    dirs = [tmp_path / "a", tmp_path / "b"]
+    with pytest.raises(UserError, match=r"run.until_converged = true .*run this scene on its own"):
+        run_batched([scene, scene], dirs, JobOptions(platform="CPU", progress="quiet"))
+    assert not any(d.exists() for d in dirs)

@@ -15,9 +15,16 @@ from scipy import stats as scipy_stats
 
 from vibro_openmm.cli import main
 from vibro_openmm.errors import UserError
+from vibro_openmm.events import EVENT_DTYPE
 from vibro_openmm.job import JobOptions
 from vibro_openmm.results import read_results
 from vibro_openmm.scene import _dump_toml, parse_scene
+from vibro_openmm.technology.arcbins import arc_bins
+from vibro_openmm.technology.batchmeans import BinStatistics
+from vibro_openmm.technology.convergence import (ConvergenceMonitor, ConvergenceRule, evaluate,
+                                                 relative_half_widths)
+from vibro_openmm.technology.segments import SegmentTable
+from vibro_openmm.technology.stats import SegmentStatistics
 
 from test_job import BOX
 
@@ -179,3 +186,55 @@ def test_a_batch_refuses_a_converging_scene_before_writing(tmp_path):
     with pytest.raises(UserError, match=r"run.until_converged = true .*run this scene on its own"):
         run_batched([scene, scene], dirs, JobOptions(platform="CPU", progress="quiet"))
     assert not any(d.exists() for d in dirs)
+
+
+def _line_bins():
+    """Six 1 mm segments of body 0 in a row, in three bins of 2 mm; batches of 2 ms from 0."""
+    m = 6
+    table = SegmentTable(segment=np.arange(m), body=np.zeros(m, int), midpoint=np.zeros((m, 2)),
+                         normal=np.tile([0.0, 1.0], (m, 1)), s=np.arange(m) + 0.5,
+                         length=np.ones(m), contour=np.zeros(m, int), closed=[False] * m)
+    stats = SegmentStatistics(table, mass=0.1, radius=1.0)
+    return stats, BinStatistics(stats, arc_bins(table, 2.0), period=2.0)
+
+
+def _feed(stats, bins, segment, t, v_n, t_now):
+    ev = np.zeros(len(t), dtype=EVENT_DTYPE)
+    ev["segment"], ev["t_start"], ev["v_n"] = segment, t, v_n
+    ev["duration"], ev["f_max"] = 0.01, 1.0
+    stats.update(ev, t_now)
+    bins.update(ev, t_now)
+
+
+def test_bins_without_an_impact_are_left_out_and_a_first_impact_joins_the_check():
+    stats, bins = _line_bins()
+    rng = np.random.default_rng(4)
+    seg = rng.integers(0, 4, 400)                         # bins 0 and 1 only
+    _feed(stats, bins, seg, np.sort(rng.uniform(0.01, 20.0, 400)), rng.uniform(0.5, 1.5, 400),
+          20.0)
+    rule = ConvergenceRule(0.5, ("rate", "mean_v_n", "energy_flux"), "bins", (0,), 0.0, 2.0,
+                           0.1, 40.0)
+    ev = evaluate(bins, rule)
+    table = bins.bin_table()
+    assert ev.batches == 10 and ev.unhit_bins == 1
+    for q in rule.quantities:
+        assert ev.widest[("bins", q)] == relative_half_widths(table, q)[:2].max() < np.inf
+        assert np.isinf(relative_half_widths(table, q)[2])
+    # one impact in the third bin: it is checked, and its interval of one impact is wide
+    _feed(stats, bins, np.array([5]), np.array([3.0]), np.array([1.0]), 20.0)
+    ev = evaluate(bins, rule)
+    assert ev.unhit_bins == 0 and ev.widest[("bins", "rate")] > 1.0 and not ev.met
+    # level "part": the body's row only
+    part = evaluate(bins, ConvergenceRule(0.5, ("rate",), "part", (0,), 0.0, 2.0, 0.1, 40.0))
+    assert list(part.widest) == [("part", "rate")]
+    assert part.widest[("part", "rate")] == relative_half_widths(bins.body_table(), "rate")[0]
+
+
+def test_checks_fall_at_the_first_step_after_each_whole_period_from_two_on():
+    rule = ConvergenceRule(0.5, ("rate",), "part", (0,), 1.0, 2.0, 0.3, 40.0)
+    monitor = ConvergenceMonitor(rule)
+    # batch k ends at 1 + 2 k ms: steps ceil(5 / 0.3) = 17, ceil(7 / 0.3) = 24, ceil(9 / 0.3) = 30
+    assert [monitor.next_stop(d) for d in (0, 16, 17, 23, 24)] == [17, 17, 24, 24, 30]
+    stats, bins = _line_bins()
+    _feed(stats, bins, np.array([0, 1]), np.array([0.5, 2.5]), np.array([1.0, 1.0]), 3.9)
+    assert not monitor.check(bins) and monitor.last is None      # one complete batch: no check

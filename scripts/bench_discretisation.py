@@ -1,0 +1,156 @@
+"""Do the impact statistics depend on how the boundary is cut into segments? A measurement.
+
+A vibrating bed of 134 soft balls (radii 0.9-1.1 R, R = 1.5 mm; E = 30 MPa, restitution 0.6,
+friction 0.3, Hertz-Tsuji with Coulomb) in a box (flat floor and walls, body 0) around a fixed round
+part (body 1, radius 10 mm), the box vibrating elliptically (0.3 x 0.7 mm at 30 Hz), run on the
+OpenMM CPU platform for 12 s with the boundary cut into segments of R (the reference), R/2 and 2R,
+the pseudo-particle radii sized as docs/model.md section 2a sizes them (a bump of 0.5% of R).
+The trajectories differ (the bed is chaotic), so the runs are independent samples of one process.
+Per body: the impact rate per mm of contour, the mean normal impact speed, the mean contact
+duration and the mean peak force of the impacts (contacts from 200 ms on with v_n >= 0.02 m/s),
+each with its 95% half-width by batch means over the vibration periods
+(`vibro_openmm.technology.batchmeans.batch_estimates`), and the ratio of each cut's value to the
+reference's. Writes a JSON record; benchmarks/README.md holds the current result.
+
+    python3 scripts/bench_discretisation.py [--out benchmarks/discretisation.json] [--duration-ms 12200]
+
+About 6 minutes on 2 cores.
+"""
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+
+from vibro_openmm import __version__
+from vibro_openmm.contact import ContactModel, Material, PairProperties, build_pair_table, \
+    sphere_mass
+from vibro_openmm.engine.runner import OpenMMEngine
+from vibro_openmm.geometry.segments import flat_radius, sphere_radius
+from vibro_openmm.motion import Harmonic, MotionLaw
+from vibro_openmm.system import DEMSystem
+from vibro_openmm.technology.batchmeans import batch_estimates
+from vibro_openmm.validation import box_walls
+
+RADIUS = 1.5                        # mm, the media's nominal radius R
+GEL = Material("gel", 30.0, 0.3, 7.8e-3)
+WIDTH, HEIGHT = 40.0, 60.0          # box, mm
+PART, PART_Y = 10.0, -8.0           # round part: radius and centre height, mm
+FREQUENCY = 0.03                    # 1/ms: 30 Hz, a period of 33.3 ms
+SETTLE = 200.0                      # ms: impacts from SETTLE on are counted
+MIN_SPEED = 0.02                    # m/s: slower contacts are not impacts
+
+
+def bed(spacing):
+    """The bed with its boundary cut into segments of about ``spacing`` mm.
+
+    Returns
+    -------
+    (DEMSystem, contour lengths of body 0 and body 1 in mm, time step in ms)
+    """
+    r = RADIUS
+    walls = box_walls(WIDTH, HEIGHT, spacing, 0.0)
+    box, box_n = walls["points"] - [WIDTH / 2, HEIGHT / 2], walls["normals"]
+    k = int(round(2 * np.pi * PART / spacing))
+    angle = (np.arange(k) + 0.5) * 2 * np.pi / k
+    part_n = np.column_stack([np.cos(angle), np.sin(angle)])
+    part = np.array([0.0, PART_Y]) + PART * part_n
+    rb_box = float(flat_radius(spacing, r))
+    rb_part = float(sphere_radius(2 * np.pi * PART / k, r, -1.0 / PART, cap=100 * r,
+                                  bump_fraction=0.005))
+    pitch = 2.2 * r
+    sites = np.array([(x, y) for y in np.arange(-27, 25, pitch)
+                      for x in np.arange(-17, 17.1, pitch)])
+    sites = sites[np.hypot(sites[:, 0], sites[:, 1] - PART_Y) > PART + 1.5 * r][:150]
+    n, m_count = len(sites), len(box) + len(part)
+    rng = np.random.default_rng(1)
+    radius = rng.uniform(0.9 * r, 1.1 * r, n)          # spread radii: the bed does not crystallise
+    mass = float(sphere_mass(r, GEL.density))
+    props = PairProperties(0.6, 0.3)
+    table = build_pair_table([GEL], lambda i, j: props, ContactModel("hertz_tsuji", "coulomb"),
+                             mass / 2, r / 2, 0.3)
+    boundary = np.concatenate([box, part])
+    system = DEMSystem(
+        positions=np.concatenate([sites, boundary]),
+        velocities=np.concatenate([rng.normal(0.0, 0.1, (n, 2)), np.zeros((m_count, 2))]),
+        omega=np.zeros(n + m_count),
+        radius=np.concatenate([radius, np.full(len(box), rb_box), np.full(len(part), rb_part)]),
+        mass=np.concatenate([sphere_mass(radius, GEL.density), np.full(m_count, mass)]),
+        type=np.zeros(n + m_count, int),
+        is_boundary=np.arange(n + m_count) >= n,
+        body=np.concatenate([np.full(n, -1), np.zeros(len(box), int), np.ones(len(part), int)]),
+        segment=np.where(np.arange(n + m_count) >= n, np.arange(n + m_count) - n, -1),
+        body_frame=np.concatenate([np.zeros((n, 2)), boundary]),
+        normal_body=np.concatenate([np.zeros((n, 2)), box_n, part_n]),
+        motions=[MotionLaw(translation=(Harmonic(FREQUENCY, (0.3, 0.7), (np.pi / 2, 0.0)),)),
+                 MotionLaw()],
+        table=table, gravity=(0.0, -9.80665e-3))
+    return system, (2 * (WIDTH + HEIGHT), 2 * np.pi * PART), float(table.contact_time[0, 0]) / 40
+
+
+def impacts(spacing, duration):
+    """The impacts of the bed cut at ``spacing`` mm over ``duration`` ms, its contour lengths and
+    the wall time of the run (s)."""
+    system, lengths, dt = bed(spacing)
+    engine = OpenMMEngine(system, "abm4_pece", dt, platform="CPU")
+    events, start = [], time.perf_counter()
+    while engine.time < duration:
+        engine.run(100.0)
+        events.append(engine.drain_events())
+    wall = time.perf_counter() - start
+    ev = np.concatenate(events)
+    return ev[(ev["t_start"] >= SETTLE) & (ev["v_n"] >= MIN_SPEED)], lengths, wall
+
+
+def statistics(ev, length, duration):
+    """Per quantity: (estimate, 95% half-width) by batch means over whole vibration periods."""
+    period = 1.0 / FREQUENCY
+    p = int((duration - SETTLE) // period)
+    batch = np.floor((ev["t_start"] - SETTLE) / period).astype(int)
+    keep = batch < p
+    batch, ev = batch[keep], ev[keep]
+    n = np.bincount(batch, minlength=p)[None, :]
+    out = {}
+    for name in ("v_n", "duration", "f_max"):      # each a ratio of batch sums to batch counts
+        s = np.bincount(batch, weights=ev[name], minlength=p)[None, :]
+        est = batch_estimates(n, s, np.zeros_like(s), period, [length])
+        out["rate"] = (float(est["rate_density"][0]), float(est["rate_density_hw"][0]))
+        out[name] = (float(est["mean_v_n"][0]), float(est["mean_v_n_hw"][0]))
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="benchmarks/discretisation.json")
+    parser.add_argument("--duration-ms", type=float, default=12200.0)
+    args = parser.parse_args()
+    runs = {}
+    for cut in (1.0, 0.5, 2.0):
+        ev, lengths, wall = impacts(cut * RADIUS, args.duration_ms)
+        runs[cut] = {"wall_s": wall, "bodies": {b: statistics(ev[ev["body"] == b], lengths[b],
+                                                              args.duration_ms) for b in (0, 1)}}
+        print(f"segments of {cut:g} R: {wall:.0f} s", flush=True)
+    print(f"{'body':>4s} {'quantity':>9s} {'cut':>5s} {'value':>11s} {'+-95%':>8s} {'/ ref':>7s}")
+    rows = []
+    for b in (0, 1):
+        for q in ("rate", "v_n", "duration", "f_max"):
+            ref = runs[1.0]["bodies"][b][q][0]
+            for cut in (1.0, 0.5, 2.0):
+                value, hw = runs[cut]["bodies"][b][q]
+                rows.append({"body": b, "quantity": q, "cut_R": cut, "value": value,
+                             "half_width_95": hw, "ratio_to_reference": value / ref})
+                print(f"{b:4d} {q:>9s} {cut:5.1f} {value:11.5g} {100 * hw / value:7.2f}% "
+                      f"{value / ref:7.4f}")
+    record = {"benchmark": "discretisation", "command": "python3 scripts/bench_discretisation.py",
+              "version": __version__, "host": platform.node(), "cpu": platform.processor(),
+              "duration_ms": args.duration_ms, "units": {"rate": "1/(ms mm)", "v_n": "m/s",
+                                                         "duration": "ms", "f_max": "N"},
+              "wall_s": {str(c): runs[c]["wall_s"] for c in runs}, "rows": rows}
+    with open(args.out, "w") as handle:
+        json.dump(record, handle, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -10,19 +10,22 @@ Per body: the impact rate per mm of contour, the mean normal impact speed, the m
 duration and the mean peak force of the impacts (contacts from 200 ms on with v_n >= 0.02 m/s),
 each with its 95% half-width by batch means over the vibration periods
 (`vibro_openmm.technology.batchmeans.batch_estimates`), and the ratio of each cut's value to the
-reference's. Writes a JSON record; benchmarks/README.md holds the current result.
+reference's. Writes OUT/discretisation.json and the chart OUT/discretisation.png (the ratios with
+the 95% half-widths of the ratio); benchmarks/README.md holds the current result.
 
-    python3 scripts/bench_discretisation.py [--out benchmarks/discretisation.json] [--duration-ms 12200]
+    python3 scripts/bench_discretisation.py [--out benchmarks] [--duration-ms 12200]
 
 About 6 minutes on 2 cores.
 """
 
 import argparse
-import json
+import os
 import platform
 import time
 
 import numpy as np
+
+import benchlib
 
 from vibro_openmm import __version__
 from vibro_openmm.contact import ContactModel, Material, PairProperties, build_pair_table, \
@@ -121,10 +124,40 @@ def statistics(ev, length, duration):
     return out
 
 
+def chart(rows, path):
+    """Bar chart of each cut's ratio to the reference, per body and quantity, with the 95%
+    half-width of the ratio (both runs' errors) and the 3% band."""
+    plt = benchlib.pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    quantities = ("rate", "v_n", "duration", "f_max")
+    for b, ax in enumerate(axes):
+        for k, cut in enumerate((0.5, 2.0)):
+            x = np.arange(len(quantities)) + (k - 0.5) * 0.35
+            sel = [r for q in quantities for r in rows
+                   if r["body"] == b and r["quantity"] == q and r["cut_R"] == cut]
+            ref = {r["quantity"]: r for r in rows if r["body"] == b and r["cut_R"] == 1.0}
+            ratio = np.array([r["ratio_to_reference"] for r in sel])
+            err = ratio * np.hypot([r["half_width_95"] / r["value"] for r in sel],
+                                   [ref[r["quantity"]]["half_width_95"] / ref[r["quantity"]]["value"]
+                                    for r in sel])
+            ax.bar(x, ratio - 1.0, 0.35, bottom=1.0, yerr=err, capsize=3,
+                   label=f"segments of {cut:g} R")
+        ax.axhspan(0.97, 1.03, color="0.9", zorder=0, label="within 3%")
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_xticks(np.arange(len(quantities)), ["rate\nper mm", "mean\nv_n", "mean\nduration",
+                                                   "mean\npeak force"])
+        ax.set_title(("box (flat walls)", "round part")[b])
+        ax.set_ylim(0.85, 1.15)
+    axes[0].set_ylabel("ratio to segments of R")
+    axes[0].legend(fontsize=8, loc="upper left")
+    benchlib.save_figure(fig, path)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="benchmarks/discretisation.json")
-    parser.add_argument("--duration-ms", type=float, default=12200.0)
+    parser.add_argument("--out", default="benchmarks", help="directory of the JSON and the chart")
+    parser.add_argument("--duration-ms", type=float, default=12200.0,
+                        help="simulated time of each run, ms (the first 200 ms are not counted)")
     args = parser.parse_args()
     runs = {}
     for cut in (1.0, 0.5, 2.0):
@@ -148,8 +181,8 @@ def main():
               "duration_ms": args.duration_ms, "units": {"rate": "1/(ms mm)", "v_n": "m/s",
                                                          "duration": "ms", "f_max": "N"},
               "wall_s": {str(c): runs[c]["wall_s"] for c in runs}, "rows": rows}
-    with open(args.out, "w") as handle:
-        json.dump(record, handle, indent=1)
+    benchlib.write_json(record, os.path.join(args.out, "discretisation.json"))
+    chart(rows, os.path.join(args.out, "discretisation.png"))
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -232,3 +233,15 @@ def test_sort_probe_measures_both_sides_of_the_first_sort(tmp_path, monkeypatch)
     assert rec["interval"] == 300 and rec["sort_block_steps"] > 0
     assert rec["before"]["step_cost_us"] > 0 and rec["after"]["step_cost_us"] > 0
     assert rec["before"]["k1"] == rec["after"]["k1"] == 5
+
+
+@needs_plugin
+def test_discretisation_compares_the_cuts(tmp_path):
+    """scripts/bench_discretisation.py on short runs: a row per body, quantity and cut, the
+    reference's ratio 1, finite values and half-widths, and the chart."""
+    rec = run_script("bench_discretisation", tmp_path, "--duration-ms", "400")
+    rows = rec["rows"]
+    assert len(rows) == 2 * 4 * 3
+    assert all(r["ratio_to_reference"] == 1.0 for r in rows if r["cut_R"] == 1.0)
+    assert all(np.isfinite(r["value"]) and r["value"] > 0 and np.isfinite(r["half_width_95"])
+               for r in rows)

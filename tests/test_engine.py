@@ -25,7 +25,8 @@ SCHEMES = ("abm4_pece", "abm4_pec", "verlet")
 
 def _opencl_kernels():
     from vibro_openmm import plugin
-    return any("OpenCL" in path for path in plugin.KERNEL_LIBRARIES)
+    names = [openmm.Platform.getPlatform(i).getName() for i in range(openmm.Platform.getNumPlatforms())]
+    return "OpenCL" in names and any("OpenCL" in path for path in plugin.KERNEL_LIBRARIES)
 
 
 def _cuda_available():
@@ -35,11 +36,12 @@ def _cuda_available():
 
 
 def _platform_marks(name):
-    """OpenCL is skipped only without the plugin's kernel, CUDA where there is no CUDA device (CI:
-    run on the H100, see benchmarks/README.md); Reference and CPU always run."""
+    """OpenCL is skipped without OpenMM's OpenCL platform or the plugin's kernel (CI installs PoCL
+    and allows no skip, tests/conftest.py), CUDA where there is no CUDA device (run on the H100,
+    see benchmarks/README.md); Reference and CPU always run."""
     if name == "OpenCL":
-        return pytest.mark.skipif(not _opencl_kernels(),
-                                  reason="the plugin's OpenCL kernel is not built")
+        return pytest.mark.skipif(not _opencl_kernels(), reason="no OpenCL platform with the "
+                                  "plugin's OpenCL kernel (install pocl-opencl-icd)")
     if name == "CUDA":
         return pytest.mark.skipif(not _cuda_available(),
                                   reason="no CUDA platform with the plugin's CUDA kernel")
@@ -95,7 +97,8 @@ def test_friction_box_matches_serial(scheme, platform, tolerance):
 
 
 @pytest.mark.parametrize("platform,tolerance", [("Reference", 1e-9), ("CPU", 1e-3),
-                                                ("OpenCL", 1e-4)])
+                                                pytest.param("OpenCL", 1e-4,
+                                                             marks=_platform_marks("OpenCL"))])
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_elastic_bed_stock_openmm_matches_serial(scheme, platform, tolerance):
     """Frictionless elastic media alone: the CustomNonbondedForce, no plugin force. The CPU
@@ -394,6 +397,10 @@ def test_platform_errors_name_the_choices(monkeypatch):
         choose_platform("Metal")
     with pytest.raises(UserError, match="precision"):
         choose_platform("Reference", "single")
+
+
+@_platform_marks("OpenCL")
+def test_platform_names_ignore_case():
     platform, properties, precision = choose_platform("opencl", "mixed")
     assert platform.getName() == "OpenCL"
     assert properties == {"Precision": "mixed"} and precision == "mixed"

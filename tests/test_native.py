@@ -18,7 +18,7 @@ from vibro_openmm.engine.runner import load_checkpoint, save_checkpoint
 from vibro_openmm.errors import UserError
 from vibro_openmm.motion import Harmonic, MotionLaw
 
-pytest.importorskip("vibro_openmm.plugin")
+import vibro_openmm.plugin  # noqa: F401  (loads the plugin: a broken build fails, never skips)
 
 SCHEMES = ("abm4_pece", "abm4_pec")
 STATE = ("positions", "velocities", "omega", "angle")

@@ -33,7 +33,7 @@ PLATFORM_NAMES = [openmm.Platform.getPlatform(k).getName()
 GPU = os.environ.get("VIBRO_GPU_PLATFORM", "OpenCL")
 pytestmark = pytest.mark.skipif(GPU not in PLATFORM_NAMES,
                                 reason=f"no {GPU} platform (OpenCL: install pocl-opencl-icd)")
-pytest.importorskip("vibro_openmm.plugin")
+import vibro_openmm.plugin  # noqa: F401  (loads the plugin: a broken build fails, never skips)
 
 #: Agreement with the Reference over the start-up steps, per precision (see the module docstring).
 STARTUP_TOLERANCE = {"double": 1e-13, "mixed": 1e-12}

@@ -535,7 +535,7 @@ def test_bouncing_ball_on_vibrating_plate():
     which plate acceleration (about 1.1 g here) and gravity change the relative velocity by about
     (a + g) t_c = 5e-4 m/s, 1.5 % of v_n, and shift impact times by about t_c: hence the tolerances.
     """
-    serial = pytest.importorskip("vibro_openmm.serial", reason="serial engine not available")
+    from vibro_openmm import serial
     from vibro_openmm.contact import ContactModel, PairProperties, build_pair_table, sphere_mass
     from vibro_openmm.motion import Harmonic, MotionLaw
     from vibro_openmm.system import DEMSystem
@@ -589,7 +589,7 @@ def test_bouncing_ball_on_vibrating_plate():
 
 
 def test_segment_table_from_geometry_segments():
-    geometry = pytest.importorskip("vibro_openmm.geometry.segments")
+    from vibro_openmm.geometry import segments as geometry
     from types import SimpleNamespace
     fields = {f.name for f in geometry.Segments.__dataclass_fields__.values()}
     assert {"body", "contour", "closed", "segment", "midpoint", "normal", "arc_position",

@@ -101,7 +101,6 @@ def test_unknown_case_and_engine_are_user_errors():
 
 
 def test_cases_run_on_the_openmm_engine():
-    pytest.importorskip("vibro_openmm.engine.runner")
     assert_all_pass(run_cases(["hertz_impact", "oblique_impact"], engine="openmm"))
 
 
@@ -128,7 +127,6 @@ def test_validation_cases_pass_on_the_openmm_engine(platform):
 
 def test_cases_run_with_the_custom_integrator():
     """validate --integrator-impl custom: the CustomIntegrator passes the same cases."""
-    pytest.importorskip("vibro_openmm.engine.runner")
     assert_all_pass(run_cases(["hertz_impact", "oblique_impact"], engine="openmm",
                               platform="CPU", integrator_impl="custom"))
     with pytest.raises(UserError, match="--integrator-impl go with --engine openmm"):
@@ -208,7 +206,6 @@ def _opencl():
 
 
 def test_force_precision():
-    pytest.importorskip("vibro_openmm.engine.runner")
     assert validation.exit_velocity_error("verlet", 1 / 25)[1] == "double"
     assert validation.exit_velocity_error("verlet", 1 / 25, "openmm")[1] == "double"
 

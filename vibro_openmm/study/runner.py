@@ -35,10 +35,14 @@ def task_options(study, platform=None, precision=None, engine=None):
 
 
 def task_fingerprint(task, options):
-    """The main job's fingerprint of a task: its scene, engine, platform, precision, duration."""
+    """The main job's fingerprint of a task: its scene, engine, platform, precision, duration (a
+    run until converged: its maximum duration, as ``prepare_job`` takes it)."""
     from ..job import JobOptions, _fingerprint
-    duration = tomllib.loads(task.scene_toml)["run"]["duration_ms"]
-    return _fingerprint(task.scene_toml, JobOptions(**options), duration)
+    run = tomllib.loads(task.scene_toml)["run"]
+    until = bool(run.get("until_converged", False))
+    duration = run["max_duration_ms"] if until and run.get("max_duration_ms") is not None \
+        else run["duration_ms"]
+    return _fingerprint(task.scene_toml, JobOptions(**options), duration, until)
 
 
 def finished(out_dir, fingerprint):

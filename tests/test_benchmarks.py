@@ -200,6 +200,20 @@ def test_step_cost_probe_times_blocks_in_order(tmp_path):
     assert 5 <= rec["k1"] and rec["k2"] == 4 * rec["k1"] and rec["t2_s"] > 0
 
 
+@needs_plugin
+def test_step_cost_probe_interleaves_the_variants(tmp_path):
+    """--interleave: one record per variant of the size, each the fastest of its blocks a step."""
+    sys.path.insert(0, os.path.join(ROOT, "scripts", "device"))
+    import step_cost_probe
+    out = tmp_path / "interleaved.json"
+    step_cost_probe.main(["--platform", "CPU", "--precision", "mixed", "--sizes", "60",
+                          "--variants", "full", "full_no_events", "--interleave", "2", "5",
+                          "--output", str(out)])
+    records = json.loads(out.read_text())
+    assert [r["variant"] for r in records] == ["full", "full_no_events"]
+    assert all(r["interleaved_us"] > 0 and r["rounds"] == 2 and r["steps"] == 5 for r in records)
+
+
 def test_shuffled_bed_is_the_same_bed_renumbered():
     """benchlib.bed(shuffle=True) (step_cost_probe's ``full_shuffled``): the same media, positions
     and velocities in another order, the walls where they were."""

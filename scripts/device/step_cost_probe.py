@@ -23,12 +23,20 @@ fixed cost of each block shows as a higher cost a step in the short blocks, a st
 changes while the bed evolves as a difference between the same length timed early and late (the
 986-media bed's apparent 21.7 ms a block of the fifth session was neither: benchmarks/README.md).
 
+With ``--interleave ROUNDS STEPS`` the variants of a size are instead built side by side and timed
+in turn, ROUNDS times a block of STEPS steps each; a record holds each variant's fastest block a
+step (``interleaved_us``). Interleaving puts every variant under the same load, so small differences
+(the cost of the event samples, ``full`` against ``full_no_events``) stand out of a shared
+machine's noise.
+
 Usage (on the GPU machine)::
 
     python3 scripts/device/step_cost_probe.py --platform CUDA --sizes 1000 10000 1000000 \
         --output step_cost_h100.json
     python3 scripts/device/step_cost_probe.py --sizes 1000 --variants full stock_hertz \
         --blocks 1 10 100 1000 3000 --output blocks_h100.json
+    python3 scripts/device/step_cost_probe.py --platform CPU --sizes 10000 \
+        --variants full full_no_events --interleave 12 300 --output events_cost_cpu.json
 
 Units: wall times in s, step costs in us.
 """
@@ -89,6 +97,22 @@ def probe(n, variant, platform, precision, block_s, blocks=()):
     return rec
 
 
+def interleaved(n, variants, platform, precision, rounds, steps):
+    """Records of the variants of one size timed in turn: the fastest of ``rounds`` blocks of
+    ``steps`` steps, a step (us), after a warm-up of 200 steps each."""
+    engines = {v: engine_for(n, v, platform, precision) for v in variants}
+    for engine in engines.values():
+        benchlib.advance(engine, 200)
+    best = dict.fromkeys(engines, float("inf"))
+    for _ in range(rounds):
+        for variant, engine in engines.items():
+            best[variant] = min(best[variant], best_block(engine, steps, 1) / steps)
+    return [{"n_particles": int(e.system.n_media), "n_boundary": int(e.system.n_boundary),
+             "variant": v, "platform": platform, "precision": e.precision,
+             "device": benchlib.device_name(e), "rounds": rounds, "steps": steps,
+             "interleaved_us": 1e6 * best[v]} for v, e in engines.items()]
+
+
 def step_cost(engine, block_s, k1=None):
     """Step cost of ``engine`` by difference of two block lengths (fields of a record).
 
@@ -119,9 +143,22 @@ def main(argv=None):
     p.add_argument("--block-s", type=float, default=0.8, help="wall time of the longer block, s")
     p.add_argument("--blocks", type=int, nargs="*", default=[],
                    help="also time blocks of these numbers of steps (fastest of 5 each)")
+    p.add_argument("--interleave", type=int, nargs=2, metavar=("ROUNDS", "STEPS"),
+                   help="time the variants of a size in turn instead (fastest of ROUNDS blocks)")
     p.add_argument("--output", default="step_cost.json")
     args = p.parse_args(argv)
     records = []
+    if args.interleave:
+        for n in args.sizes:
+            for rec in interleaved(n, args.variants, args.platform, args.precision,
+                                   *args.interleave):
+                records.append(rec)
+                print(f"{rec['variant']:15s} {rec['n_particles']:8d} media: "
+                      f"{rec['interleaved_us']:9.1f} us/step (fastest of {rec['rounds']} "
+                      f"interleaved blocks of {rec['steps']})", flush=True)
+        with open(args.output, "w") as f:
+            json.dump(records, f, indent=2)
+        return
     for n in args.sizes:
         for variant in args.variants:
             rec = probe(n, variant, args.platform, args.precision, args.block_s, args.blocks)

@@ -3,7 +3,8 @@
 Subcommands live in their own modules: each module listed in :data:`SUBCOMMAND_MODULES` defines
 ``register(subparsers)``, which adds its parser and sets ``func`` (called with the parsed arguments,
 returning the exit code). A :class:`~vibro_openmm.errors.UserError` is printed without a traceback
-and gives exit code 2.
+and gives exit code 2; a :class:`~vibro_openmm.errors.RunInterrupted` (Ctrl-C or SIGTERM, the
+checkpoint written at a block boundary) likewise, with exit code 130.
 """
 
 import argparse
@@ -11,7 +12,7 @@ import importlib
 import sys
 
 from . import __version__
-from .errors import UserError
+from .errors import RunInterrupted, UserError
 
 #: Modules that add a subcommand, in the order of the help text.
 SUBCOMMAND_MODULES = [
@@ -37,7 +38,8 @@ def build_parser():
 
 
 def main(argv=None):
-    """Run the command line; return the exit code (0 ok, 1 a check failed, 2 a user error)."""
+    """Run the command line; return the exit code (0 ok, 1 a check failed, 2 a user error, 130 a
+    run interrupted by SIGINT or SIGTERM at a block boundary)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -48,6 +50,9 @@ def main(argv=None):
     except UserError as err:
         print(f"vibro-openmm: error: {err}", file=sys.stderr)
         return 2
+    except RunInterrupted as err:
+        print(f"vibro-openmm: {err}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

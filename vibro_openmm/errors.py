@@ -7,3 +7,11 @@ class UserError(Exception):
     The message names the field, the value given and what to do instead. The command line prints it
     without a traceback and exits with code 2.
     """
+
+
+class RunInterrupted(Exception):
+    """A run ended by SIGINT or SIGTERM at a block boundary, its checkpoint written there.
+
+    The message says where it stopped and how to continue; the command line prints it without a
+    traceback and exits with code 130.
+    """

@@ -29,8 +29,9 @@ import numpy as np
 
 from . import __version__, atomic, loading
 from .contact import effective_modulus
-from .errors import UserError
+from .errors import RunInterrupted, UserError
 from .events import concatenate_events
+from .interrupts import DeferredSignals
 from .section import build_section, check_start, initial_overlaps
 from .technology import models
 from .technology.fields import FieldAverager
@@ -563,8 +564,11 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
     ``next_stop(done)``, or at ``total``, whichever comes first. After each block the events are
     drained and passed to ``record``, ``stop`` is asked whether to end the run there, the
     progress is updated and, once ``interval`` seconds of wall time have passed since the last
-    checkpoint, the checkpoint is written; at the end, and when anything raises, the progress is
-    closed and the checkpoint written.
+    checkpoint, the checkpoint is written; at the end the checkpoint is written. SIGINT and SIGTERM
+    end the run at the end of the block in progress (:mod:`vibro_openmm.interrupts`): the
+    checkpoint is written there and :class:`~vibro_openmm.errors.RunInterrupted` raised. Anything
+    else that raises (a guard stop, a second Ctrl-C) leaves the last checkpoint as it was, a state
+    at a block boundary with its own step count. The progress is closed in every case.
 
     Parameters
     ----------
@@ -599,26 +603,33 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
     step = engine.step if step is None else step
     last_ckpt = _time.perf_counter()
     try:
-        if begin is not None:
-            begin()
-        stopped = stop is not None and stop(done)
-        while done < total and not stopped:
-            stops = [total, done + MAX_BLOCK_STEPS] + [(done // e + 1) * e for e in every if e]
-            if next_stop is not None:
-                stops.append(next_stop(done))
-            steps = min(stops) - done
-            step(steps)
-            done += steps
-            events = engine.drain_events()
-            record(done, events)
+        with DeferredSignals() as signals:
+            if begin is not None:
+                begin()
             stopped = stop is not None and stop(done)
-            progress.update(done, len(events), engine.time)
-            if _time.perf_counter() - last_ckpt > interval:
-                save(done)
-                last_ckpt = _time.perf_counter()
+            while done < total and not stopped:
+                stops = [total, done + MAX_BLOCK_STEPS] + [(done // e + 1) * e for e in every if e]
+                if next_stop is not None:
+                    stops.append(next_stop(done))
+                steps = min(stops) - done
+                step(steps)
+                done += steps
+                events = engine.drain_events()
+                record(done, events)
+                stopped = stop is not None and stop(done)
+                progress.update(done, len(events), engine.time)
+                if signals.received:
+                    save(done)
+                    raise RunInterrupted(
+                        f"{signals.received}: stopped at step {done} of {total} (t = "
+                        f"{engine.time:.6g} ms), the checkpoint written there; continue with "
+                        "--resume and the same options")
+                if _time.perf_counter() - last_ckpt > interval:
+                    save(done)
+                    last_ckpt = _time.perf_counter()
+            save(done)
     finally:
         progress.close()
-        save(done)
     return done
 
 

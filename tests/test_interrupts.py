@@ -1,0 +1,114 @@
+"""Interruptions never corrupt a run: SIGINT and SIGTERM end it at a block boundary, and a run that
+raises keeps its last good checkpoint.
+
+A run interrupted by either signal exits with code 130 and a one-line message (no traceback), its
+checkpoint written at the end of the block in progress with that block's step count; ``--resume``
+then ends with results bit-identical to the uninterrupted run's (Reference platform, every column
+of the segment table, the event log and the bins). A run whose block raises (a guard stop, a second
+Ctrl-C) leaves the checkpoint of the last good block: ``run_blocks`` against a stand-in engine.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from vibro_openmm.job import run_blocks
+from vibro_openmm.results import read_results
+
+from test_job import BOX
+
+LONGER = BOX.replace("duration_ms = 8.0", "duration_ms = 12.0").replace(
+    "[output]", "[output]\nevent_log = true")
+
+
+def _run_cli(args):
+    return subprocess.Popen([sys.executable, "-m", "vibro_openmm.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _datasets(path):
+    """Every dataset of a results file, by name (the provenance's wall times aside)."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                     if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """The uninterrupted run: its directory and the options every run here takes."""
+    root = tmp_path_factory.mktemp("whole")
+    scene = root / "box.toml"
+    scene.write_text(LONGER)
+    common = ["--platform", "Reference", "--progress", "jsonl"]
+    p = _run_cli(["run", str(scene), "--out", str(root / "out"), *common])
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+    return scene, root / "out", common
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_ends_the_run_at_a_block_and_resume_is_exact(whole, tmp_path, signum):
+    scene, whole_out, common = whole
+    cut = tmp_path / "cut"
+    p = _run_cli(["run", str(scene), "--out", str(cut), *common])
+    blocks = 0
+    for line in p.stdout:
+        blocks += json.loads(line).get("steps", 0) > 0
+        if blocks >= 3:
+            os.kill(p.pid, signum)
+            break
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 130, stderr
+    assert "Traceback" not in stderr and "--resume" in stderr
+    assert signal.Signals(signum).name in stderr
+    assert not (cut / "results.h5").exists() and (cut / "checkpoint.pkl").exists()
+    p = _run_cli(["run", str(scene), "--out", str(cut), "--resume", *common])
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+    a, b = _datasets(whole_out / "results.h5"), _datasets(cut / "results.h5")
+    assert sorted(a) == sorted(b)
+    for name in a:
+        if name != "scene":
+            nan = np.asarray(a[name]).dtype.kind in "fc"      # NaN where a bin has no interval
+            assert np.array_equal(a[name], b[name], equal_nan=nan), name
+    assert len(read_results(cut / "results.h5").events) > 0
+
+
+class _Engine:
+    """Steps that count themselves; the third block raises, as a guard stop does."""
+
+    time = 0.0
+
+    def __init__(self):
+        self.steps = 0
+
+    def step(self, n):
+        if self.steps >= 20:
+            raise RuntimeError("guard stop")
+        self.steps += n
+
+    def drain_events(self):
+        return []
+
+
+class _Progress:
+    def update(self, *args):
+        pass
+
+    def close(self):
+        self.closed = True
+
+
+def test_a_raising_block_keeps_the_last_good_checkpoint():
+    engine, saved, progress = _Engine(), [], _Progress()
+    with pytest.raises(RuntimeError, match="guard stop"):
+        run_blocks(engine, 0, 100, [10], lambda done, ev: None,
+                   lambda done: saved.append((done, engine.steps)), progress, interval=0.0)
+    assert saved == [(10, 10), (20, 20)]       # each good block, with its own step count
+    assert progress.closed

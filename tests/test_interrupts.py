@@ -6,6 +6,8 @@ checkpoint written at the end of the block in progress with that block's step co
 then ends with results bit-identical to the uninterrupted run's (Reference platform, every column
 of the segment table, the event log and the bins). A run whose block raises (a guard stop, a second
 Ctrl-C) leaves the checkpoint of the last good block: ``run_blocks`` against a stand-in engine.
+Temporary files of writers killed mid-write are removed; ``run demo`` settles within the demo's
+cap.
 """
 
 import json
@@ -112,3 +114,35 @@ def test_a_raising_block_keeps_the_last_good_checkpoint():
                    lambda done: saved.append((done, engine.steps)), progress, interval=0.0)
     assert saved == [(10, 10), (20, 20)]       # each good block, with its own step count
     assert progress.closed
+
+
+def test_stale_temporary_files_of_killed_writers_are_removed(tmp_path):
+    """A writer killed mid-write leaves .NAME.PID.tmp; remove_stale deletes it where no process
+    has that PID, and keeps the temporary file of a writer still running (this one)."""
+    from vibro_openmm import atomic
+    target = tmp_path / "checkpoint.pkl"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".checkpoint.pkl.{dead.pid}.tmp"
+    live = tmp_path / f".checkpoint.pkl.{os.getpid()}.tmp"
+    stale.write_bytes(b"x" * 100)
+    live.write_bytes(b"y")
+    assert atomic.remove_stale(target) == [stale]
+    assert not stale.exists() and live.exists()
+
+
+def test_run_demo_settles_within_the_demo_cap(monkeypatch):
+    """`vibro-openmm run demo` caps the settling as `vibro-openmm demo` does."""
+    from vibro_openmm import job
+    from vibro_openmm.cli import main
+    seen = []
+
+    def capture(scene, out_dir, opts=None):
+        seen.append(scene.data["run"]["settle_max_ms"])
+        raise SystemExit(0)
+    monkeypatch.setattr(job, "run_job", capture)
+    for argv in (["run", "demo", "--duration", "1ms", "--platform", "CPU"],
+                 ["demo", "--platform", "CPU"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+    assert seen == [job.DEMO_SETTLE_MS["cpu"]] * 2

@@ -3,8 +3,8 @@
 Each writer builds its file under a temporary name beside the target (``.NAME.PID.tmp``), flushes
 it to disk (fsync) and renames it over the target with ``os.replace``, an atomic step on POSIX
 file systems; on an exception the temporary file is removed and the target is left as it was. A
-run killed mid-write therefore leaves the previous file intact (and at most a stale
-``.NAME.PID.tmp``, safe to delete).
+run killed mid-write therefore leaves the previous file intact and at most a stale
+``.NAME.PID.tmp``, which :func:`remove_stale` deletes (a run calls it when it starts or resumes).
 """
 
 import contextlib
@@ -29,6 +29,31 @@ def _replacing(path):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def remove_stale(path):
+    """Delete the temporary files ``.NAME.PID.tmp`` of ``path`` left by writers that no longer run
+    (a process killed mid-write); return their paths."""
+    path = Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        pid = tmp.name[len(path.name) + 2:-len(".tmp")]
+        if pid.isdigit() and not _running(int(pid)):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def _running(pid):
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def write_text(path, text):

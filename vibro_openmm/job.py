@@ -504,6 +504,8 @@ def run_job(scene, out_dir, opts=None):
         done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out_dir / "scene.toml", scene.to_toml())
+    for name in (CHECKPOINT, RESULTS, "scene.toml"):      # left by a run killed mid-write
+        atomic.remove_stale(out_dir / name)
 
     traj = None
     if traj_every:
@@ -875,11 +877,20 @@ def _print_summary(summary, quiet):
         print("\n".join(lines))
 
 
-def _run(args, settle_max_ms=None):
+def _demo_device(args):
+    """"gpu" where the demo's options will run it on CUDA or OpenCL, else "cpu"."""
+    from .engine.platforms import available_platforms
+    gpu = any(p in ("CUDA", "OpenCL") for p in available_platforms()) and \
+        args.platform not in ("CPU", "Reference") and args.engine == "openmm"
+    return "gpu" if gpu else "cpu"
+
+
+def _run(args):
     from .scene import load_scene
     scene = load_scene(args.scene)
-    if settle_max_ms is not None:
-        scene.data["run"]["settle_max_ms"] = settle_max_ms
+    if str(args.scene) == "demo" and scene.data["run"]["settle_max_ms"] is None:
+        # the built-in demo settles within the same cap under `run demo` as under `demo`
+        scene.data["run"]["settle_max_ms"] = DEMO_SETTLE_MS[_demo_device(args)]
     out = args.out or Path("runs") / Path(str(args.scene)).stem
     summary = run_job(scene, out, _options(args))
     _print_summary(summary, args.progress != "bar")
@@ -887,15 +898,12 @@ def _run(args, settle_max_ms=None):
 
 
 def _demo(args):
-    from .engine.platforms import available_platforms
-    gpu = any(p in ("CUDA", "OpenCL") for p in available_platforms()) and \
-        args.platform not in ("CPU", "Reference") and args.engine == "openmm"
     if args.duration is None:
-        args.duration = f"{DEMO_DURATION_MS['gpu' if gpu else 'cpu']:g}ms"
+        args.duration = f"{DEMO_DURATION_MS[_demo_device(args)]:g}ms"
     args.scene = "demo"
     if args.out is None:
         args.out = Path("runs") / "demo"
-    return _run(args, settle_max_ms=DEMO_SETTLE_MS["gpu" if gpu else "cpu"])
+    return _run(args)
 
 
 #: Simulated vibration time of ``vibro-openmm demo``, ms: about 80 s on two CPU cores with the

@@ -37,7 +37,7 @@ from .technology.fields import FieldAverager
 from .technology.segments import SegmentTable
 from .technology.sections import section_plane
 from .technology.arcbins import arc_bins, check_bin_length
-from .technology.batchmeans import STILL_BATCH_MS, BinStatistics
+from .technology.batchmeans import BinStatistics, batch_period
 from .technology.convergence import (ConvergenceMonitor, convergence_rule, summary_line,
                                      widest_rows)
 from .technology.stats import SegmentStatistics, elastic_limit_speed
@@ -673,10 +673,10 @@ def bin_length(section):
 
 def job_bins(section, stats, window):
     """The arc-length bin accumulator of a run: bins of :func:`bin_length`, batches of one
-    vibration period (``window.period``; a scene where no body moves:
-    :data:`~vibro_openmm.technology.batchmeans.STILL_BATCH_MS`) from ``stats.t_start`` on."""
-    period = window.period if window.period is not None else STILL_BATCH_MS
-    return BinStatistics(stats, arc_bins(stats.segments, bin_length(section)), period)
+    vibration period (:func:`~vibro_openmm.technology.batchmeans.batch_period`) from
+    ``stats.t_start`` on."""
+    return BinStatistics(stats, arc_bins(stats.segments, bin_length(section)),
+                         batch_period(window))
 
 
 def min_impact_speed(scene):

@@ -39,6 +39,17 @@ BIN_UNITS = {"body": "", "contour": "", "closed": "", "s_lo": "mm", "s_hi": "mm"
 ESTIMATES = ("rate", "rate_density", "mean_v_n", "energy_flux")
 
 
+def batch_period(window):
+    """The batch length of a run's bins, ms: the vibration period of its observation window,
+    :data:`STILL_BATCH_MS` where no body moves.
+
+    Parameters
+    ----------
+    window : vibro_openmm.technology.window.ObservationWindow
+    """
+    return window.period if window.period is not None else STILL_BATCH_MS
+
+
 def batch_estimates(n, v, e, period, length):
     """Estimates and 95% half-widths from per-batch totals (rows: bins or bodies).
 

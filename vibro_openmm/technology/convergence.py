@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import UserError
-from .batchmeans import ESTIMATES, STILL_BATCH_MS
+from .batchmeans import ESTIMATES, batch_period
 
 #: Levels that must converge: "bins" (every hit part bin and the part level) or "part".
 LEVELS = ("bins", "part")
@@ -50,7 +50,7 @@ class ConvergenceRule:
     window_start : float
         Window start after the start of the vibration run, ms.
     period : float
-        Batch length, ms (the vibration period; :data:`STILL_BATCH_MS` where no body moves).
+        Batch length, ms (:func:`~vibro_openmm.technology.batchmeans.batch_period`).
     dt : float
         Time step, ms.
     max_duration : float
@@ -105,7 +105,7 @@ def convergence_rule(scene, window, duration, dt, switch="run.until_converged = 
         periods: no interval could ever exist.
     """
     run = scene.data["run"]
-    period = window.period if window.period is not None else STILL_BATCH_MS
+    period = batch_period(window)
     need = window.start + MIN_BATCHES * period
     longest = int(round(duration / dt)) * dt
     if longest < need - 1e-9 * period:

@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 from . import atomic
 from .errors import UserError
 from .results import read_results
+from .technology.batchmeans import ESTIMATES
 from .technology.convergence import summary_line, widest_rows
 from .technology.models import PROBLEM_BITS
 from .technology.sections import surface_maps
@@ -61,8 +62,13 @@ _HIST_LABELS = {"v_n": "normal impact speed", "v_t": "tangential impact speed",
                 "energy": "impact energy"}
 
 
+def _display_scale(res, column):
+    """Label, factor to the displayed unit and displayed unit of a column."""
+    return DISPLAY.get(column, (column, 1.0, res.units.get(column, "")))
+
+
 def _display(res, column):
-    label, factor, unit = DISPLAY.get(column, (column, 1.0, res.units.get(column, "")))
+    label, factor, unit = _display_scale(res, column)
     return label, factor * np.asarray(res.segments[column], dtype=float), unit
 
 
@@ -132,10 +138,6 @@ def problem_areas(res, confirmed=True):
     return out
 
 
-#: Bin estimates with an interval (docs/technology.md section 2.2), besides the ones derived here.
-_BIN_ESTIMATES = ("rate", "rate_density", "mean_v_n", "energy_flux")
-
-
 def bin_values(res, column):
     """A column per arc-length bin of ``res.bins``, with its 95% interval where one is known.
 
@@ -151,7 +153,7 @@ def bin_values(res, column):
         In the column's stored unit; low and high NaN where no interval is known.
     """
     arc = res.bins["arc"]
-    if column in _BIN_ESTIMATES:
+    if column in ESTIMATES:
         v, hw = arc[column], arc[f"{column}_hw"]
         return v, v - hw, v + hw
     if column == "intensity" and "section_thickness" in res.technology:
@@ -275,7 +277,7 @@ def plot_section(res, column, path):
 
 def _plot_section_bins(res, column, path):
     seg = res.segments
-    label, factor, unit = DISPLAY.get(column, (column, 1.0, res.units.get(column, "")))
+    label, factor, unit = _display_scale(res, column)
     value = factor * bin_values(res, column)[0]
     part = np.flatnonzero(_part_mask(res))
     fig = Figure(figsize=(7, 6), dpi=100)
@@ -332,7 +334,7 @@ def plot_along_arc(res, column, path):
 
 def _plot_arc_bins(res, column, path):
     arc = res.bins["arc"]
-    label, factor, unit = DISPLAY.get(column, (column, 1.0, res.units.get(column, "")))
+    label, factor, unit = _display_scale(res, column)
     value, low, high = (factor * x for x in bin_values(res, column))
     bad = {p["bin"] for p in bin_problem_areas(res)}
     fig = Figure(figsize=(9, 4.5), dpi=100)

@@ -406,6 +406,33 @@ def _field_grid(section, t_start, period):
     return FieldAverager(x, y, spacing, t_start=t_start, period=period)
 
 
+def run_duration(run, duration=None, until_converged=False):
+    """The (longest) simulated time of a vibration run and what set it.
+
+    Parameters
+    ----------
+    run : dict
+        The scene's ``run`` table.
+    duration : float or None
+        ``--duration``, ms (None: not given).
+    until_converged : bool
+        Whether the run goes until converged.
+
+    Returns
+    -------
+    source : str
+        "--duration" where given; else "run.max_duration_ms" for a run until converged that sets
+        it; else "run.duration_ms".
+    duration : float
+        ms.
+    """
+    if duration is not None:
+        return "--duration", duration
+    if until_converged and run.get("max_duration_ms") is not None:
+        return "run.max_duration_ms", run["max_duration_ms"]
+    return "run.duration_ms", run["duration_ms"]
+
+
 def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     """Check everything and build the section; touches nothing on disk.
 
@@ -433,11 +460,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
                     name="integrator.time_step_ms")
     run = scene.data["run"]
     until = opts.until_converged if opts.until_converged is not None else run["until_converged"]
-    cap = "--duration" if opts.duration is not None else (
-        "run.max_duration_ms" if until and run["max_duration_ms"] is not None else
-        "run.duration_ms")
-    duration = {"--duration": opts.duration, "run.max_duration_ms": run["max_duration_ms"],
-                "run.duration_ms": run["duration_ms"]}[cap]
+    cap, duration = run_duration(run, opts.duration, until)
     total = int(round(duration / section.dt))
     if total < 1:
         raise UserError(f"--duration {duration} ms is shorter than one time step "

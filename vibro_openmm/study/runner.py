@@ -37,12 +37,11 @@ def task_options(study, platform=None, precision=None, engine=None):
 def task_fingerprint(task, options):
     """The main job's fingerprint of a task: its scene, engine, platform, precision, duration (a
     run until converged: its maximum duration, as ``prepare_job`` takes it)."""
-    from ..job import JobOptions, _fingerprint
+    from ..job import JobOptions, _fingerprint, run_duration
     run = tomllib.loads(task.scene_toml)["run"]
     until = bool(run.get("until_converged", False))
-    duration = run["max_duration_ms"] if until and run.get("max_duration_ms") is not None \
-        else run["duration_ms"]
-    return _fingerprint(task.scene_toml, JobOptions(**options), duration, until)
+    return _fingerprint(task.scene_toml, JobOptions(**options), run_duration(run, None, until)[1],
+                        until)
 
 
 def finished(out_dir, fingerprint):

@@ -114,23 +114,29 @@ class RotationHarmonic:
         """Angular frequency, rad/ms."""
         return 2.0 * np.pi * self.frequency
 
+    def _sine(self, t):
+        w = self.omega
+        return self.amplitude * np.sin(w * t + self.phase)
+
+    def _cosine(self, t):
+        w = self.omega
+        return self.amplitude * w * np.cos(w * t + self.phase)
+
     def angle(self, t, ramp=0.0):
         """theta(t) = s(t) a sin(w t + p), rad; s the factor of a ramp of ``ramp`` ms."""
         s = ramp_factor(t, ramp)[0]
-        return s * (self.amplitude * np.sin(self.omega * t + self.phase))
+        return s * self._sine(t)
 
     def rate(self, t, ramp=0.0):
         """theta'(t) = s' a sin + s a w cos, rad/ms."""
         s, ds, _ = ramp_factor(t, ramp)
-        return ds * (self.amplitude * np.sin(self.omega * t + self.phase)) + \
-            s * (self.amplitude * self.omega * np.cos(self.omega * t + self.phase))
+        return ds * self._sine(t) + s * self._cosine(t)
 
     def rate2(self, t, ramp=0.0):
         """theta''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, rad/ms^2."""
         s, ds, dds = ramp_factor(t, ramp)
-        sine = self.amplitude * np.sin(self.omega * t + self.phase)
-        return dds * sine + 2.0 * ds * (self.amplitude * self.omega * np.cos(self.omega * t + self.phase)) \
-            - s * (self.omega ** 2 * sine)
+        sine = self._sine(t)
+        return dds * sine + 2.0 * ds * self._cosine(t) - s * (self.omega ** 2 * sine)
 
 
 def _rotation(theta):
@@ -169,7 +175,8 @@ class MotionLaw:
     def displacement(self, t):
         """d(t) - d(0), mm (ramped)."""
         r = self.ramp
-        return sum((h.displacement(t, r) - h.displacement(0.0, r) for h in self.translation), np.zeros(2))
+        return sum((h.displacement(t, r) - h.displacement(0.0, r) for h in self.translation),
+                   np.zeros(2))
 
     def translation_velocity(self, t):
         """d'(t), m/s, shape (2,)."""
@@ -238,10 +245,12 @@ class MotionLaw:
 
     def _ramp_gain(self, omega, order):
         """max over the ramp of |d'| / (|a| w) (order 1) or |d''| / (|a| w^2) (order 2) of one
-        harmonic, at least 1 (the full amplitude after the ramp): by Cauchy-Schwarz |s' a sin + s a
-        w cos| <= |a| sqrt(s'^2 + (s w)^2), |(s'' - s w^2) a sin + 2 s' a w cos| <= |a| sqrt((s'' -
-        s w^2)^2 + (2 s' w)^2), maximised on 2001 points of the ramp. 1 for ramps of more than about
-        half a period: the bounds of the unramped law hold."""
+        harmonic of angular frequency ``omega`` (rad/ms), at least 1 (the full amplitude after the
+        ramp): by Cauchy-Schwarz |s' a sin + s a w cos| <= |a| sqrt(s'^2 + (s w)^2),
+        |(s'' - s w^2) a sin + 2 s' a w cos| <= |a| sqrt((s'' - s w^2)^2 + (2 s' w)^2), maximised
+        on 2001 points of the ramp. Order 1 is 1 for ramps longer than about 0.4 periods (the
+        speed bound of the unramped law holds); order 2 stays above 1 (1.12 for a ramp of one
+        period, 1.02 for two)."""
         if not self.ramp > 0 or omega <= 0:
             return 1.0
         s, ds, dds = ramp_factor(np.linspace(0.0, self.ramp, 2001), self.ramp)
@@ -253,12 +262,12 @@ class MotionLaw:
 
     def peak_speed(self):
         """Upper bound of the translational speed, m/s (sum of a w over harmonics and axes; a ramp
-        shorter than about half a period raises it, :meth:`_ramp_gain`)."""
+        shorter than about 0.4 periods raises it, :meth:`_ramp_gain`)."""
         return float(sum(np.hypot(*h.amplitude) * h.omega * self._ramp_gain(h.omega, 1)
                          for h in self.translation))
 
     def peak_acceleration(self):
-        """Upper bound of the translational acceleration, mm/ms^2 (a w^2 summed; ramps as
-        :meth:`peak_speed`)."""
+        """Upper bound of the translational acceleration, mm/ms^2 (a w^2 summed, each raised by its
+        ramp's gain, :meth:`_ramp_gain`)."""
         return float(sum(np.hypot(*h.amplitude) * h.omega ** 2 * self._ramp_gain(h.omega, 2)
                          for h in self.translation))

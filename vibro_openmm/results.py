@@ -59,8 +59,8 @@ class Results:
         Arc-length bins (docs/technology.md section 2.2): ``arc`` (per bin: body, contour, closed,
         s_lo, s_hi, length, count and the estimates rate, rate_density, mean_v_n, energy_flux with
         their 95% half-widths ``<name>_hw``), ``part`` (the same estimates per body), ``units``
-        (of their columns) and ``attrs`` (bin_length and period, ms or mm; t_start, ms;
-        complete_batches; confidence). The segment table's column ``bin`` is each segment's row
+        (of their columns) and ``attrs`` (bin_length, mm; period and t_start, ms;
+        complete_batches; confidence, a fraction). The segment table's column ``bin`` is each segment's row
         in ``arc``.
     section : dict
         The section plane in the part's 3-D frame: origin (3,), axis_x (3,), axis_y (3,), mm; a

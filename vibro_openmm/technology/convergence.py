@@ -22,8 +22,11 @@ from .batchmeans import ESTIMATES, batch_period
 
 #: Levels that must converge: "bins" (every hit part bin and the part level) or "part".
 LEVELS = ("bins", "part")
+#: Default ``run.convergence_target``: the largest relative 95% half-width, a fraction.
 DEFAULT_TARGET = 0.05
+#: Default ``run.convergence_quantities``.
 DEFAULT_QUANTITIES = ("rate", "mean_v_n", "energy_flux")
+#: Default ``run.convergence_level``.
 DEFAULT_LEVEL = "bins"
 #: Quantities that can be asked to converge (the estimates with a half-width).
 QUANTITIES = ESTIMATES

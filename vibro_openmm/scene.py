@@ -71,7 +71,7 @@ MOTION_KEYS = {
                                  "6 tau^5, tau = t / ramp_ms (velocity and acceleration "
                                  "continuous, the body starts at rest); 0: full amplitude from "
                                  "t = 0, the velocity jumping at the start (docs/model.md "
-                                 "section 2b; e.g. 2 periods, 66.7 at 30 Hz)",
+                                 "section 2b; e.g. 2 periods, 66.7 ms at 30 Hz)",
                    check=lambda v: math.isfinite(v) and v >= 0, allowed="a finite number >= 0"),
 }
 WALL_KEYS = {

@@ -11,7 +11,7 @@ from scipy import stats as scipy_stats
 from vibro_openmm.cli import main
 from vibro_openmm.events import EVENT_DTYPE
 from vibro_openmm.results import read_results
-from vibro_openmm.scene import _dump_toml
+from vibro_openmm.scene import dump_toml
 from vibro_openmm.technology.arcbins import arc_bins
 from vibro_openmm.technology.batchmeans import BinStatistics
 from vibro_openmm.technology.segments import SegmentTable
@@ -150,7 +150,7 @@ def _fast_box(tmp_path, **technology):
     doc["output"]["event_log"] = True
     doc["technology"].update(technology)
     path = tmp_path / "fast.toml"
-    path.write_text(_dump_toml(doc))
+    path.write_text(dump_toml(doc))
     return path
 
 

@@ -18,7 +18,7 @@ from vibro_openmm.errors import UserError
 from vibro_openmm.events import EVENT_DTYPE
 from vibro_openmm.job import JobOptions
 from vibro_openmm.results import read_results
-from vibro_openmm.scene import _dump_toml, parse_scene
+from vibro_openmm.scene import dump_toml, parse_scene
 from vibro_openmm.technology.arcbins import arc_bins
 from vibro_openmm.technology.batchmeans import BinStatistics
 from vibro_openmm.technology.convergence import (ConvergenceMonitor, ConvergenceRule, evaluate,
@@ -46,7 +46,7 @@ def _doc(**run):
 
 def _scene_file(tmp_path, **run):
     path = tmp_path / "converge.toml"
-    path.write_text(_dump_toml(_doc(**run)))
+    path.write_text(dump_toml(_doc(**run)))
     return path
 
 

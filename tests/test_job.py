@@ -128,9 +128,9 @@ def test_user_errors_exit_2_and_write_nothing(tmp_path, capsys, edit, args, mess
     doc = tomllib.loads(BOX)
     for section, values in edit.items():
         doc.setdefault(section, {}).update(values)
-    from vibro_openmm.scene import _dump_toml
+    from vibro_openmm.scene import dump_toml
     path = tmp_path / "bad.toml"
-    path.write_text(_dump_toml(doc))
+    path.write_text(dump_toml(doc))
     out = tmp_path / "out"
     code = main(["run", str(path), "--out", str(out), "--platform", "CPU", "--progress", "quiet",
                  *args])

@@ -371,7 +371,7 @@ class Scene:
 
     def to_toml(self):
         """The checked scene as TOML text (defaults included), for results files."""
-        return _dump_toml(self.data)
+        return dump_toml(self.data)
 
 
 def _validate_cross_references(scene):
@@ -484,7 +484,16 @@ def _toml_value(v):
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
-def _dump_toml(data, prefix=""):
+def dump_toml(data, prefix=""):
+    """A scene document (nested dicts and lists of tables) as TOML text; None values are left out.
+
+    Parameters
+    ----------
+    data : dict
+        A table of the document (``Scene.data``, or a raw document for :func:`parse_scene`).
+    prefix : str
+        Dotted name of the table ``data`` is (its sub-tables' headers); "" at the top.
+    """
     lines, tables = [], []
     for k, v in data.items():
         if v is None:
@@ -500,7 +509,7 @@ def _dump_toml(data, prefix=""):
         name = f"{prefix}.{k}" if prefix else k
         if isinstance(v, list):
             for item in v:
-                out += f"\n[[{name}]]\n" + _dump_toml(item, name)
+                out += f"\n[[{name}]]\n" + dump_toml(item, name)
         else:
-            out += f"\n[{name}]\n" + _dump_toml(v, name)
+            out += f"\n[{name}]\n" + dump_toml(v, name)
     return out

@@ -35,7 +35,7 @@ def _cuda_available():
     return "CUDA" in names and any("CUDA" in path for path in plugin.KERNEL_LIBRARIES)
 
 
-def _platform_marks(name):
+def platform_marks(name):
     """OpenCL is skipped without OpenMM's OpenCL platform or the plugin's kernel (CI installs PoCL
     and allows no skip, tests/conftest.py), CUDA where there is no CUDA device (run on the H100,
     see benchmarks/README.md); Reference and CPU always run."""
@@ -48,14 +48,16 @@ def _platform_marks(name):
     return ()
 
 
-def _platform_params():
-    """Reference (1e-9), CPU, OpenCL and CUDA (1e-4)."""
-    return [pytest.param(name, tolerance, marks=_platform_marks(name))
+def platform_params():
+    """(platform, tolerance of :func:`relative_error`) parameters: Reference (1e-9), CPU, OpenCL
+    and CUDA (1e-4)."""
+    return [pytest.param(name, tolerance, marks=platform_marks(name))
             for name, tolerance in (("Reference", 1e-9), ("CPU", 1e-4), ("OpenCL", 1e-4),
                                     ("CUDA", 1e-4))]
 
 
-def _relative(a, b):
+def relative_error(a, b):
+    """max |a - b| / max |b|: the error of ``a`` relative to the reference ``b``."""
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
@@ -69,7 +71,7 @@ def friction_box():
 # trajectories
 
 
-@pytest.mark.parametrize("platform,tolerance", _platform_params())
+@pytest.mark.parametrize("platform,tolerance", platform_params())
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_friction_box_matches_serial(scheme, platform, tolerance):
     system = friction_box()
@@ -80,10 +82,10 @@ def test_friction_box_matches_serial(scheme, platform, tolerance):
     n = system.n_media
     assert np.max(np.abs(serial.omega[:n] - system.omega[:n])) > 0.1  # friction spun the balls
     assert engine.time == pytest.approx(serial.time, rel=1e-14)
-    assert _relative(engine.positions, serial.positions) < tolerance
-    assert _relative(engine.velocities, serial.velocities) < tolerance
-    assert _relative(engine.omega, serial.omega) < tolerance
-    assert _relative(engine.angle, serial.angle) < tolerance
+    assert relative_error(engine.positions, serial.positions) < tolerance
+    assert relative_error(engine.velocities, serial.velocities) < tolerance
+    assert relative_error(engine.omega, serial.omega) < tolerance
+    assert relative_error(engine.angle, serial.angle) < tolerance
     assert engine.kinetic_energy() == pytest.approx(serial.kinetic_energy(), rel=tolerance)
     serial.step(200)            # long enough for contacts with the walls to end
     engine.step(200)
@@ -98,7 +100,7 @@ def test_friction_box_matches_serial(scheme, platform, tolerance):
 
 @pytest.mark.parametrize("platform,tolerance", [("Reference", 1e-9), ("CPU", 1e-3),
                                                 pytest.param("OpenCL", 1e-4,
-                                                             marks=_platform_marks("OpenCL"))])
+                                                             marks=platform_marks("OpenCL"))])
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_elastic_bed_stock_openmm_matches_serial(scheme, platform, tolerance):
     """Frictionless elastic media alone: the CustomNonbondedForce, no plugin force. The CPU
@@ -116,8 +118,8 @@ def test_elastic_bed_stock_openmm_matches_serial(scheme, platform, tolerance):
     serial.step(200)
     engine.step(200)
     assert serial.elastic_energy() > 0
-    assert _relative(engine.positions, serial.positions) < tolerance
-    assert _relative(engine.velocities, serial.velocities) < tolerance
+    assert relative_error(engine.positions, serial.positions) < tolerance
+    assert relative_error(engine.velocities, serial.velocities) < tolerance
     assert engine.elastic_energy() == pytest.approx(serial.elastic_energy(), rel=10 * tolerance,
                                                     abs=1e-12)
 
@@ -135,7 +137,7 @@ def test_kinetic_energy_counts_spins():
 # statistics
 
 
-@pytest.mark.parametrize("platform", [pytest.param(name, marks=_platform_marks(name))
+@pytest.mark.parametrize("platform", [pytest.param(name, marks=platform_marks(name))
                                       for name in ("CPU", "OpenCL", "CUDA")])
 def test_vibrating_bed_statistics_match_serial(platform):
     """500 soft balls in a box vibrating at 50 Hz around a fixed part, 0.1 s, dt ~ 5 us, on the
@@ -382,8 +384,8 @@ def test_split_mode_matches_fused():
     b = OpenMMEngine(box, "abm4_pece", platform="Reference", fused=False)
     a.step(100)
     b.step(100)
-    assert _relative(b.positions, a.positions) < 1e-12
-    assert _relative(b.omega, a.omega) < 1e-9
+    assert relative_error(b.positions, a.positions) < 1e-12
+    assert relative_error(b.omega, a.omega) < 1e-9
 
 
 def test_platform_errors_name_the_choices(monkeypatch):
@@ -399,7 +401,7 @@ def test_platform_errors_name_the_choices(monkeypatch):
         choose_platform("Reference", "single")
 
 
-@_platform_marks("OpenCL")
+@platform_marks("OpenCL")
 def test_platform_names_ignore_case():
     platform, properties, precision = choose_platform("opencl", "mixed")
     assert platform.getName() == "OpenCL"
@@ -421,7 +423,7 @@ def test_run_past_the_stability_limit_is_stopped_when_media_escape():
         serial.run(400 * t_c)
 
 
-@pytest.mark.parametrize("platform", [pytest.param(name, marks=_platform_marks(name))
+@pytest.mark.parametrize("platform", [pytest.param(name, marks=platform_marks(name))
                                       for name in ("Reference", "CPU", "OpenCL", "CUDA")])
 @pytest.mark.parametrize("sizes", [(1.5,), (1.0, 1.5, 2.0)])
 def test_guard_overlap_is_the_largest_overlap(sizes, platform):

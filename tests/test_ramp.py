@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from engine_cases import FRICTION_MODEL, SOFT, vibrating_box
-from test_engine import _platform_params, _relative
+from test_engine import platform_params, relative_error
 from vibro_openmm.engine import OpenMMEngine
 from vibro_openmm.motion import Harmonic, MotionLaw, RotationHarmonic
 from vibro_openmm.serial import SerialEngine
@@ -39,7 +39,7 @@ def _law_state(system, t):
     return p, v
 
 
-@pytest.mark.parametrize("platform,tolerance", _platform_params())
+@pytest.mark.parametrize("platform,tolerance", platform_params())
 def test_ramped_box_matches_serial(platform, tolerance):
     system = ramped_box()
     n = system.n_media
@@ -60,12 +60,12 @@ def test_ramped_box_matches_serial(platform, tolerance):
         p, v = _law_state(system, t)
         # the plugin's motion law (C++ / common kernel) against vibro_openmm.motion
         law_tol = 1e-12 if platform == "Reference" else tolerance
-        assert _relative(engine.positions[n:], p) < law_tol
+        assert relative_error(engine.positions[n:], p) < law_tol
         assert np.max(np.abs(engine.velocities[n:] - v)) < law_tol * np.max(np.abs(v))
-        assert _relative(engine.positions, serial.positions) < tolerance
-        assert _relative(engine.velocities, serial.velocities) < tolerance
-        assert _relative(engine.omega, serial.omega) < tolerance
-        assert _relative(engine.angle, serial.angle) < tolerance
+        assert relative_error(engine.positions, serial.positions) < tolerance
+        assert relative_error(engine.velocities, serial.velocities) < tolerance
+        assert relative_error(engine.omega, serial.omega) < tolerance
+        assert relative_error(engine.angle, serial.angle) < tolerance
         checked.append(t)
     assert checked[0] < RAMP < checked[-1], checked
     assert engine.kinetic_energy() == pytest.approx(serial.kinetic_energy(), rel=tolerance)
@@ -82,11 +82,11 @@ def test_ramped_custom_integrator_matches_native_on_reference():
         native.step(chunk)
         custom.step(chunk)
         for name in ("positions", "velocities", "omega", "angle"):
-            assert _relative(getattr(native, name), getattr(custom, name)) < 1e-9, name
+            assert relative_error(getattr(native, name), getattr(custom, name)) < 1e-9, name
     p, v = _law_state(system, custom.time)
     n = system.n_media
-    assert _relative(custom.positions[n:], p) < 1e-12
-    assert _relative(custom.velocities[n:], v) < 1e-12
+    assert relative_error(custom.positions[n:], p) < 1e-12
+    assert relative_error(custom.velocities[n:], v) < 1e-12
 
 
 def test_ramp_survives_the_xml_round_trip():

@@ -25,10 +25,10 @@ from vibro_openmm.motion import Harmonic, MotionLaw
 from vibro_openmm.system import DEMSystem
 
 from engine_cases import RADIUS, SOFT
-from test_engine import _platform_marks
+from test_engine import platform_marks
 
 G = 9.80665e-3          # mm/ms^2
-ENGINES = [pytest.param(name, marks=_platform_marks(name))
+ENGINES = [pytest.param(name, marks=platform_marks(name))
            for name in ("serial", "Reference", "CPU", "OpenCL", "CUDA")]
 
 

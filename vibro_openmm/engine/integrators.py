@@ -10,13 +10,13 @@ Schemes (the same stages as :mod:`vibro_openmm.serial.integrators`, evaluated at
 Degrees of freedom: x and y of media translate; z of media is the rotation (z velocity = omega,
 z force = torque, divided by I = 2/5 m R^2, z position never moves, the angle accumulates in the
 per-DOF variable ``phi``). Boundary DOFs are kinematic: at every stage time their positions P_j and
-velocities follow the body's motion law (:mod:`vibro_openmm.motion`, model.md 2a),
+velocities follow the body's motion law (:mod:`vibro_openmm.motion`, model.md 2b),
 x(t) = c + Rot(theta(t) - theta(0)) (X - c) + d(t) - d(0), encoded per DOF (centre ``kc``, rotation
 basis ``kp`` = X - c and ``kq`` = z x (X - c), harmonic amplitudes ``ha<k>``, angular frequencies
 ``hw<k>``, phases ``hp<k>`` and start offsets ``hd<k>``, rotation harmonics ``ra<r>``, ``rw<r>``,
 ``rp<r>``, ``rd<r>``, and the body's ramp ``kr`` where a body has one: every harmonic scaled by
-s(ts), its rate by s' a sin + s a w cos); their z velocity is theta'(t). Gravity and drag act inside the
-integrator: a = (f + m (g - c v)) / m with per-DOF m (mass or inertia), g and c (c_v or c_w).
+s(ts), its rate by s' a sin + s a w cos); their z velocity is theta'(t). Gravity and drag act
+inside the integrator: a = (f + m (g - c v)) / m with per-DOF m (mass or inertia), g and c (c_v or c_w).
 
 The time is ``t = t0 + nstep dt`` (global variables). Contact events (plugin force) are sampled
 once per step by setting the global parameter ``vibro_sample_time`` right before the evaluation whose
@@ -162,8 +162,10 @@ def kinematic_expressions(n_harmonics, n_rotations, time="ts", ramped=False):
         d = d(t) - d(0) and theta = theta(t) - theta(0).
     """
     if ramped:
-        disp = " + ".join(f"(rs*(ha{k}*sin(hw{k}*{time}+hp{k})) - hd{k})" for k in range(n_harmonics))
-        rate = " + ".join(f"(rds*(ha{k}*sin(hw{k}*{time}+hp{k})) + rs*(ha{k}*hw{k}*cos(hw{k}*{time}+hp{k})))"
+        disp = " + ".join(f"(rs*(ha{k}*sin(hw{k}*{time}+hp{k})) - hd{k})"
+                          for k in range(n_harmonics))
+        rate = " + ".join(f"(rds*(ha{k}*sin(hw{k}*{time}+hp{k}))"
+                          f" + rs*(ha{k}*hw{k}*cos(hw{k}*{time}+hp{k})))"
                           for k in range(n_harmonics))
         theta = "(" + " + ".join(f"(rs*(ra{r}*sin(rw{r}*{time}+rp{r})) - rd{r})"
                                  for r in range(n_rotations)) + ")"

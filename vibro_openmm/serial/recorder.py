@@ -41,10 +41,11 @@ class EventRecorder:
     def _touches(self, evaluation):
         """This sample's contacts, one row per (medium, body), sorted by key.
 
-        Returns the keys, the pseudo-particle of first touch (the largest normal force of the
-        row's pairs, the lowest index among equal ones) with its u_n and u_t, the magnitude of the
-        row's summed normal force |sum F_n n|, its summed normal and slip power and its largest
-        overlap.
+        Returns the keys and a dict of arrays per row: ``j``, the row's leading pseudo-particle
+        (the largest normal force of its pairs, the lowest index among equal ones; the pair of
+        first touch of a contact that opens at this sample), with its ``u_n`` and ``u_t`` (m/s);
+        ``fn``, the magnitude of the summed normal force |sum F_n n| (N); ``p_n`` and ``p_t``, the
+        summed normal and slip power (W); ``delta``, the largest overlap (mm).
         """
         pf = evaluation.pair
         sel = np.flatnonzero((evaluation.j >= self.n_media) & (pf.delta > 0.0))

@@ -146,3 +146,22 @@ def test_run_demo_settles_within_the_demo_cap(monkeypatch):
         with pytest.raises(SystemExit):
             main(argv)
     assert seen == [job.DEMO_SETTLE_MS["cpu"]] * 2
+
+
+def test_resume_from_a_checkpoint_without_this_versions_state_is_a_clear_error(whole, tmp_path):
+    """A checkpoint of an older version (no arc-bin state) is refused with exit 2, not a
+    KeyError."""
+    import pickle
+    import shutil
+    scene, whole_out, common = whole
+    out = tmp_path / "old"
+    shutil.copytree(whole_out, out)
+    with open(out / "checkpoint.pkl", "rb") as handle:
+        saved = pickle.load(handle)
+    del saved["bins"]
+    with open(out / "checkpoint.pkl", "wb") as handle:
+        pickle.dump(saved, handle)
+    p = _run_cli(["run", str(scene), "--out", str(out), "--resume", *common])
+    assert p.wait(timeout=120) == 2
+    err = p.stderr.read()
+    assert "run again without --resume" in err and "Traceback" not in err

@@ -512,6 +512,10 @@ def run_job(scene, out_dir, opts=None):
         if saved["fingerprint"] != job["fingerprint"]:
             raise UserError(f"--resume: {ckpt_path} belongs to another scene or other options "
                             "(engine, platform, precision, duration); resume with the same ones")
+        if saved.get("version") != __version__ or "bins" not in saved:
+            raise UserError(f"--resume: {ckpt_path} was written by vibro-openmm "
+                            f"{saved.get('version', '(unknown)')} without the state this version "
+                            f"({__version__}) keeps; run again without --resume")
         system = saved["system"]
         engine = _make_engine(system, scheme, dt, opts)
         engine.set_state(saved["engine"])

@@ -165,3 +165,29 @@ def test_resume_from_a_checkpoint_without_this_versions_state_is_a_clear_error(w
     assert p.wait(timeout=120) == 2
     err = p.stderr.read()
     assert "run again without --resume" in err and "Traceback" not in err
+
+
+def test_the_recorded_scene_reproduces_a_run_with_overrides(tmp_path):
+    """scene.toml of a run with --duration and --trajectory holds them; run again as it stands, it
+    gives the same results and trajectory."""
+    import mdtraj
+    import tomllib
+    scene = tmp_path / "box.toml"
+    scene.write_text(BOX)
+    first, again = tmp_path / "first", tmp_path / "again"
+    p = _run_cli(["run", str(scene), "--out", str(first), "--platform", "Reference",
+                  "--progress", "quiet", "--duration", "3ms", "--trajectory", "200"])
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+    recorded = tomllib.loads((first / "scene.toml").read_text())
+    assert recorded["run"]["duration_ms"] == 3.0
+    assert recorded["output"]["trajectory_interval_steps"] == 200
+    p = _run_cli(["run", str(first / "scene.toml"), "--out", str(again), "--platform", "Reference",
+                  "--progress", "quiet"])
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+    a, b = _datasets(first / "results.h5"), _datasets(again / "results.h5")
+    for name in a:
+        nan = np.asarray(a[name]).dtype.kind in "fc"
+        assert np.array_equal(a[name], b[name], equal_nan=nan), name
+    ta, tb = mdtraj.load(str(first / "trajectory.h5")), mdtraj.load(str(again / "trajectory.h5"))
+    assert ta.n_frames == tb.n_frames > 1
+    np.testing.assert_array_equal(ta.xyz, tb.xyz)

@@ -123,6 +123,7 @@ def test_run_end_to_end_on_cpu(scene_file, tmp_path):
      "8.333 ms, at or after the end of the 8 ms vibration run"),
     ({"technology": {"observe_from_ms": 1.0, "observe_from_periods": 0.1}}, [],
      "technology.observe_from_ms = 1.0 and technology.observe_from_periods = 0.1"),
+    ({}, ["--trajectory", "-5"], "--trajectory -5: give a number of steps >= 0"),
 ])
 def test_user_errors_exit_2_and_write_nothing(tmp_path, capsys, edit, args, message):
     doc = tomllib.loads(BOX)
@@ -273,3 +274,11 @@ def test_pec_run_warns_about_dense_beds(scene_file, tmp_path, capsys):
         assert bool(warnings) == warned
         if warned:
             assert "abm4_pec" in warnings[0] and "abm4_pece" in warnings[0]
+
+
+def test_the_summary_rate_is_that_of_the_vibration_run():
+    """steps/s of the printed summary leaves the settling's wall time out."""
+    from vibro_openmm.job import JobSummary
+    summary = JobSummary(None, None, [], 1.0, wall_time=10.0, steps=400, events=0, headline={},
+                         settle_wall_time=6.0)
+    assert summary.steps_per_s == pytest.approx(100.0)

@@ -102,7 +102,8 @@ class JobOptions:
 @dataclasses.dataclass
 class JobSummary:
     """What a finished job reports: paths and headline numbers; ``convergence``: the record of a
-    run until converged (:meth:`ConvergenceMonitor.final`), else None."""
+    run until converged (:meth:`ConvergenceMonitor.final`), else None; ``wall_time`` (s) is the
+    whole job's, ``settle_wall_time`` (s) its settling and stiffening."""
 
     out_dir: Path
     results: Path
@@ -113,6 +114,13 @@ class JobSummary:
     events: int
     headline: dict
     convergence: dict | None = None
+    settle_wall_time: float = 0.0
+
+    @property
+    def steps_per_s(self):
+        """Steps a second of wall time of the vibration run alone (settling and stiffening, which
+        ``wall_time`` includes, left out)."""
+        return self.steps / max(self.wall_time - self.settle_wall_time, 1e-9)
 
 
 def _check_options(opts):
@@ -122,6 +130,9 @@ def _check_options(opts):
         raise UserError(f"--progress {opts.progress!r}: use one of {', '.join(PROGRESS_MODES)}")
     if opts.duration is not None and not opts.duration > 0:
         raise UserError(f"--duration {opts.duration!r} ms: give a positive duration, e.g. 50ms")
+    if opts.trajectory_interval is not None and not opts.trajectory_interval >= 0:
+        raise UserError(f"--trajectory {opts.trajectory_interval!r}: give a number of steps "
+                        ">= 0 between frames (0 writes no trajectory)")
     if opts.device_index is not None and (isinstance(opts.device_index, bool) or
                                           not isinstance(opts.device_index, int) or
                                           opts.device_index < 0):
@@ -176,7 +187,8 @@ class _Progress:
         monitor = self.convergence
         if self.bar is not None:
             self.bar.update(done - self.bar.n)
-            self.bar.set_postfix_str(f"t={sim_time:.2f} ms, {self.events / wall:.0f} events/s"
+            self.bar.set_postfix_str(f"t={sim_time:.2f} ms, {self.events / wall:.0f} contacts "
+                                     "per wall s"
                                      + (f", {monitor.progress_text()}" if monitor else ""))
         elif self.mode == "jsonl":
             line = {"sim_time_ms": sim_time, "steps": done, "total_steps": self.total,
@@ -488,10 +500,25 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
                 total_steps=total, fingerprint=fingerprint, window=window, convergence=rule)
 
 
+def record_overrides(scene, opts):
+    """Write the command line's settings into the scene's tables, so that ``scene.toml`` and the
+    results' ``/scene`` are the scene as run: ``--duration`` (as ``run.max_duration_ms`` for a
+    run until converged, else ``run.duration_ms``), ``--until-converged`` and ``--trajectory``
+    (``output.trajectory_interval_steps``). Run again, that scene reproduces the run."""
+    run = scene.data["run"]
+    if opts.until_converged is not None:
+        run["until_converged"] = bool(opts.until_converged)
+    if opts.duration is not None:
+        run["max_duration_ms" if run["until_converged"] else "duration_ms"] = float(opts.duration)
+    if opts.trajectory_interval is not None:
+        scene.data["output"]["trajectory_interval_steps"] = int(opts.trajectory_interval)
+
+
 def run_job(scene, out_dir, opts=None):
     """Run the main job on a checked scene into ``out_dir``; return a :class:`JobSummary`."""
     opts = opts or JobOptions()
     job = prepare_job(scene, out_dir, opts)
+    record_overrides(scene, opts)
     section, scheme, dt, total = job["section"], job["scheme"], job["dt"], job["total_steps"]
     if scheme in ACCURACY_WARNINGS:
         _say(opts, {"phase": "warning", "warning": ACCURACY_WARNINGS[scheme]},
@@ -786,9 +813,11 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance,
     results_io.write_results(results_path, res)
     plots = report.make_report([results_path], out_dir)
     headline = headline_numbers(res, tech)
+    preparing = float(provenance.get("settle_wall_s", 0.0)) + \
+        float(provenance.get("stiffen_wall_s", 0.0))
     return JobSummary(out_dir, results_path, plots, provenance["simulated_time"],
                       provenance["wall_time"], provenance["steps"], int(np.sum(seg["count"])),
-                      headline)
+                      headline, settle_wall_time=preparing)
 
 
 def headline_numbers(res, tech):
@@ -882,7 +911,8 @@ def _print_summary(summary, quiet):
         f"results: {summary.results}",
         f"plots and summary: {summary.out_dir} (summary.md, *.png)",
         f"simulated {summary.simulated_time:.4g} ms in {summary.wall_time:.1f} s wall "
-        f"({summary.steps / max(summary.wall_time, 1e-9):.0f} steps/s), {summary.events} impacts "
+        f"(settling {summary.settle_wall_time:.1f} s; the vibration run {summary.steps_per_s:.0f} "
+        f"steps/s), {summary.events} impacts "
         f"({h['carried_contacts_on_parts']} contacts on the part open at the start, not counted)",
         f"mean impact speed on the part: {h['mean_impact_speed_m_s']:.3g} m/s",
         f"over the {h['confirmed_segments']} part segments with enough impacts "

@@ -245,3 +245,14 @@ def test_only_bins_whose_interval_lies_below_the_target_are_problem_areas():
     probs = bin_problem_areas(res)
     assert [p["bin"] for p in probs] == [0] and probs[0]["missed"] == ["intensity"]
     assert probs[0]["intensity_high"] == 1.5
+
+
+def test_the_plotted_interval_of_a_bin_without_impacts_starts_at_zero():
+    """bin_values: an estimate's interval is clipped at 0 (a rate is never negative); a bin
+    without impacts spans [0, its Poisson bound]."""
+    from types import SimpleNamespace
+    from vibro_openmm.report import bin_values
+    arc = {"rate": np.array([0.0, 2.0]), "rate_hw": np.array([0.3, 0.5])}
+    value, low, high = bin_values(SimpleNamespace(bins={"arc": arc}), "rate")
+    np.testing.assert_array_equal(low, [0.0, 1.5])
+    np.testing.assert_array_equal(high, [0.3, 2.5])

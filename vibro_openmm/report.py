@@ -153,13 +153,14 @@ def bin_values(res, column):
         In the column's stored unit; low and high NaN where no interval is known.
     """
     arc = res.bins["arc"]
+    # every estimate is >= 0: the interval of a bin without impacts is [0, its Poisson bound]
     if column in ESTIMATES:
         v, hw = arc[column], arc[f"{column}_hw"]
-        return v, v - hw, v + hw
+        return v, np.maximum(v - hw, 0.0), v + hw
     if column == "intensity" and "section_thickness" in res.technology:
         b = float(res.technology["section_thickness"])
         v, hw = arc["energy_flux"] / b, arc["energy_flux_hw"] / b
-        return v, v - hw, v + hw
+        return v, np.maximum(v - hw, 0.0), v + hw
     seg = res.segments
     length = np.bincount(seg["bin"], weights=seg["length"], minlength=len(arc["body"]))
 

@@ -245,6 +245,12 @@ def test_only_bins_whose_interval_lies_below_the_target_are_problem_areas():
     probs = bin_problem_areas(res)
     assert [p["bin"] for p in probs] == [0] and probs[0]["missed"] == ["intensity"]
     assert probs[0]["intensity_high"] == 1.5
+    # the printed headline counts the same bins
+    from vibro_openmm.job import headline_numbers
+    res.segments.update({"count": np.full(3, 9), "mean_v_n": np.ones(3),
+                         "carried_contacts": np.zeros(3, int)})
+    tech = {"coverage": np.zeros(3), "residual_stress": np.zeros(3)}
+    assert headline_numbers(res, tech)["problem_bins"] == 1
 
 
 def test_the_plotted_interval_of_a_bin_without_impacts_starts_at_zero():

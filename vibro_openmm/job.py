@@ -827,8 +827,11 @@ def headline_numbers(res, tech):
     impacts (``confirmed_segments`` of them; NaN where there is none): a segment with a few
     impacts scatters too much to give an extreme (docs/technology.md section 4.7).
     ``carried_contacts_on_parts`` counts the contacts open when the recording started (not impacts).
+    ``problem_bins``: the part's arc-length bins whose 95% interval lies wholly below a target
+    (:func:`~vibro_openmm.report.bin_problem_areas`, the report's rule); the per-segment counts
+    stay beside it.
     """
-    from .report import min_impacts, part_bodies, problem_areas
+    from .report import bin_problem_areas, min_impacts, part_bodies, problem_areas
     segs = res.segments
     parts = np.isin(segs["body"], part_bodies(res))
     count = segs["count"][parts]
@@ -845,6 +848,7 @@ def headline_numbers(res, tech):
             "coverage_max": float(np.nanmax(cov)) if cov.size else float("nan"),
             "residual_stress_min_mpa": float(np.nanmin(rs)) if rs.size else float("nan"),
             "residual_stress_max_mpa": float(np.nanmax(rs)) if rs.size else float("nan"),
+            "problem_bins": len(bin_problem_areas(res)),
             "problem_areas": len(problem_areas(res)),
             "unconfirmed_problem_areas": len(problem_areas(res, confirmed=False))}
 
@@ -920,8 +924,9 @@ def _print_summary(summary, quiet):
         f"  coverage at the processing time: {h['coverage_min']:.3g} to {h['coverage_max']:.3g}",
         f"  residual stress: {h['residual_stress_min_mpa'] + 0.0:.4g} to "
         f"{h['residual_stress_max_mpa'] + 0.0:.4g} MPa",
-        f"problem areas: {h['problem_areas']} segments ({h['unconfirmed_problem_areas']} more "
-        "unconfirmed: too few impacts)",
+        f"problem areas: {h['problem_bins']} arc-length bins whose 95% interval lies below a "
+        f"target (per segment: {h['problem_areas']}, {h['unconfirmed_problem_areas']} more with "
+        "too few impacts)",
     ]
     c = summary.convergence
     if c is not None:

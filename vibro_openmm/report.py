@@ -90,7 +90,7 @@ def _part_mask(res):
 
 def _target(res, name):
     value = res.technology.get(name, "")
-    return None if value == "" else float(value)
+    return None if value is None or value == "" else float(value)
 
 
 #: Impacts from which a missed target is a confirmed problem, where a results file names none.

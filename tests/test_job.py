@@ -282,3 +282,17 @@ def test_the_summary_rate_is_that_of_the_vibration_run():
     summary = JobSummary(None, None, [], 1.0, wall_time=10.0, steps=400, events=0, headline={},
                          settle_wall_time=6.0)
     assert summary.steps_per_s == pytest.approx(100.0)
+
+
+def test_an_impact_threshold_above_the_container_speed_is_warned(tmp_path):
+    """The box moves at 2 pi 60 Hz x 1.5 mm x sqrt(2) = 0.80 m/s at most: a threshold of 1 m/s is
+    warned about, one of 0.5 m/s is not."""
+    from vibro_openmm.job import impact_threshold_warning
+    from vibro_openmm.scene import load_scene
+    for threshold, warned in ((1.0, True), (0.5, False)):
+        path = tmp_path / f"box{threshold}.toml"
+        path.write_text(BOX.replace("min_impact_speed_m_s = 0.0", f"min_impact_speed_m_s = {threshold}"))
+        text = impact_threshold_warning(load_scene(path))
+        assert (text is not None) == warned
+        if warned:
+            assert "0.8 m/s" in text and "technology.min_impact_speed_m_s" in text

@@ -523,6 +523,9 @@ def run_job(scene, out_dir, opts=None):
     if scheme in ACCURACY_WARNINGS:
         _say(opts, {"phase": "warning", "warning": ACCURACY_WARNINGS[scheme]},
              "warning: " + ACCURACY_WARNINGS[scheme])
+    threshold = impact_threshold_warning(scene)
+    if threshold:
+        _say(opts, {"phase": "warning", "warning": threshold}, "warning: " + threshold)
     if job["window"].warning:
         _say(opts, {"phase": "warning", "warning": job["window"].warning},
              "warning: " + job["window"].warning)
@@ -755,6 +758,26 @@ def min_impact_speed(scene):
         return float(value)
     part, media = _part_material(scene), scene.material(scene.data["media"]["material"])
     return elastic_limit_speed(effective_modulus(part, media), part.yield_stress, media.density)
+
+
+def impact_threshold_warning(scene):
+    """A warning where the impact threshold (:func:`min_impact_speed`) exceeds the container's
+    peak speed (m/s, :meth:`~vibro_openmm.motion.MotionLaw.peak_speed`): the media move at about
+    the container's speeds, so few or no contacts would count as impacts. None otherwise (and
+    where no body is the container)."""
+    k = container_body(scene.data["bodies"])
+    if k is None:
+        return None
+    peak, threshold = scene.motion_laws()[k].peak_speed(), min_impact_speed(scene)
+    if threshold <= peak:
+        return None
+    given = scene.data["technology"]["min_impact_speed_m_s"] is not None
+    return (f"the impact threshold {threshold:.3g} m/s ("
+            + ("technology.min_impact_speed_m_s" if given else
+               "by default the media's elastic limit speed on the part")
+            + f") is above the container's peak speed {peak:.3g} m/s: few or no contacts will "
+            "count as impacts; give technology.min_impact_speed_m_s below it (0 counts every "
+            "contact)")
 
 
 def engine_provenance(engine, opts, scheme, dt, steps, wall, settle_record=None):

@@ -206,7 +206,8 @@ SCENE_SCHEMA = {
         "min_impact_speed_m_s": Key("float", None, "contacts approaching slower than this are "
                                     "not impacts (no dent statistics), m/s (default: the speed "
                                     "below which a Hertz impact of the media leaves the part "
-                                    "elastic, Johnson 1985 section 11.4; 0: every contact)",
+                                    "elastic, Johnson 1985 section 11.4; 0: every contact; a run "
+                                    "warns where it exceeds the container's peak speed)",
                                     **NON_NEGATIVE),
         "observe_from_ms": Key("float", None, "start of the statistics and fields after the "
                                "start of the vibration run, ms (default: observe_from_periods' "

@@ -296,3 +296,16 @@ def test_an_impact_threshold_above_the_container_speed_is_warned(tmp_path):
         assert (text is not None) == warned
         if warned:
             assert "0.8 m/s" in text and "technology.min_impact_speed_m_s" in text
+
+
+def test_a_scene_without_a_part_says_so_in_the_summary(tmp_path, capsys):
+    """No body of role "part": the summary speaks of the bodies and says the scene names no part."""
+    start = BOX.index('[[bodies]]\nname = "part"')
+    end = BOX.index("[run]")
+    path = tmp_path / "nopart.toml"
+    path.write_text(BOX[:start] + BOX[end:])
+    code = main(["run", str(path), "--out", str(tmp_path / "out"), "--platform", "CPU",
+                 "--duration", "2ms"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "the scene names no part" in out and "on the part" not in out

@@ -23,6 +23,7 @@ import math
 import pickle
 import sys
 import time as _time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -843,6 +844,14 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance,
                       headline, settle_wall_time=preparing)
 
 
+def _scene_has_part(res):
+    try:
+        bodies = tomllib.loads(res.scene_toml).get("bodies", [])
+    except tomllib.TOMLDecodeError:
+        return False
+    return any(b.get("role") == "part" for b in bodies)
+
+
 def headline_numbers(res, tech):
     """Mean impact speed, coverage range, residual stress range and problem areas of the parts.
 
@@ -850,7 +859,8 @@ def headline_numbers(res, tech):
     impacts (``confirmed_segments`` of them; NaN where there is none): a segment with a few
     impacts scatters too much to give an extreme (docs/technology.md section 4.7).
     ``carried_contacts_on_parts`` counts the contacts open when the recording started (not impacts).
-    ``problem_bins``: the part's arc-length bins whose 95% interval lies wholly below a target
+    ``has_part``: whether a body has the role "part" (otherwise the part numbers are over every
+    body). ``problem_bins``: the part's arc-length bins whose 95% interval lies wholly below a target
     (:func:`~vibro_openmm.report.bin_problem_areas`, the report's rule); the per-segment counts
     stay beside it.
     """
@@ -864,7 +874,7 @@ def headline_numbers(res, tech):
     confirmed = parts & (segs["count"] >= min_impacts(res))
     cov = tech["coverage"][confirmed]
     rs = tech["residual_stress"][confirmed]
-    return {"impacts_on_parts": int(count.sum()),
+    return {"has_part": bool(_scene_has_part(res)), "impacts_on_parts": int(count.sum()),
             "carried_contacts_on_parts": int(np.sum(segs["carried_contacts"][parts])),
             "confirmed_segments": int(confirmed.sum()), "mean_impact_speed_m_s": mean_vn,
             "coverage_min": float(np.nanmin(cov)) if cov.size else float("nan"),
@@ -934,14 +944,16 @@ def _options(args):
 
 def _print_summary(summary, quiet):
     h = summary.headline
+    where = "the part" if h["has_part"] else "the bodies (the scene names no part)"
+    speed = f"{h['mean_impact_speed_m_s']:.3g} m/s" if h["impacts_on_parts"] else "no impact"
     lines = [
         f"results: {summary.results}",
         f"plots and summary: {summary.out_dir} (summary.md, *.png)",
         f"simulated {summary.simulated_time:.4g} ms in {summary.wall_time:.1f} s wall "
         f"(settling {summary.settle_wall_time:.1f} s; the vibration run {summary.steps_per_s:.0f} "
-        f"steps/s), {summary.events} impacts "
-        f"({h['carried_contacts_on_parts']} contacts on the part open at the start, not counted)",
-        f"mean impact speed on the part: {h['mean_impact_speed_m_s']:.3g} m/s",
+        f"steps/s), {h['impacts_on_parts']} impacts on {where} "
+        f"({h['carried_contacts_on_parts']} contacts open at the start, not counted)",
+        f"mean impact speed on {where}: {speed}",
         f"over the {h['confirmed_segments']} part segments with enough impacts "
         "(technology.min_impacts):",
         f"  coverage at the processing time: {h['coverage_min']:.3g} to {h['coverage_max']:.3g}",

@@ -144,3 +144,10 @@ def test_three_sections_3d_and_cli(files, tmp_path):
     for c in ("coverage", "ra"):
         _check_png(tmp_path / f"surface_{c}.png", (800, 700))
     assert (tmp_path / "section0_section_ra.png").exists()
+
+
+def test_plots_name_the_bodies_as_the_scene_does():
+    from types import SimpleNamespace
+    from vibro_openmm.report import body_name
+    res = SimpleNamespace(scene_toml='[[bodies]]\nname = "trough"\n[[bodies]]\nrole = "part"\n')
+    assert [body_name(res, b) for b in (0, 1, 2)] == ["trough", "body 1", "body 2"]

@@ -84,6 +84,16 @@ def part_bodies(res):
     return np.array(parts) if parts else bodies
 
 
+def body_name(res, body):
+    """The scene's name of body ``body`` (its index), or "body N" where the scene gives none."""
+    try:
+        bodies = tomllib.loads(res.scene_toml).get("bodies", [])
+    except tomllib.TOMLDecodeError:
+        bodies = []
+    name = bodies[int(body)].get("name") if 0 <= int(body) < len(bodies) else None
+    return str(name) if name else f"body {int(body)}"
+
+
 def _part_mask(res):
     return np.isin(res.segments["body"], part_bodies(res))
 
@@ -322,7 +332,7 @@ def plot_along_arc(res, column, path):
     for b in part_bodies(res):
         rows = np.flatnonzero(seg["body"] == b)
         rows = rows[np.argsort(seg["s"][rows])]
-        ax.plot(seg["s"][rows], value[rows], "-", label=f"body {b}")
+        ax.plot(seg["s"][rows], value[rows], "-", label=body_name(res, b))
         bad = rows[seg["problem"][rows] != 0] if "problem" in seg else rows[:0]
         if bad.size:
             ax.plot(seg["s"][bad], value[bad], "x", color="red")
@@ -347,7 +357,7 @@ def _plot_arc_bins(res, column, path):
             rows = rows[np.argsort(arc["s_lo"][rows])]
             edges = np.append(arc["s_lo"][rows], arc["s_hi"][rows[-1]])
             line = ax.stairs(value[rows], edges, baseline=None, lw=1.5,
-                             label=f"body {b}, contour {c}")
+                             label=f"{body_name(res, b)}, contour {c}")
             if np.any(np.isfinite(low[rows])):
                 ax.stairs(high[rows], edges, baseline=low[rows], fill=True, alpha=0.25,
                           color=line.get_edgecolor())
@@ -422,7 +432,7 @@ def plot_time_series(res, path):
     fig = Figure(figsize=(8, 4), dpi=100)
     ax = fig.add_subplot()
     for b, rate in zip(ts["body"], ts["rate"]):
-        ax.step(ts["t"], rate * 1e3, where="post", label=f"body {b}")
+        ax.step(ts["t"], rate * 1e3, where="post", label=body_name(res, b))
     ax.set_xlabel("t, ms")
     ax.set_ylabel("impact rate, 1/s")
     ax.legend()

@@ -2,7 +2,6 @@
 the stop at the maximum time, an exact resume after SIGKILL, and the refused inputs."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -26,7 +25,7 @@ from vibro_openmm.technology.convergence import (ConvergenceMonitor, Convergence
 from vibro_openmm.technology.segments import SegmentTable
 from vibro_openmm.technology.stats import SegmentStatistics
 
-from test_job import BOX
+from test_job import BOX, signal_when
 
 PERIOD = 2.0            # ms: the box below vibrates at 500 Hz
 WINDOW = 2.0            # ms: the window starts one period after the start of the vibration
@@ -134,10 +133,9 @@ def test_sigkill_and_resume_of_a_converging_run_equal_the_uninterrupted_run(tmp_
 
     cut = tmp_path / "cut"
     p = _run_cli(["run", str(path), "--out", str(cut), *common])
-    for line in p.stdout:
-        if (json.loads(line).get("sim_time_ms") or 0.0) > WINDOW + 2.5 * PERIOD:
-            os.kill(p.pid, signal.SIGKILL)     # after the first check, before the stop
-            break
+    # after the first check, before the stop
+    signal_when(p, signal.SIGKILL,
+                lambda records: (records[-1].get("sim_time_ms") or 0.0) > WINDOW + 2.5 * PERIOD)
     p.wait(timeout=60)
     assert p.returncode == -signal.SIGKILL
     assert not (cut / "results.h5").exists()

@@ -10,7 +10,6 @@ Temporary files of writers killed mid-write are removed; ``run demo`` settles wi
 cap.
 """
 
-import json
 import os
 import signal
 import subprocess
@@ -23,7 +22,7 @@ import pytest
 from vibro_openmm.job import run_blocks
 from vibro_openmm.results import read_results
 
-from test_job import BOX
+from test_job import BOX, after_blocks, signal_when
 
 LONGER = BOX.replace("duration_ms = 8.0", "duration_ms = 12.0").replace(
     "[output]", "[output]\nevent_log = true")
@@ -60,12 +59,7 @@ def test_a_signal_ends_the_run_at_a_block_and_resume_is_exact(whole, tmp_path, s
     scene, whole_out, common = whole
     cut = tmp_path / "cut"
     p = _run_cli(["run", str(scene), "--out", str(cut), *common])
-    blocks = 0
-    for line in p.stdout:
-        blocks += json.loads(line).get("steps", 0) > 0
-        if blocks >= 3:
-            os.kill(p.pid, signum)
-            break
+    signal_when(p, signum, after_blocks(3))
     stdout, stderr = p.communicate(timeout=120)
     assert p.returncode == 130, stderr
     assert "Traceback" not in stderr and "--resume" in stderr

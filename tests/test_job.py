@@ -146,6 +146,22 @@ def _run_cli(args, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+def signal_when(p, signum, ready):
+    """Send ``signum`` to the run ``p`` (``--progress jsonl``) once ``ready(records)`` holds for
+    the progress records it has printed so far."""
+    records = []
+    for line in p.stdout:
+        records.append(json.loads(line))
+        if ready(records):
+            os.kill(p.pid, signum)
+            return
+
+
+def after_blocks(n):
+    """A ``ready`` for :func:`signal_when`: ``n`` blocks of steps reported."""
+    return lambda records: sum(r.get("steps", 0) > 0 for r in records) >= n
+
+
 def test_sigkill_and_resume_equals_uninterrupted_run(scene_file, tmp_path):
     common = ["--platform", "Reference", "--progress", "jsonl", "--trajectory", "500"]
     whole = tmp_path / "whole"
@@ -154,12 +170,7 @@ def test_sigkill_and_resume_equals_uninterrupted_run(scene_file, tmp_path):
 
     cut = tmp_path / "cut"
     p = _run_cli(["run", str(scene_file), "--out", str(cut), *common])
-    lines = 0
-    for line in p.stdout:
-        lines += json.loads(line).get("steps", 0) > 0
-        if lines >= 3:
-            os.kill(p.pid, signal.SIGKILL)
-            break
+    signal_when(p, signal.SIGKILL, after_blocks(3))
     p.wait(timeout=60)
     assert p.returncode == -signal.SIGKILL
     assert not (cut / "results.h5").exists()

@@ -49,6 +49,19 @@ def ramp_factor(t, ramp):
     return s, ds, dds
 
 
+def _ramped(harmonic, t, ramp, order):
+    """The ``order``-th time derivative (0, 1, 2) of s(t) h(t): h = a sin(w t + p) a harmonic's
+    (``_sine``; h' its ``_cosine``, h'' = -w^2 h), s the factor of a ramp of ``ramp`` ms
+    (:func:`ramp_factor`), by the product rule in the operations of the plugin's kernels."""
+    s, ds, dds = ramp_factor(t, ramp)
+    sine = harmonic._sine(t)
+    if order == 0:
+        return s * sine
+    if order == 1:
+        return ds * sine + s * harmonic._cosine(t)
+    return dds * sine + 2.0 * ds * harmonic._cosine(t) - s * (harmonic.omega ** 2 * sine)
+
+
 @dataclass(frozen=True)
 class Harmonic:
     """One translational harmonic d(t) = (ax sin(w t + px), ay sin(w t + py)), w = 2 pi f.
@@ -86,19 +99,15 @@ class Harmonic:
     def displacement(self, t, ramp=0.0):
         """d(t) = s(t) (ax sin(w t + px), ay sin(w t + py)), mm, shape (2,); s the factor of a ramp
         of ``ramp`` ms (:func:`ramp_factor`; 0: s = 1)."""
-        s = ramp_factor(t, ramp)[0]
-        return s * self._sine(t)
+        return _ramped(self, t, ramp, 0)
 
     def velocity(self, t, ramp=0.0):
         """d'(t) = s' a sin + s a w cos, m/s, shape (2,)."""
-        s, ds, _ = ramp_factor(t, ramp)
-        return ds * self._sine(t) + s * self._cosine(t)
+        return _ramped(self, t, ramp, 1)
 
     def acceleration(self, t, ramp=0.0):
         """d''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, mm/ms^2, shape (2,)."""
-        s, ds, dds = ramp_factor(t, ramp)
-        sine = self._sine(t)
-        return dds * sine + 2.0 * ds * self._cosine(t) - s * (self.omega ** 2 * sine)
+        return _ramped(self, t, ramp, 2)
 
 
 @dataclass(frozen=True)
@@ -124,19 +133,15 @@ class RotationHarmonic:
 
     def angle(self, t, ramp=0.0):
         """theta(t) = s(t) a sin(w t + p), rad; s the factor of a ramp of ``ramp`` ms."""
-        s = ramp_factor(t, ramp)[0]
-        return s * self._sine(t)
+        return _ramped(self, t, ramp, 0)
 
     def rate(self, t, ramp=0.0):
         """theta'(t) = s' a sin + s a w cos, rad/ms."""
-        s, ds, _ = ramp_factor(t, ramp)
-        return ds * self._sine(t) + s * self._cosine(t)
+        return _ramped(self, t, ramp, 1)
 
     def rate2(self, t, ramp=0.0):
         """theta''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, rad/ms^2."""
-        s, ds, dds = ramp_factor(t, ramp)
-        sine = self._sine(t)
-        return dds * sine + 2.0 * ds * self._cosine(t) - s * (self.omega ** 2 * sine)
+        return _ramped(self, t, ramp, 2)
 
 
 def _rotation(theta):

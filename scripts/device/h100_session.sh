@@ -44,6 +44,12 @@
 #       (The stage chunks of commits 8654432 and c0442cf measured the pair kernel's chunks on
 #       demand against the fixed stride, VIBRO_DEM_STATIC_CHUNKS=1, removed since; see
 #       benchmarks/gpu_2026-12-12_s6/PROVENANCE.md.)
+#   bash scripts/device/h100_session.sh statistics   the CUDA tests of the statistics: the plugin's
+#       and the native integrator's, then the surface contacts, the ramp and the engine on CUDA;
+#       the cost of the event samples and contact merging at the rib scene's size (full model
+#       against full without event samples, interleaved blocks); the demo on CUDA run until
+#       converged (at most 300 ms: the observation window opens at 200 ms, so 3 whole periods),
+#       its summary and provenance (convergence, settling, wall time).
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -223,6 +229,23 @@ sweep)
             --launch-count 1 python3 scripts/device/kernel_census.py --media $n --variant full --steps 30
     done
     ;;
+statistics)
+    tests_cuda 110
+    step 90 test_statistics_cuda python3 -m pytest -q -p no:cacheprovider \
+        tests/test_surface_contacts.py tests/test_ramp.py tests/test_engine.py -k CUDA
+    step 60 step_cost_events python3 scripts/device/step_cost_probe.py --platform CUDA \
+        --precision mixed --sizes 10000 --variants full full_no_events --interleave 20 2000 \
+        --output "$OUT/step_cost_events_cuda.json"
+    # the rest of the call's 600 s (at least about 200 s where the steps above used their limits)
+    step $((575 - SECONDS)) demo_converged python3 -m vibro_openmm.cli demo --platform CUDA \
+        --until-converged --duration 300ms --progress jsonl --out /tmp/demo_conv
+    cp /tmp/demo_conv/summary.md "$OUT/demo_conv_summary.md" 2>/dev/null
+    python3 -c 'import json, sys; from vibro_openmm.results import read_results
+json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1,
+          default=lambda v: v.item() if hasattr(v, "item") else str(v))' \
+        /tmp/demo_conv/results.h5 "$OUT/demo_conv_provenance.json" 2>&1 | tail -3
+    tar czf "$PACK" -C "$OUT" .
+    ;;
 all)
     tests_cuda 100
     native_cuda 50
@@ -233,5 +256,5 @@ all)
     native_cuda_1m 120
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sort|sweep|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sort|sweep|statistics|all"; exit 2 ;;
 esac

@@ -189,7 +189,8 @@ def test_settle_softening_keeps_the_overlap_of_soft_media_small(tmp_path):
     """The softened Hertz law (through contact.pair_forces) carries the settling load estimate
     m g H / R at an overlap of 1% R once the softening is raised; steel keeps 1e-3."""
     from vibro_openmm.contact import pair_forces
-    from vibro_openmm.job import SETTLE_OVERLAP, settle_softening, softened_table
+    from vibro_openmm.contact import softened_table
+    from vibro_openmm.job import SETTLE_OVERLAP, settle_softening
     from vibro_openmm.scene import load_scene
     from vibro_openmm.section import build_section
     path = tmp_path / "box.toml"

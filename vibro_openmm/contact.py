@@ -12,7 +12,7 @@ The laws, their parameters, units and sources are in ``docs/model.md``. This mod
 Units: mm, ms, g; forces N, stresses MPa, energies mJ, velocities m/s.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -378,6 +378,62 @@ def build_pair_table(materials, properties, model, m_star_ref, r_star_ref, speed
             for key, v in values.items():
                 out[key][i, j] = out[key][j, i] = v
     return PairTable(model=model, **out)
+
+
+def moduli_stretch(normal, factor):
+    """Factor on every time of a binary impact when the moduli are scaled by ``factor``.
+
+    The impact equations of each normal law, with the damping calibrated to the same restitution,
+    are invariant when time is stretched by factor^(-2/5) (Hertz laws: k1 ~ E*, A ~ t) or
+    factor^(-1/2) (``linear``: k_n ~ factor); overlaps grow by the stretch, forces shrink by it
+    (the impulse F t is the momentum change), the velocities and works are unchanged.
+    """
+    return float(factor) ** (-0.5 if normal == "linear" else -0.4)
+
+
+def softened_table(table, factor):
+    """The pair table with E* (and linear k_n) scaled by ``factor``, restitution kept.
+
+    Contact times scale by :func:`moduli_stretch`; the Kuwabara-Kono A (a time) and the friction
+    rate gamma_t scale with them, so that the restitution at the reference speed and the number of
+    contact times friction needs stay the same: a binary impact of the softened table is the real
+    one with time and overlap stretched and forces divided by the stretch.
+    """
+    stretch = moduli_stretch(table.model.normal, factor)
+    damping = table.damping * stretch if table.model.normal == "hertz_kuwabara_kono" else \
+        table.damping
+    return replace(table, e_star=table.e_star * factor, k_n=table.k_n * factor, damping=damping,
+                   gamma_t=table.gamma_t / stretch, contact_time=table.contact_time * stretch)
+
+
+def real_moduli_events(events, scale, normal):
+    """Contact events of a run at the moduli x ``scale`` as the real moduli give them, mm, ms, N.
+
+    By the similarity of :func:`moduli_stretch` (exact for a binary impact of every law, friction
+    and rolling resistance included; gravity during the contact is neglected): the peak force
+    f_max times the stretch, the duration and the largest overlap delta_max divided by it; the
+    approach speeds v_n, v_t and the works w_n, w_t unchanged (docs/model.md, "Softened moduli").
+
+    Parameters
+    ----------
+    events : ndarray of vibro_openmm.events.EVENT_DTYPE
+    scale : float
+        ``contact.stiffness_scale`` of the run, in (0, 1]; 1 returns ``events`` itself.
+    normal : str
+        The normal law.
+
+    Returns
+    -------
+    ndarray of vibro_openmm.events.EVENT_DTYPE
+    """
+    if scale == 1.0 or not len(events):
+        return events
+    stretch = moduli_stretch(normal, scale)
+    out = events.copy()
+    out["f_max"] *= stretch
+    out["duration"] /= stretch
+    out["delta_max"] /= stretch
+    return out
 
 
 # --------------------------------------------------------------------------------------------

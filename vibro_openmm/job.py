@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, atomic, loading
+from . import __version__, atomic, contact, loading
 from .contact import effective_modulus
 from .errors import RunInterrupted, UserError
 from .events import concatenate_events
@@ -220,21 +220,6 @@ def json_line(record):
                        for k, v in record.items()}, allow_nan=False)
 
 
-def softened_table(table, factor):
-    """The pair table with E* (and linear k_n) scaled by ``factor``, restitution kept.
-
-    Contact times scale as factor^(-2/5) for the Hertz laws and factor^(-1/2) for the linear law;
-    the Kuwabara-Kono A (a time) and the friction rate gamma_t scale with them, so that the
-    restitution at the reference speed and the number of contact times friction needs stay the same.
-    """
-    stretch = factor ** (-0.5 if table.model.normal == "linear" else -0.4)
-    damping = table.damping * stretch if table.model.normal == "hertz_kuwabara_kono" else \
-        table.damping
-    return dataclasses.replace(table, e_star=table.e_star * factor, k_n=table.k_n * factor,
-                               damping=damping, gamma_t=table.gamma_t / stretch,
-                               contact_time=table.contact_time * stretch)
-
-
 #: Largest static overlap of settling, as a fraction of the media radius, that the softening allows.
 SETTLE_OVERLAP = 0.01
 
@@ -286,7 +271,7 @@ def _settle(section, opts, scheme, dt):
     if not run["settle"] or section.placement.method == "explicit" or system.n_media == 0:
         return system, None
     factor = settle_softening(system, run["settle_softening"])
-    soft = dataclasses.replace(system, table=softened_table(system.table, factor))
+    soft = dataclasses.replace(system, table=contact.softened_table(system.table, factor))
     soft_dt = dt * np.nanmin(soft.table.contact_time) / np.nanmin(system.table.contact_time)
     _say(opts, {"phase": "settle", "media": system.n_media, "softening": factor,
                 "dt_ms": soft_dt, "max_ms": run["settle_max_ms"]},
@@ -379,7 +364,7 @@ def stiffen(system, softening, scheme, dt, opts):
     rest = loading.hold_bodies(dataclasses.replace(
         system, velocities=np.zeros_like(system.velocities), omega=np.zeros_like(system.omega)))
     for factor in factors:
-        table = softened_table(system.table, factor)
+        table = contact.softened_table(system.table, factor)
         tc = float(np.nanmin(table.contact_time))
         drag = 1.0 / (STIFFEN_DRAG_CONTACT_TIMES * tc)
         stage = dataclasses.replace(
@@ -574,6 +559,7 @@ def run_job(scene, out_dir, opts=None):
     interval = scene.data["output"]["checkpoint_minutes"] * 60.0
     progress = _Progress(opts.progress, total, dt, done, convergence=monitor)
     n = system.n_media
+    scale, normal = scene.data["contact"]["stiffness_scale"], system.table.model.normal
 
     def save(done):
         if traj is not None:
@@ -589,6 +575,7 @@ def run_job(scene, out_dir, opts=None):
         traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities)
 
     def record(done, events):
+        events = contact.real_moduli_events(events, scale, normal)
         stats.update(events, engine.time)
         bins.update(events, engine.time)
         if keep_log and len(events):
@@ -829,6 +816,7 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance,
                                       scene.pair_properties(media.name, part.name).friction)
     seg = stats.segment_table()
     tech = models.evaluate(seg, stats.duration, inputs)
+    provenance = {**provenance, "stiffness_scale": scene.data["contact"]["stiffness_scale"]}
     res = results_io.from_statistics(stats, scene.to_toml(), provenance, technology=tech,
                                      technology_inputs=inputs,
                                      fields=fields.result() if fields.n_snapshots else None,

@@ -145,6 +145,11 @@ SCENE_SCHEMA = {
                                       "(default: the Hertz contact time)", **POSITIVE),
         "friction_regularisation_per_ms": Key("float", None, "gamma_t of regularised Coulomb "
                                               "friction, 1/ms (default 10 / t_c)", **POSITIVE),
+        "stiffness_scale": Key("float", 1.0, "factor on the Young's moduli (linear: on k_n) of "
+                               "the dynamics, restitution kept: the time step grows by "
+                               "scale^(-2/5); each impact's peak force, duration and overlap are "
+                               "reported as the real moduli give them (docs/model.md, "
+                               "\"Softened moduli\"; 1: real moduli)", **FRACTION),
         "pairs": Table(PAIR_KEYS, "properties of particular material pairs", array=True),
     }, "the contact model"),
     "media": Table({

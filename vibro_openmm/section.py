@@ -172,6 +172,8 @@ def build_section(scene):
         drag_angular=env["drag_angular_per_s"] / units.S, velocities=vel)
     if c["linear_contact_time_ms"] is not None or c["friction_regularisation_per_ms"] is not None:
         system.table = _recalibrated_table(scene, system, materials)
+    if c["stiffness_scale"] != 1.0:
+        system.table = contact.softened_table(system.table, c["stiffness_scale"])
     system.omega[:placement.count] = omega
     t_c = float(np.nanmin(system.table.contact_time))
     dt = data["integrator"]["time_step_ms"] or contact.default_time_step(

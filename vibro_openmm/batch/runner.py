@@ -10,7 +10,7 @@ import json
 import time as _time
 from pathlib import Path
 
-from .. import __version__, atomic
+from .. import __version__, atomic, contact
 from ..errors import UserError
 from .compatibility import check_batchable
 from .packing import pack_sections
@@ -181,6 +181,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
                                       keep_frames=members[k]["trajectory_frames"]
                                       if opts.resume else None) if every else None)
     progress = J._Progress(opts.progress, total, dt, done)
+    scales = [scene.data["contact"]["stiffness_scale"] for scene in scenes]
 
     def save(done):
         for m, traj in zip(members, trajs):
@@ -215,6 +216,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         if any(field_due):
             positions, velocities = engine.positions, engine.velocities
         for k, (m, ev) in enumerate(zip(members, per_section)):
+            ev = contact.real_moduli_events(ev, scales[k], systems[k].table.model.normal)
             m["stats"].update(ev, engine.time)
             m["bins"].update(ev, engine.time)
             if keep_log[k] and len(ev):

@@ -9,6 +9,7 @@ import time as _time
 
 import numpy as np
 
+from .. import contact
 from ..errors import UserError
 from .packing import pack_sections
 
@@ -68,7 +69,7 @@ def settle_packed(sections, opts, scheme, dt, names=None):
     systems = [sections[k].system for k in todo]
     packed, layout = pack_sections(systems, names=[names[k] for k in todo])
     softening = max(J.settle_softening(s, runs[0]["settle_softening"]) for s in systems)
-    table = J.softened_table(packed.table, softening)
+    table = contact.softened_table(packed.table, softening)
     soft_dt = dt * np.nanmin(table.contact_time) / np.nanmin(packed.table.contact_time)
     n = packed.n_media
     rest = dataclasses.replace(hold_bodies(packed), table=table)

@@ -236,3 +236,18 @@ def test_checks_fall_at_the_first_step_after_each_whole_period_from_two_on():
     stats, bins = _line_bins()
     _feed(stats, bins, np.array([0, 1]), np.array([0.5, 2.5]), np.array([1.0, 1.0]), 3.9)
     assert not monitor.check(bins) and monitor.last is None      # one complete batch: no check
+
+
+def test_a_run_reaches_the_time_asked_and_keeps_its_last_whole_period(tmp_path):
+    """The steps of a run cover its duration (ceil, not round: a duration of k + 0.3 steps is
+    k + 1 steps), so a maximum time at the end of a vibration period keeps that period."""
+    from vibro_openmm.job import prepare_job
+    from vibro_openmm.scene import load_scene
+    from vibro_openmm.timestep import steps_covering
+    assert steps_covering(1.0, 0.1) == 10 and steps_covering(1.03, 0.1) == 11
+    scene = load_scene(_scene_file(tmp_path))
+    dt = prepare_job(scene, tmp_path / "a", JobOptions(platform="CPU", progress="quiet"))["dt"]
+    duration = (int(8.0 / dt) + 0.3) * dt
+    job = prepare_job(scene, tmp_path / "b", JobOptions(platform="CPU", progress="quiet",
+                                                        duration=duration))
+    assert job["total_steps"] * dt >= duration

@@ -44,7 +44,7 @@ from .technology.convergence import (ConvergenceMonitor, convergence_rule, summa
                                      widest_rows)
 from .technology.stats import SegmentStatistics, elastic_limit_speed
 from .technology.window import container_body, observation_window
-from .timestep import ACCURACY_WARNINGS, check_stability
+from .timestep import ACCURACY_WARNINGS, check_stability, steps_covering
 
 ENGINES = ("openmm", "serial")
 PROGRESS_MODES = ("bar", "quiet", "jsonl")
@@ -460,7 +460,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     run = scene.data["run"]
     until = opts.until_converged if opts.until_converged is not None else run["until_converged"]
     cap, duration = run_duration(run, opts.duration, until)
-    total = int(round(duration / section.dt))
+    total = steps_covering(duration, section.dt)
     if total < 1:
         raise UserError(f"--duration {duration} ms is shorter than one time step "
                         f"({section.dt:.4g} ms)")

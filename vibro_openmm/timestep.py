@@ -68,3 +68,11 @@ def resolve_time_step(table, integrator, dt=None, allow_unstable=False):
     if t_c is not None:
         check_stability(integrator, dt, t_c, allow_unstable)
     return float(dt)
+
+
+def steps_covering(duration, dt):
+    """Number of steps of ``dt`` (ms) that reach ``duration`` (ms): ceil(duration / dt), less a
+    tolerance of 1e-9 step, so that a run ends at or after the time asked (a window's last whole
+    vibration period is not lost to rounding) and a duration of a whole number of steps gets no
+    extra step."""
+    return int(np.ceil(duration / dt - 1e-9))

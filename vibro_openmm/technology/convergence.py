@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import UserError
+from ..timestep import steps_covering
 from .batchmeans import ESTIMATES, batch_period
 
 #: Levels that must converge: "bins" (every hit part bin and the part level) or "part".
@@ -110,7 +111,7 @@ def convergence_rule(scene, window, duration, dt, switch="run.until_converged = 
     run = scene.data["run"]
     period = batch_period(window)
     need = window.start + MIN_BATCHES * period
-    longest = int(round(duration / dt)) * dt
+    longest = steps_covering(duration, dt) * dt
     if longest < need - 1e-9 * period:
         raise UserError(
             f"{switch}: {cap} = {duration:.4g} ms ends before the observation window start "

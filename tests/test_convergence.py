@@ -251,3 +251,51 @@ def test_a_run_reaches_the_time_asked_and_keeps_its_last_whole_period(tmp_path):
     job = prepare_job(scene, tmp_path / "b", JobOptions(platform="CPU", progress="quiet",
                                                         duration=duration))
     assert job["total_steps"] * dt >= duration
+
+
+def test_the_outlook_counts_the_converged_bins_and_the_time_they_still_need():
+    from vibro_openmm.technology.convergence import outlook
+    stats, bins = _line_bins()
+    rng = np.random.default_rng(5)
+    seg = rng.integers(0, 4, 400)                         # bins 0 and 1; bin 2 without impacts
+    _feed(stats, bins, seg, np.sort(rng.uniform(0.01, 20.0, 400)), rng.uniform(0.5, 1.5, 400),
+          20.0)
+    q = ("rate", "mean_v_n")
+    rec = outlook(bins, 0.05, q, (0,), 0.0, wall_per_ms=2.0)
+    table = bins.bin_table()
+    widest = np.maximum(*(relative_half_widths(table, name)[:2] for name in q))
+    assert rec["outlook_batches"] == 10 and rec["outlook_observed_ms"] == 20.0
+    assert rec["outlook_bins_hit"] == 2 and rec["outlook_bins_unhit"] == 1
+    assert rec["outlook_bins_converged"] == int(np.sum(widest < 0.05))
+    t = scipy_stats.t.ppf(0.975, [9, np.inf])
+    c = widest.max() * np.sqrt(10) / t[0]
+    assert rec["outlook_more_ms_all"] == pytest.approx(2.0 * ((t[1] * c / 0.05) ** 2 - 10), rel=0.02)
+    assert rec["outlook_more_wall_s_all"] == pytest.approx(2.0 * rec["outlook_more_ms_all"])
+    assert rec["outlook_part_rate"] == relative_half_widths(bins.body_table(), "rate")[0]
+
+
+def test_the_outlook_predicts_the_observation_a_target_needs():
+    """On a stationary stream into one bin (Poisson counts per 2 ms period, 20 impacts a period),
+    the time the outlook predicts from 10 periods brings the bin's rate interval to the target:
+    over 40 seeds, the realised relative half-width after the predicted time averages within 6%
+    of it (its noise: about 1.5%; a prediction linear in w / target would miss by a factor 3,
+    one that kept the t quantile of 10 periods by 13%)."""
+    from vibro_openmm.technology.convergence import outlook
+    target, realised = 0.05, []
+    for seed in range(40):
+        rng = np.random.default_rng(100 + seed)
+        stats, bins = _line_bins()
+
+        def stream(t0, t1):
+            n = rng.poisson(10.0 * (t1 - t0))
+            return (np.sort(rng.uniform(t0, t1, n)), rng.integers(0, 2, n),
+                    rng.uniform(0.5, 1.5, n))
+
+        t, seg, v = stream(0.0, 20.0)
+        _feed(stats, bins, seg, t, v, 20.0)
+        more = outlook(bins, target, ("rate",), (0,), 0.0, 1.0)["outlook_more_ms_all"]
+        end = 20.0 + 2.0 * np.ceil(more / 2.0)
+        t, seg, v = stream(20.0, end)
+        _feed(stats, bins, seg, t, v, end)
+        realised.append(relative_half_widths(bins.bin_table(), "rate")[0])
+    assert np.mean(realised) == pytest.approx(target, rel=0.06)

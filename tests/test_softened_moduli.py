@@ -115,3 +115,14 @@ def test_a_softened_run_records_its_scale_and_steps_longer(tmp_path):
         runs[scale] = read_results(out / "results.h5").provenance
     assert runs[0.1]["stiffness_scale"] == 0.1 and runs[1.0]["stiffness_scale"] == 1.0
     assert runs[0.1]["dt"] == pytest.approx(runs[1.0]["dt"] * 0.1 ** -0.4, rel=1e-9)
+
+
+def test_settling_softens_relative_to_the_real_moduli(tmp_path):
+    """run.settle_softening is a factor on the real moduli: a run at stiffness_scale 0.01 settles
+    at 1e-3 / 0.01 = 0.1 of its own moduli (not 1e-3 of them, 1e-5 of the real ones), and a run
+    softer than the settling factor settles at its own moduli."""
+    from vibro_openmm.job import settle_request
+    from vibro_openmm.scene import load_scene
+    assert settle_request(load_scene(_box_file(tmp_path, 0.01))) == pytest.approx(0.1)
+    assert settle_request(load_scene(_box_file(tmp_path, 1e-4))) == 1.0
+    assert settle_request(load_scene(_box_file(tmp_path, 1.0))) == pytest.approx(1e-3)

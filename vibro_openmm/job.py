@@ -40,8 +40,8 @@ from .technology.segments import SegmentTable
 from .technology.sections import section_plane
 from .technology.arcbins import arc_bins, check_bin_length
 from .technology.batchmeans import BinStatistics, batch_period
-from .technology.convergence import (ConvergenceMonitor, convergence_rule, summary_line,
-                                     widest_rows)
+from .technology.convergence import (ConvergenceMonitor, checked_bodies, convergence_rule,
+                                     outlook, outlook_lines, summary_line, widest_rows)
 from .technology.stats import SegmentStatistics, elastic_limit_speed
 from .technology.window import container_body, observation_window
 from .timestep import ACCURACY_WARNINGS, check_stability, steps_covering
@@ -103,8 +103,10 @@ class JobOptions:
 @dataclasses.dataclass
 class JobSummary:
     """What a finished job reports: paths and headline numbers; ``convergence``: the record of a
-    run until converged (:meth:`ConvergenceMonitor.final`), else None; ``wall_time`` (s) is the
-    whole job's, ``settle_wall_time`` (s) its settling and stiffening."""
+    run until converged (:meth:`ConvergenceMonitor.final`), else None; ``outlook``: what its
+    intervals give and what a longer run would add
+    (:func:`~vibro_openmm.technology.convergence.outlook`); ``wall_time`` (s) is the whole job's,
+    ``settle_wall_time`` (s) its settling and stiffening."""
 
     out_dir: Path
     results: Path
@@ -116,6 +118,7 @@ class JobSummary:
     headline: dict
     convergence: dict | None = None
     settle_wall_time: float = 0.0
+    outlook: dict | None = None
 
     @property
     def steps_per_s(self):
@@ -263,6 +266,14 @@ def settle_softening(system, requested, overlap=SETTLE_OVERLAP):
     return float(min(1.0, max(requested, needed)))
 
 
+def settle_request(scene):
+    """The softening of settling relative to the run's moduli: ``run.settle_softening`` is a
+    factor on the real moduli, so a run already softened by ``contact.stiffness_scale`` settles
+    at settle_softening / stiffness_scale of its own (at most 1)."""
+    return min(1.0, scene.data["run"]["settle_softening"] /
+               scene.data["contact"]["stiffness_scale"])
+
+
 def _settle(section, opts, scheme, dt):
     """Settle placed media (bodies at rest); return the settled system and the settle record."""
     scene = section.scene
@@ -270,15 +281,18 @@ def _settle(section, opts, scheme, dt):
     system = section.system
     if not run["settle"] or section.placement.method == "explicit" or system.n_media == 0:
         return system, None
-    factor = settle_softening(system, run["settle_softening"])
+    factor = settle_softening(system, settle_request(scene))
+    scale = scene.data["contact"]["stiffness_scale"]
     soft = dataclasses.replace(system, table=contact.softened_table(system.table, factor))
     soft_dt = dt * np.nanmin(soft.table.contact_time) / np.nanmin(system.table.contact_time)
     _say(opts, {"phase": "settle", "media": system.n_media, "softening": factor,
                 "dt_ms": soft_dt, "max_ms": run["settle_max_ms"]},
-         f"settling {system.n_media} media under gravity (bodies at rest, moduli x {factor:.3g}"
-         + (f", raised from run.settle_softening = {run['settle_softening']:g} to keep the "
-            f"settling overlap below {SETTLE_OVERLAP:g} R" if factor > run["settle_softening"]
-            else "") + f", dt {soft_dt * 1e3:.3g} us)...")
+         f"settling {system.n_media} media under gravity (bodies at rest, moduli x "
+         f"{factor * scale:.3g}" + (f", raised from run.settle_softening = "
+                                    f"{run['settle_softening']:g} to keep the settling overlap "
+                                    f"below {SETTLE_OVERLAP:g} R"
+                                    if factor > settle_request(scene) else "")
+         + f", dt {soft_dt * 1e3:.3g} us)...")
     result = loading.settle(soft, section.bodies,
                             lambda s: _make_engine(s, scheme, soft_dt, opts),
                             max_time=run["settle_max_ms"])
@@ -816,7 +830,14 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance,
                                       scene.pair_properties(media.name, part.name).friction)
     seg = stats.segment_table()
     tech = models.evaluate(seg, stats.duration, inputs)
-    provenance = {**provenance, "stiffness_scale": scene.data["contact"]["stiffness_scale"]}
+    vibration_ms = max(float(provenance["simulated_time"]) - system.time, 1e-300)
+    wall_per_ms = (float(provenance["wall_time"]) - float(provenance.get("settle_wall_s", 0.0))
+                   - float(provenance.get("stiffen_wall_s", 0.0))) / vibration_ms
+    run = scene.data["run"]
+    intervals = outlook(bins, run["convergence_target"], run["convergence_quantities"],
+                        checked_bodies(scene), bins.t_start - system.time, wall_per_ms)
+    provenance = {**provenance, **intervals,
+                  "stiffness_scale": scene.data["contact"]["stiffness_scale"]}
     res = results_io.from_statistics(stats, scene.to_toml(), provenance, technology=tech,
                                      technology_inputs=inputs,
                                      fields=fields.result() if fields.n_snapshots else None,
@@ -829,7 +850,7 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance,
         float(provenance.get("stiffen_wall_s", 0.0))
     return JobSummary(out_dir, results_path, plots, provenance["simulated_time"],
                       provenance["wall_time"], provenance["steps"], int(np.sum(seg["count"])),
-                      headline, settle_wall_time=preparing)
+                      headline, settle_wall_time=preparing, outlook=intervals)
 
 
 def _scene_has_part(res):
@@ -956,8 +977,11 @@ def _print_summary(summary, quiet):
         lines += [summary_line(c)] + [
             f"  {level} {q}: widest ±{100 * value:.3g}%" + ("" if ok else " (not converged)")
             for level, q, value, ok in widest_rows(c)]
+    if summary.outlook is not None:
+        lines += outlook_lines(summary.outlook)
     if quiet:
-        print(json_line({"results": str(summary.results), **h, **(c or {})}))
+        print(json_line({"results": str(summary.results), **h, **(c or {}),
+                         **(summary.outlook or {})}))
     else:
         print("\n".join(lines))
 

@@ -287,8 +287,9 @@ SCENE_SCHEMA = {
                       "(vibro_openmm.loading.settle), then stiffened to the real moduli in "
                       "stages and started at rest (vibro_openmm.job.stiffen); explicit particles "
                       "never settle"),
-        "settle_softening": Key("float", 1e-3, "factor on the effective Young's moduli while "
-                                "settling (a standard DEM device: 1e-3 makes the contact time and "
+        "settle_softening": Key("float", 1e-3, "factor on the real effective Young's moduli "
+                                "while settling, or contact.stiffness_scale where that is smaller "
+                                "(a standard DEM device: 1e-3 makes the contact time and "
                                 "the time step 16 times longer; the packing of stiff balls under "
                                 "gravity does not depend on it; 1: no softening); raised where the "
                                 "bed's weight would press soft media deeper than 1% of R "

@@ -68,7 +68,8 @@ def settle_packed(sections, opts, scheme, dt, names=None):
     start = _time.perf_counter()
     systems = [sections[k].system for k in todo]
     packed, layout = pack_sections(systems, names=[names[k] for k in todo])
-    softening = max(J.settle_softening(s, runs[0]["settle_softening"]) for s in systems)
+    softening = max(J.settle_softening(s, J.settle_request(sections[k].scene))
+                    for k, s in zip(todo, systems))
     table = contact.softened_table(packed.table, softening)
     soft_dt = dt * np.nanmin(table.contact_time) / np.nanmin(packed.table.contact_time)
     n = packed.n_media

@@ -17,9 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scipy import stats as _scipy_stats
+
 from ..errors import UserError
 from ..timestep import steps_covering
-from .batchmeans import ESTIMATES, batch_period
+from .batchmeans import CONFIDENCE, ESTIMATES, batch_period
 
 #: Levels that must converge: "bins" (every hit part bin and the part level) or "part".
 LEVELS = ("bins", "part")
@@ -119,12 +121,17 @@ def convergence_rule(scene, window, duration, dt, switch="run.until_converged = 
             f"{period:.4g} ms, at {need:.4g} ms: no 95% interval can exist; give a maximum time "
             f"of at least {need:.4g} ms (run.max_duration_ms or --duration), or start the window "
             "earlier (technology.observe_from_ms)")
-    bodies = scene.data["bodies"]
-    parts = tuple(k for k, b in enumerate(bodies) if b["role"] == "part") or \
-        tuple(range(len(bodies)))
     return ConvergenceRule(float(run["convergence_target"]), tuple(run["convergence_quantities"]),
-                           run["convergence_level"], parts, float(window.start), float(period),
-                           float(dt), float(longest))
+                           run["convergence_level"], checked_bodies(scene), float(window.start),
+                           float(period), float(dt), float(longest))
+
+
+def checked_bodies(scene):
+    """Body indices whose intervals are checked: those with role "part", every body where none
+    has it."""
+    bodies = scene.data["bodies"]
+    return tuple(k for k, b in enumerate(bodies) if b["role"] == "part") or \
+        tuple(range(len(bodies)))
 
 
 def relative_half_widths(table, quantity):
@@ -307,3 +314,116 @@ def widest_rows(record):
             if key in record:
                 rows.append((level, q, float(record[key]), float(record[key]) < target))
     return rows
+
+
+def outlook(bins, target, quantities, part_bodies, window_start, wall_per_ms):
+    """What the intervals of a finished run give, and what a longer run would add.
+
+    The part level and each hit part bin (as :func:`evaluate` checks them) are compared with
+    the target;
+    a bin's widest relative half-width w over the quantities, after P complete batches of period
+    T, is w = t_{0.975, P-1} c / sqrt(P) (batch means of independent periods: c the relative
+    standard deviation of one batch), so it meets the target after the P' batches that solve
+    t_{0.975, P'-1} c / sqrt(P') = target (:func:`batches_needed`): the observation time still
+    needed is (P' - P) T, ms.
+
+    Parameters
+    ----------
+    bins : BinStatistics
+    target : float
+        Relative 95% half-width sought (``run.convergence_target``), a fraction.
+    quantities : sequence of str
+        Names from :data:`QUANTITIES` (``run.convergence_quantities``).
+    part_bodies : sequence of int
+        Bodies checked (:func:`checked_bodies`).
+    window_start : float
+        Window start after the start of the vibration run, ms.
+    wall_per_ms : float
+        Wall time of this run per simulated ms of vibration, s (for the wall-time estimates).
+
+    Returns
+    -------
+    dict
+        ``outlook_batches``, ``outlook_observed_ms`` (P T), ``outlook_window_start_ms``,
+        ``outlook_period_ms`` (T), ``outlook_target``, ``outlook_part_<q>``
+        (the part level's widest relative half-width per quantity; inf: none), ``outlook_bins_hit``,
+        ``outlook_bins_converged`` (hit part bins within the target in every quantity),
+        ``outlook_bins_unhit``, ``outlook_more_ms_90`` and ``outlook_more_ms_all`` (observation
+        still needed by 90% and by all of the hit bins, ms; 0 where met, inf where no interval
+        exists yet), ``outlook_more_wall_s_all`` (the last at this run's speed, s).
+    """
+    target, parts = float(target), tuple(part_bodies)
+    batches = bins.complete_batches
+    observed = batches * bins.period
+    out = {"outlook_batches": batches, "outlook_observed_ms": observed,
+           "outlook_window_start_ms": float(window_start), "outlook_period_ms": bins.period,
+           "outlook_target": target}
+    body = bins.body_table()
+    on_part = np.isin(body["body"], parts)
+    for q in quantities:
+        r = relative_half_widths(body, q)[on_part]
+        out[f"outlook_part_{q}"] = float(r.max()) if r.size and batches >= MIN_BATCHES \
+            else math.inf
+    table = bins.bin_table()
+    in_part = np.isin(table["body"], parts)
+    hit = in_part & (np.asarray(table["rate"]) > 0)
+    widest = np.max([relative_half_widths(table, q)[hit] for q in quantities], axis=0) \
+        if hit.any() and batches >= MIN_BATCHES else np.full(int(hit.sum()), math.inf)
+    more = (batches_needed(widest, batches, target) - batches) * bins.period
+    more = np.where(np.isfinite(more), np.maximum(more, 0.0), math.inf)
+    out.update({"outlook_bins_hit": int(hit.sum()),
+                "outlook_bins_converged": int(np.sum(widest < target)),
+                "outlook_bins_unhit": int(np.sum(in_part & ~hit)),
+                "outlook_more_ms_90": float(np.quantile(more, 0.9)) if more.size else 0.0,
+                "outlook_more_ms_all": float(more.max()) if more.size else 0.0})
+    out["outlook_more_wall_s_all"] = out["outlook_more_ms_all"] * float(wall_per_ms)
+    return out
+
+
+def outlook_lines(record):
+    """The summary's lines on a run's intervals (``record``: :func:`outlook`'s, or the
+    ``/provenance`` attrs of its results file): what converged, what did not, what a longer run
+    would add."""
+    target = 100 * float(record["outlook_target"])
+    batches = int(record["outlook_batches"])
+    window_start, period = float(record["outlook_window_start_ms"]), float(record["outlook_period_ms"])
+    if batches < MIN_BATCHES:
+        need = window_start + MIN_BATCHES * period
+        return [f"intervals: none yet: the observation window opens at {window_start:.4g} ms and "
+                f"an interval needs {MIN_BATCHES} whole periods of {period:.4g} ms; run at least "
+                f"{need:.4g} ms (--duration), or until converged (--until-converged)"]
+    part = ", ".join(f"{k[len('outlook_part_'):]} ±{100 * float(v):.3g}%"
+                     for k, v in record.items() if k.startswith("outlook_part_"))
+    lines = [f"intervals over {batches} periods ({float(record['outlook_observed_ms']):.4g} ms "
+             f"observed), widest 95% half-widths: part {part}",
+             f"  bins: {int(record['outlook_bins_converged'])} of "
+             f"{int(record['outlook_bins_hit'])} part bins with impacts within ±{target:.3g}% "
+             f"({int(record['outlook_bins_unhit'])} without any)"]
+    more, more90 = float(record["outlook_more_ms_all"]), float(record["outlook_more_ms_90"])
+    if 0 < more < math.inf:
+        wall = float(record["outlook_more_wall_s_all"])
+        lines.append(f"  every such bin would need about {more:.4g} ms more observation (90% of "
+                     f"them: {more90:.4g} ms), about {wall / 60:.3g} min at this run's speed; a "
+                     "GPU (CUDA or OpenCL) shortens that by the ratio of its step rate")
+    return lines
+
+
+def batches_needed(widest, batches, target):
+    """Batches P' at which relative half-widths ``widest``, measured over ``batches`` = P
+    batches, reach ``target``: the root of t_{0.975, P'-1} c / sqrt(P') = target with
+    c = widest sqrt(P) / t_{0.975, P-1}, by fixed-point iteration from t = t_{0.975, inf}
+    (:data:`~vibro_openmm.technology.batchmeans.CONFIDENCE`); inf where ``widest`` is not finite.
+    """
+    widest = np.asarray(widest, float)
+    c = widest * math.sqrt(batches) / _t_quantile(batches - 1)
+    need = np.full(widest.shape, math.inf)
+    ok = np.isfinite(c)
+    p = (_t_quantile(math.inf) * c[ok] / target) ** 2
+    for _ in range(4):
+        p = (_t_quantile(np.maximum(p - 1.0, 1.0)) * c[ok] / target) ** 2
+    need[ok] = np.maximum(p, MIN_BATCHES)
+    return need
+
+
+def _t_quantile(dof):
+    return _scipy_stats.t.ppf(0.5 + 0.5 * CONFIDENCE, dof)

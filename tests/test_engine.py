@@ -468,3 +468,17 @@ def test_guard_overlap_is_the_largest_overlap(sizes, platform):
     engine.step(1)                                              # the guard now reads the force's
     assert engine.max_overlap_fraction() == pytest.approx(engine.max_overlap_fraction(search=True),
                                                           rel=1e-5)
+
+
+def test_a_still_bed_is_searched_for_the_free_fall_landing():
+    """Bodies at rest (settling): the contact search is sized for the free-fall speed over the
+    media's height, sqrt(2 g h) (h = 100 mm: 1.40 m/s), so the top ball's landing overlap is
+    inside the guard; with a moving body the speed of the motion rules instead."""
+    from vibro_openmm.engine.builder import design_speed
+    from vibro_openmm.validation import make_system
+    g = (0.0, -9.80665e-3)
+    still = make_system([[0.0, 5.0], [10.0, 105.0]], np.zeros((2, 2)), 2.0, gravity=g)
+    assert design_speed(still) == pytest.approx(np.sqrt(2 * 9.80665e-3 * 100.0), rel=1e-12)
+    shaken = make_system([[0.0, 5.0], [10.0, 105.0]], np.zeros((2, 2)), 2.0, gravity=g,
+                         motions=[MotionLaw(translation=(Harmonic(0.03, (0.0, 1.0)),))])
+    assert design_speed(shaken) == pytest.approx(max(0.25, 2.5 * 2 * np.pi * 0.03))

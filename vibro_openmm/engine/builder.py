@@ -121,11 +121,18 @@ OVERLAP_BOUNDS = (0.01, 0.25)
 def design_speed(dem):
     """Impact speed the contact search is sized for, m/s: the largest of 0.25 m/s, 2.5 x the
     fastest body's peak speed (balls thrown by the container hit at up to about twice it) and
-    1.5 x the fastest medium at the start."""
+    1.5 x the fastest medium at the start; where no body moves (settling, a bed poured into a
+    still container) also the free-fall speed sqrt(2 g h) over the height h of the media along
+    gravity (g in mm/ms^2, h in mm), at which the top ball can land."""
     media = ~dem.is_boundary
     start = float(np.linalg.norm(dem.velocities[media], axis=1).max()) if media.any() else 0.0
     peak = max([m.peak_speed() for m in dem.motions] + [0.0])
-    return max(0.25, 2.5 * peak, 1.5 * start)
+    fall = 0.0
+    g = float(np.linalg.norm(dem.gravity))
+    if peak == 0.0 and g > 0.0 and media.sum() > 1:
+        height = dem.positions[media] @ (np.asarray(dem.gravity, float) / g)
+        fall = float(np.sqrt(2.0 * g * (height.max() - height.min())))
+    return max(0.25, 2.5 * peak, 1.5 * start, fall)
 
 
 def design_overlap(dem):

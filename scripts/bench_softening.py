@@ -18,7 +18,8 @@ OUT/softening.png (ratios with the 95% half-width of the ratio, both runs' error
 scale; the wall-time gain on a second axis); benchmarks/README.md holds the current result.
 
     python3 scripts/bench_softening.py [--scene scenes/small_bed.toml] [--duration-ms 1400]
-        [--scales 1 0.3 0.1 0.03 0.01] [--platform CPU] [--jobs 1] [--out benchmarks]
+        [--scales 1 0.3 0.1 0.03 0.01] [--platform CPU] [--jobs 1] [--settle-max-ms MS]
+        [--out benchmarks] [--tag NAME]
 
 The runs are independent (``--jobs`` of them at a time, one process each). At scale 1 the default
 1,400 ms are about 7.7 million steps.
@@ -29,7 +30,6 @@ import os
 import platform
 import tempfile
 import time
-import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -40,7 +40,7 @@ import benchlib
 from vibro_openmm import __version__
 from vibro_openmm.job import JobOptions, min_impact_speed, run_job
 from vibro_openmm.results import read_results
-from vibro_openmm.scene import dump_toml, parse_scene
+from vibro_openmm.scene import load_scene
 from vibro_openmm.technology.batchmeans import batch_estimates
 
 #: Event means charted, with their units.
@@ -49,12 +49,13 @@ MEANS = {"v_n": "m/s", "f_max": "N", "duration": "ms", "w_t": "mJ"}
 TECHNOLOGY = ("coverage", "dent_depth", "residual_stress", "erosion_rate", "abrasion_rate")
 
 
-def run_scale(scene_path, scale, duration, platform_name):
+def run_scale(scene_name, scale, duration, platform_name, settle_max_ms=None):
     """One run at ``scale``: its statistics, technology means, time step (ms) and wall time (s)."""
-    doc = tomllib.loads(Path(scene_path).read_text())
-    doc.setdefault("contact", {})["stiffness_scale"] = scale
-    doc.setdefault("output", {})["event_log"] = True
-    scene = parse_scene(doc, str(scene_path))
+    scene = load_scene(scene_name)
+    scene.data["contact"]["stiffness_scale"] = scale
+    scene.data["output"]["event_log"] = True
+    if settle_max_ms is not None:
+        scene.data["run"]["settle_max_ms"] = settle_max_ms
     with tempfile.TemporaryDirectory() as tmp:
         summary = run_job(scene, Path(tmp) / "run",
                           JobOptions(platform=platform_name, progress="quiet", duration=duration))
@@ -129,21 +130,25 @@ def chart(record, path):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scene", default="scenes/small_bed.toml")
+    parser.add_argument("--scene", default="scenes/small_bed.toml",
+                        help="scene file, or a built-in scene name (demo)")
+    parser.add_argument("--settle-max-ms", type=float, default=None,
+                        help="longest settling, ms (default: the scene's run.settle_max_ms)")
     parser.add_argument("--duration-ms", type=float, default=1400.0,
                         help="simulated vibration time of every run, ms")
     parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.3, 0.1, 0.03, 0.01])
     parser.add_argument("--platform", default="CPU", help="OpenMM platform of the runs")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time")
     parser.add_argument("--out", default="benchmarks", help="directory of the JSON and the chart")
+    parser.add_argument("--tag", default="", help="suffix of the file names (softening<TAG>.json)")
     args = parser.parse_args()
     if 1.0 not in args.scales:
         parser.error("--scales must include 1 (the reference)")
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        runs = list(pool.map(run_scale, [args.scene] * len(args.scales), args.scales,
-                             [args.duration_ms] * len(args.scales),
-                             [args.platform] * len(args.scales)))
+        k = len(args.scales)
+        runs = list(pool.map(run_scale, [args.scene] * k, args.scales, [args.duration_ms] * k,
+                             [args.platform] * k, [args.settle_max_ms] * k))
     ref = next(r for r in runs if r["scale"] == 1.0)
     print(f"{'scale':>6s} {'dt us':>7s} {'wall s':>7s} {'gain':>6s}  ratio to scale 1 (+-95%)")
     for r in runs:
@@ -153,7 +158,8 @@ def main():
               + " ".join(f"{k} {v:.3f}" for k, v in r["ratio_to_reference"].items()), flush=True)
     record = {"benchmark": "softening", "command": "python3 scripts/bench_softening.py "
               f"--scene {args.scene} --duration-ms {args.duration_ms:g} --platform {args.platform} "
-              f"--jobs {args.jobs}", "version": __version__, "host": platform.node(),
+              f"--jobs {args.jobs}" + (f" --settle-max-ms {args.settle_max_ms:g}"
+                                       if args.settle_max_ms is not None else ""), "version": __version__, "host": platform.node(),
               "cpu": benchlib.cpu_model(), "platform": args.platform, "scene": args.scene,
               "duration_ms": args.duration_ms, "wall_s": time.perf_counter() - start,
               "units": {"rate_density": "1/(ms mm)", **{f"mean_{k}": v for k, v in MEANS.items()},
@@ -161,8 +167,8 @@ def main():
                         "erosion_rate": "mm/ms", "abrasion_rate": "mm/ms"},
               "runs": runs}
     os.makedirs(args.out, exist_ok=True)
-    benchlib.write_json(record, os.path.join(args.out, "softening.json"))
-    chart(record, os.path.join(args.out, "softening.png"))
+    benchlib.write_json(record, os.path.join(args.out, f"softening{args.tag}.json"))
+    chart(record, os.path.join(args.out, f"softening{args.tag}.png"))
 
 
 if __name__ == "__main__":

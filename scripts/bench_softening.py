@@ -13,8 +13,8 @@ window logged. Per scale and for the part:
   part's segments of coverage, dent depth, residual stress, and erosion and abrasion rates;
 * the wall time of the vibration run and its time step.
 
-The ratio of each value to the unscaled run's goes to OUT/softening.json and the chart
-OUT/softening.png (ratios with the 95% half-width of the ratio, both runs' errors, against the
+The ratio of each value to the unscaled run's goes to OUT/softening<TAG>.json and the chart
+OUT/softening<TAG>.png (ratios with the 95% half-width of the ratio, both runs' errors, against the
 scale; the wall-time gain on a second axis); benchmarks/README.md holds the current result.
 
     python3 scripts/bench_softening.py [--scene scenes/small_bed.toml] [--duration-ms 1400]
@@ -104,8 +104,9 @@ def chart(record, path):
             value = np.array([r["values"][name][0] for r in runs])
             hw = np.array([r["values"][name][1] for r in runs])
             v0, h0 = ref["values"][name]
-            ratio = value / v0
-            err = ratio * np.hypot(hw / value, h0 / v0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = value / v0
+                err = ratio * np.hypot(hw / value, h0 / v0)
             x = scales * (1.0 + 0.04 * (k - len(names) / 2))
             ax.errorbar(x, ratio, yerr=np.nan_to_num(err), marker="o", ms=4, capsize=3,
                         label=name)
@@ -152,7 +153,8 @@ def main():
     ref = next(r for r in runs if r["scale"] == 1.0)
     print(f"{'scale':>6s} {'dt us':>7s} {'wall s':>7s} {'gain':>6s}  ratio to scale 1 (+-95%)")
     for r in runs:
-        r["ratio_to_reference"] = {k: v[0] / ref["values"][k][0] for k, v in r["values"].items()}
+        r["ratio_to_reference"] = {k: v[0] / ref["values"][k][0] if ref["values"][k][0] else
+                                   float("nan") for k, v in r["values"].items()}
         r["wall_gain"] = ref["wall_s"] / r["wall_s"]
         print(f"{r['scale']:6g} {1e3 * r['dt_ms']:7.3g} {r['wall_s']:7.0f} {r['wall_gain']:6.2f}  "
               + " ".join(f"{k} {v:.3f}" for k, v in r["ratio_to_reference"].items()), flush=True)

@@ -104,6 +104,8 @@ def chart(record, path):
             value = np.array([r["values"][name][0] for r in runs])
             hw = np.array([r["values"][name][1] for r in runs])
             v0, h0 = ref["values"][name]
+            if not np.isfinite(v0) or v0 == 0:       # nothing to compare with (no erosion, say)
+                continue
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio = value / v0
                 err = ratio * np.hypot(hw / value, h0 / v0)

@@ -51,8 +51,8 @@
 #       converged (at most 300 ms: the observation window opens at 200 ms, so 3 whole periods),
 #       its summary and provenance (convergence, settling, wall time).
 #   bash scripts/device/h100_session.sh softening_small   softened moduli on a small section: the
-#       small bed at stiffness_scale 1, 0.3, 0.1, 0.03, 0.01 (scripts/bench_softening.py, five runs
-#       at a time on the GPU), then the demo at 0.01 until converged (at most 3 s).
+#       small bed at stiffness_scale 1, 0.3, 0.1, 0.03, 0.01 for 1.2 s each
+#       (scripts/bench_softening.py, five runs at a time on the GPU).
 #   bash scripts/device/h100_session.sh softening_demo    softened moduli on the demo: scales 1,
 #       0.1 and 0.01 for 600 ms each, three at a time.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
@@ -252,18 +252,8 @@ json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1
     tar czf "$PACK" -C "$OUT" .
     ;;
 softening_small)
-    step 400 softening_small python3 scripts/bench_softening.py --platform CUDA --jobs 5 \
-        --duration-ms 1200 --out "$OUT" --tag _small_cuda
-    step $((575 - SECONDS)) demo_soft_converged python3 -c 'import sys
-from vibro_openmm.job import JobOptions, run_job
-from vibro_openmm.scene import load_scene
-scene = load_scene("demo")
-scene.data["contact"]["stiffness_scale"] = 0.01
-scene.data["run"]["settle_max_ms"] = 300.0
-s = run_job(scene, "/tmp/demo_soft", JobOptions(platform="CUDA", progress="jsonl",
-            until_converged=True, duration=float(sys.argv[1])))
-print({k: v for k, v in s.convergence.items()}, s.outlook, s.wall_time, s.settle_wall_time)' 3000
-    cp /tmp/demo_soft/summary.md "$OUT/demo_soft_summary.md" 2>/dev/null
+    step $((575 - SECONDS)) softening_small python3 scripts/bench_softening.py --platform CUDA \
+        --jobs 5 --duration-ms 1200 --out "$OUT" --tag _small_cuda
     tar czf "$PACK" -C "$OUT" .
     ;;
 softening_demo)

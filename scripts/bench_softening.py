@@ -30,7 +30,7 @@ import os
 import platform
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -148,10 +148,17 @@ def main():
     if 1.0 not in args.scales:
         parser.error("--scales must include 1 (the reference)")
     start = time.perf_counter()
+    os.makedirs(args.out, exist_ok=True)
+    runs = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        k = len(args.scales)
-        runs = list(pool.map(run_scale, [args.scene] * k, args.scales, [args.duration_ms] * k,
-                             [args.platform] * k, [args.settle_max_ms] * k))
+        futures = [pool.submit(run_scale, args.scene, scale, args.duration_ms, args.platform,
+                               args.settle_max_ms) for scale in args.scales]
+        for future in as_completed(futures):       # each run kept as it ends
+            runs.append(future.result())
+            print(f"scale {runs[-1]['scale']:g}: {runs[-1]['wall_s']:.0f} s", flush=True)
+            benchlib.write_json({"partial": True, "runs": runs},
+                                os.path.join(args.out, f"softening{args.tag}.partial.json"))
+    runs.sort(key=lambda r: -r["scale"])
     ref = next(r for r in runs if r["scale"] == 1.0)
     print(f"{'scale':>6s} {'dt us':>7s} {'wall s':>7s} {'gain':>6s}  ratio to scale 1 (+-95%)")
     for r in runs:
@@ -170,8 +177,8 @@ def main():
                         "coverage": "", "dent_depth": "mm", "residual_stress": "MPa",
                         "erosion_rate": "mm/ms", "abrasion_rate": "mm/ms"},
               "runs": runs}
-    os.makedirs(args.out, exist_ok=True)
     benchlib.write_json(record, os.path.join(args.out, f"softening{args.tag}.json"))
+    os.remove(os.path.join(args.out, f"softening{args.tag}.partial.json"))
     chart(record, os.path.join(args.out, f"softening{args.tag}.png"))
 
 

@@ -13,7 +13,11 @@ each with its 95% half-width by batch means over the vibration periods
 reference's. Writes OUT/discretisation.json and the chart OUT/discretisation.png (the ratios with
 the 95% half-widths of the ratio); benchmarks/README.md holds the current result.
 
-    python3 scripts/bench_discretisation.py [--out benchmarks] [--duration-ms 12200]
+    python3 scripts/bench_discretisation.py [--out benchmarks] [--duration-ms 12200] [--single-only]
+
+First, as ``single`` in the JSON: one ball dropped at 0.1 m/s onto the flat wall of each cut, from
+over a sphere's top to over a joint (:func:`single_impacts`): the contact law's own dependence on
+the cut and on where the ball lands.
 
 About 6 minutes on 2 cores.
 """
@@ -124,6 +128,42 @@ def statistics(ev, length, duration):
     return out
 
 
+def single_impacts(speed=0.1, offsets=6):
+    """One ball of radius R dropped normally at ``speed`` (m/s) onto a flat wall of segments of
+    R/2, R and 2R (spheres sized as above), no gravity, at lateral offsets from a sphere's top
+    (u = 0) to a joint (u = 1), OpenMM Reference: per cut and offset, the contact's duration (ms)
+    and peak force (N)."""
+    r = RADIUS
+    mass = float(sphere_mass(r, GEL.density))
+    table = build_pair_table([GEL], lambda i, j: PairProperties(0.6, 0.3),
+                             ContactModel("hertz_tsuji", "coulomb"), mass / 2, r / 2, 0.3)
+    dt = float(table.contact_time[0, 0]) / 200
+    out = {}
+    for cut in (0.5, 1.0, 2.0):
+        s = cut * r
+        wall = np.column_stack([np.arange(-10, 11) * s, np.zeros(21)])
+        m = len(wall)
+        rows = []
+        for u in np.linspace(0.0, 1.0, offsets):
+            pos = np.vstack([[u * s / 2, r + 0.01], wall])
+            system = DEMSystem(
+                positions=pos, velocities=np.vstack([[0.0, -speed], np.zeros((m, 2))]),
+                omega=np.zeros(m + 1), radius=np.concatenate([[r], np.full(m, flat_radius(s, r))]),
+                mass=np.full(m + 1, mass), type=np.zeros(m + 1, int),
+                is_boundary=np.arange(m + 1) >= 1, body=np.concatenate([[-1], np.zeros(m, int)]),
+                segment=np.concatenate([[-1], np.arange(m)]),
+                body_frame=np.vstack([[0.0, 0.0], wall]),
+                normal_body=np.vstack([[0.0, 0.0], np.tile([0.0, 1.0], (m, 1))]),
+                motions=[MotionLaw()], table=table, gravity=(0.0, 0.0))
+            engine = OpenMMEngine(system, "abm4_pece", dt, platform="Reference")
+            engine.run(1.5)
+            [event] = engine.drain_events()
+            rows.append({"offset": float(u), "duration": float(event["duration"]),
+                         "f_max": float(event["f_max"])})
+        out[str(cut)] = rows
+    return out
+
+
 def chart(rows, path):
     """Bar chart of each cut's ratio to the reference, per body and quantity, with the 95%
     half-width of the ratio (both runs' errors) and the 3% band."""
@@ -158,7 +198,19 @@ def main():
     parser.add_argument("--out", default="benchmarks", help="directory of the JSON and the chart")
     parser.add_argument("--duration-ms", type=float, default=12200.0,
                         help="simulated time of each run, ms (the first 200 ms are not counted)")
+    parser.add_argument("--single-only", action="store_true",
+                        help="only the single impacts (OUT/discretisation_single.json, a minute)")
     args = parser.parse_args()
+    single = single_impacts()
+    for cut, rows in single.items():
+        print(f"single impact, segments of {cut} R: " + ", ".join(
+            f"u {r['offset']:.1f}: {r['duration']:.4f} ms {r['f_max']:.4f} N" for r in rows))
+    if args.single_only:
+        benchlib.write_json({"benchmark": "discretisation_single", "command":
+                             "python3 scripts/bench_discretisation.py --single-only",
+                             "version": __version__, "speed_m_s": 0.1, "single": single},
+                            os.path.join(args.out, "discretisation_single.json"))
+        return
     runs = {}
     for cut in (1.0, 0.5, 2.0):
         ev, lengths, wall = impacts(cut * RADIUS, args.duration_ms)
@@ -180,7 +232,8 @@ def main():
               "version": __version__, "host": platform.node(), "cpu": platform.processor(),
               "duration_ms": args.duration_ms, "units": {"rate": "1/(ms mm)", "v_n": "m/s",
                                                          "duration": "ms", "f_max": "N"},
-              "wall_s": {str(c): runs[c]["wall_s"] for c in runs}, "rows": rows}
+              "wall_s": {str(c): runs[c]["wall_s"] for c in runs}, "rows": rows,
+              "single": single}
     benchlib.write_json(record, os.path.join(args.out, "discretisation.json"))
     chart(rows, os.path.join(args.out, "discretisation.png"))
 

@@ -29,7 +29,7 @@ def _frames(path, n_frames=3):
         vel = np.zeros((13, 2))
         vel[0] = (0.6, 0.8)           # |v| = 1 m/s
         vel[2:] = (0.0, 0.1)          # the container moves
-        writer.write(0.5 * k, pos, np.zeros(2), vel)
+        writer.write(0.5 * k, pos, np.full(2, 0.1 * k), vel, np.array([0.01, -0.02 * k]))
     writer.flush()
     return read_frames(path)
 
@@ -43,6 +43,9 @@ def test_frames_read_back_as_written(tmp_path):
     np.testing.assert_array_equal(f["body"], np.zeros(11))
     np.testing.assert_array_equal(f["segment"], np.arange(11))
     np.testing.assert_allclose(f["xy"][2, 0], [-2.0, 0.0])
+    np.testing.assert_allclose(f["velocity"][1, 0], [0.6, 0.8], rtol=1e-6)
+    np.testing.assert_allclose(f["angle"][:, 0], [0.0, 0.1, 0.2], rtol=1e-6)
+    np.testing.assert_allclose(f["spin"][:, 1], [0.0, -0.02, -0.04], rtol=1e-6)
 
 
 def _pixel(anim, xy):

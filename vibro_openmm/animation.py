@@ -34,11 +34,18 @@ def read_frames(path):
     Returns
     -------
     dict
-        ``time`` (F,) ms, ``xy`` (F, N+M, 2) mm, ``speed`` (F, N) m/s of the media, ``radius``
-        (N,) mm, ``n_media``, and per boundary particle ``body`` and ``segment`` (M,) ids.
+        ``time`` (F,) ms, ``xy`` (F, N+M, 2) mm, ``velocity`` (F, N, 2) m/s and ``speed`` (F, N)
+        m/s of the media, ``angle`` (F, N) rad, ``spin`` (F, N) rad/ms (None in a trajectory
+        without ``/angular_velocity``), ``radius`` (N,) mm, ``n_media``, and per boundary particle
+        ``body`` and ``segment`` (M,) ids.
+
+    Raises
+    ------
+    UserError
+        No such file, or a file without the datasets of a vibro-openmm trajectory.
     """
     import tables
-    from .trajectory import RADIUS_DATASET
+    from .trajectory import ANGLE_DATASET, RADIUS_DATASET, SPIN_DATASET
     from mdtraj.formats import HDF5TrajectoryFile
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -51,14 +58,18 @@ def read_frames(path):
     n = len(media)
     with tables.open_file(path, mode="r") as h:
         root = h.root
-        for name in ("coordinates", "time", "velocities", RADIUS_DATASET):
+        for name in ("coordinates", "time", "velocities", RADIUS_DATASET, ANGLE_DATASET):
             if name not in root:
                 raise UserError(f"trajectory {path!r} has no /{name} dataset: it was not written "
                                 "by this version of vibro-openmm; run the scene again with "
                                 "--trajectory K")
         xy = np.asarray(root.coordinates[:, :, :2], dtype=float)
-        speed = np.hypot(*np.moveaxis(np.asarray(root.velocities[:, :n, :2], dtype=float), -1, 0))
-        out = {"time": np.asarray(root.time[:], dtype=float), "xy": xy, "speed": speed,
+        velocity = np.asarray(root.velocities[:, :n, :2], dtype=float)
+        spin = getattr(root, SPIN_DATASET)[:] if SPIN_DATASET in root else None
+        out = {"time": np.asarray(root.time[:], dtype=float), "xy": xy, "velocity": velocity,
+               "speed": np.hypot(velocity[..., 0], velocity[..., 1]),
+               "angle": np.asarray(getattr(root, ANGLE_DATASET)[:], dtype=float),
+               "spin": None if spin is None else np.asarray(spin, dtype=float),
                "radius": np.asarray(getattr(root, RADIUS_DATASET)[:n], dtype=float)}
     # boundary atoms: chain "body<id>", residue number segment id + 1 (trajectory.section_topology)
     out.update(n_media=n,

@@ -586,7 +586,8 @@ def run_job(scene, out_dir, opts=None):
             "trajectory_frames": traj.frames if traj is not None else 0, "version": __version__})
 
     def write_frame():
-        traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities)
+        traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities,
+                   engine.omega[:n])
 
     def record(done, events):
         events = contact.real_moduli_events(events, scale, normal)

@@ -5,7 +5,8 @@ residues ``MED`` of element Fe, boundary pseudo-particles residues ``BND`` of on
 Coordinates are written unchanged, so the file's "nm" are mm and its "ps" are ms (the labels of
 DESIGN.md section 2); velocities go into MDTraj's ``/velocities`` dataset (mm/ms = m/s; boundary
 rows: the body's velocity there). The media's rotation angles (rad) go into the extra dataset
-``/rotation_angle`` (frames, N), the particle radii (mm; boundary rows: the pseudo-particles'
+``/rotation_angle`` (frames, N), their angular velocities (rad/ms) into ``/angular_velocity``
+(frames, N), the particle radii (mm; boundary rows: the pseudo-particles'
 sphere radii) into ``/radius`` (N+M,), written once. A resumed run continues the file of the
 interrupted one.
 """
@@ -19,6 +20,8 @@ from mdtraj.core.topology import Topology
 
 #: Name of the extra dataset with the media rotation angles.
 ANGLE_DATASET = "rotation_angle"
+#: Name of the extra dataset with the media angular velocities.
+SPIN_DATASET = "angular_velocity"
 #: Name of the extra dataset with the particle radii.
 RADIUS_DATASET = "radius"
 
@@ -70,17 +73,19 @@ class TrajectoryWriter:
             self._created = False
         self._buffer = []
 
-    def write(self, time, positions, angles, velocities):
+    def write(self, time, positions, angles, velocities, omega):
         """Add one frame: ``time`` (ms), ``positions`` (N+M, 2) mm, media ``angles`` (N,) rad,
-        ``velocities`` (N+M, 2) m/s."""
+        ``velocities`` (N+M, 2) m/s, media angular velocities ``omega`` (N,) rad/ms (longer
+        arrays: their first N rows)."""
         xyz = np.zeros((2, len(positions), 3), dtype=np.float32)
         xyz[0, :, :2] = positions
         xyz[1, :, :2] = velocities
-        self._buffer.append((float(time), xyz, np.asarray(angles, dtype=np.float32)[: self.n_media]))
+        self._buffer.append((float(time), xyz, np.asarray(angles, dtype=np.float32)[: self.n_media],
+                             np.asarray(omega, dtype=np.float32)[: self.n_media]))
         self.frames += 1
 
     def flush(self):
-        """Append the collected frames and rotation angles to the file."""
+        """Append the collected frames, rotation angles and angular velocities to the file."""
         if not self._buffer and self._created:
             return
         f = HDF5TrajectoryFile(self.path, mode="a" if self._created else "w")
@@ -92,16 +97,18 @@ class TrajectoryWriter:
                 f.write(coordinates=np.stack([b[1][0] for b in self._buffer]),
                         time=np.array([b[0] for b in self._buffer], dtype=np.float32),
                         velocities=np.stack([b[1][1] for b in self._buffer]))
-                block = np.stack([b[2] for b in self._buffer])
                 handle = f._handle
                 if RADIUS_DATASET not in handle.root:
                     node = handle.create_array("/", RADIUS_DATASET, obj=self._radius)
                     node.attrs.units = "millimetres"
-                if ANGLE_DATASET in handle.root:
-                    handle.get_node("/", ANGLE_DATASET).append(block)
-                else:
-                    node = handle.create_earray("/", ANGLE_DATASET, obj=block)
-                    node.attrs.units = "radians"
+                for name, k, unit in ((ANGLE_DATASET, 2, "radians"),
+                                      (SPIN_DATASET, 3, "radians/millisecond")):
+                    block = np.stack([b[k] for b in self._buffer])
+                    if name in handle.root:
+                        handle.get_node("/", name).append(block)
+                    else:
+                        node = handle.create_earray("/", name, obj=block)
+                        node.attrs.units = unit
         finally:
             f.close()
         self._created = True
@@ -111,7 +118,7 @@ class TrajectoryWriter:
 def _truncate(path, frames):
     import tables
     with tables.open_file(path, mode="a") as handle:
-        for name in ("coordinates", "time", "velocities", ANGLE_DATASET):
+        for name in ("coordinates", "time", "velocities", ANGLE_DATASET, SPIN_DATASET):
             if name in handle.root:
                 node = handle.get_node("/", name)
                 if node.nrows > frames:

@@ -195,11 +195,13 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
 
     def write_frames(every_ok):
         positions, angle, velocities = engine.positions, engine.angle, engine.velocities
+        omega = engine.omega
         for k, traj in enumerate(trajs):
             if traj is not None and every_ok(k):
+                n = systems[k].n_media
                 traj.write(engine.time, layout.section_positions(k, positions),
-                           layout.section_rows(k, angle)[:systems[k].n_media],
-                           layout.section_rows(k, velocities))
+                           layout.section_rows(k, angle)[:n], layout.section_rows(k, velocities),
+                           layout.section_rows(k, omega)[:n])
 
     def step(steps):
         try:

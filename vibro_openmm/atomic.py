@@ -5,11 +5,14 @@ it to disk (fsync) and renames it over the target with ``os.replace``, an atomic
 file systems; on an exception the temporary file is removed and the target is left as it was. A
 run killed mid-write therefore leaves the previous file intact and at most a stale
 ``.NAME.PID.tmp``, which :func:`remove_stale` deletes (a run calls it when it starts or resumes).
+A directory of many files (:func:`directory`) is built the same way, as ``.NAME.PID.tmp`` beside
+the target, and renamed into place when every file in it is complete.
 """
 
 import contextlib
 import os
 import pickle
+import shutil
 from pathlib import Path
 
 
@@ -39,7 +42,10 @@ def remove_stale(path):
     for tmp in path.parent.glob(f".{path.name}.*.tmp"):
         pid = tmp.name[len(path.name) + 2:-len(".tmp")]
         if pid.isdigit() and not _running(int(pid)):
-            tmp.unlink(missing_ok=True)
+            if tmp.is_dir() and not tmp.is_symlink():
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed
 
@@ -75,3 +81,45 @@ def h5_file(path):
     with _replacing(path) as tmp:
         with h5py.File(tmp, "w") as f:
             yield f
+
+
+def _fsync(path):
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def directory(path):
+    """Yield an empty temporary directory that becomes ``path`` when the block completes.
+
+    The files written into it are flushed to disk and the directory is renamed over ``path``; a
+    directory already at ``path`` is moved aside first and deleted after the rename, so ``path``
+    holds either the old directory or the complete new one. On an exception the temporary
+    directory is deleted and ``path`` is left as it was.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    old = path.with_name(f".{path.name}.{os.getpid()}.old")
+    shutil.rmtree(tmp, ignore_errors=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp.mkdir()
+    moved = False
+    try:
+        yield tmp
+        for f in tmp.rglob("*"):
+            if f.is_file():
+                _fsync(f)
+        if path.exists():
+            os.replace(path, old)
+            moved = True
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if moved and not path.exists():
+            os.replace(old, path)
+        raise
+    if moved:
+        shutil.rmtree(old, ignore_errors=True)

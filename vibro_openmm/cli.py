@@ -21,6 +21,7 @@ SUBCOMMAND_MODULES = [
     "vibro_openmm.validation",
     "vibro_openmm.report",
     "vibro_openmm.animation",
+    "vibro_openmm.vtk_export",
     "vibro_openmm.study",
 ]
 

@@ -231,7 +231,15 @@ def bin_problem_areas(res):
 PROBLEM_LABEL = "problem area: 95% interval below the target"
 
 
-def _segment_lines(seg, rows):
+def segment_lines(seg, rows):
+    """The straight line of each segment: through its midpoint (x, y) along the tangent
+    (-ny, nx), of its length; ``seg`` a segment table (mm), ``rows`` the rows to take.
+
+    Returns
+    -------
+    ndarray (len(rows), 2, 2)
+        Start and end point of each segment, mm, in the frame of ``seg``'s x and y.
+    """
     mid = np.column_stack([seg["x"][rows], seg["y"][rows]])
     tangent = np.column_stack([-seg["ny"][rows], seg["nx"][rows]]) * 0.5 * seg["length"][rows, None]
     return np.stack([mid - tangent, mid + tangent], axis=1)
@@ -239,7 +247,7 @@ def _segment_lines(seg, rows):
 
 def _draw_boundary(ax, res, colour="0.4"):
     seg = res.segments
-    ax.add_collection(LineCollection(_segment_lines(seg, np.arange(len(seg["x"]))), colors=colour,
+    ax.add_collection(LineCollection(segment_lines(seg, np.arange(len(seg["x"]))), colors=colour,
                                      linewidths=1.0))
 
 
@@ -270,7 +278,7 @@ def plot_section(res, column, path):
     _draw_boundary(ax, res, "0.75")
     finite = value[part][np.isfinite(value[part])]
     norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
-    lines = LineCollection(_segment_lines(seg, part), array=value[part], cmap="viridis", norm=norm,
+    lines = LineCollection(segment_lines(seg, part), array=value[part], cmap="viridis", norm=norm,
                            linewidths=4.0)
     ax.add_collection(lines)
     fig.colorbar(lines, ax=ax, label=f"{label}, {unit}")
@@ -297,12 +305,12 @@ def _plot_section_bins(res, column, path):
     bad = [p["bin"] for p in bin_problem_areas(res)]
     marked = part[np.isin(seg["bin"][part], bad)]
     if marked.size:
-        ax.add_collection(LineCollection(_segment_lines(seg, marked), colors="red",
+        ax.add_collection(LineCollection(segment_lines(seg, marked), colors="red",
                                          linewidths=9.0, label=PROBLEM_LABEL))
     shown = value[seg["bin"][part]]
     finite = shown[np.isfinite(shown)]
     norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
-    band = LineCollection(_segment_lines(seg, part), array=shown,
+    band = LineCollection(segment_lines(seg, part), array=shown,
                           cmap=colormaps["viridis"].with_extremes(bad="0.6"), norm=norm,
                           linewidths=5.0, capstyle="round")
     ax.add_collection(band)

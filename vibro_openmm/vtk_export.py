@@ -1,0 +1,287 @@
+"""``vibro-openmm export RUN_DIR --vtk``: a finished run as a ParaView time series.
+
+The run's trajectory (``trajectory.h5``, written by ``vibro-openmm run --trajectory K``) gives one
+VTK unstructured grid (``.vtu``, written by meshio) per frame; a collection file (``.pvd``) lists
+them with the frame's simulated time, so ParaView opens the whole run as one time series. Each
+frame holds:
+
+* the media, one vertex cell per ball at its centre (z = 0), with the point data ``radius`` (mm),
+  ``velocity`` (m/s, a 3-vector with z = 0), ``speed`` (m/s), ``spin`` (the angular velocity about
+  z, rad/ms), ``angle`` (the rotation angle, rad), ``material`` (the material index, see below) and
+  ``body`` (-1);
+* the boundaries, one line cell per segment of results.h5: the segment's straight line through
+  its midpoint along the contour, of its length (the lines the report's section plots draw), moved
+  to where the body's motion law (scene.toml) puts it at the frame's time. The segment's end points
+  carry the point data ``velocity`` and ``speed`` of the body there, ``spin`` (the body's angular
+  velocity), ``angle`` (the body's rotation angle), ``material`` (the body's) and ``body`` (its
+  id), ``radius`` 0; the line cell carries every column of the per-segment table of results.h5
+  (statistics and technology parameters, in the units of docs/results.md) and ``normal``, the
+  segment's unit normal into the free space at that time (a 3-vector).
+
+Cell data is defined on both kinds of cell: NaN (float columns) or -1 (integer columns) on the
+media's vertex cells. ``material`` indexes the scene's materials: 0 the media's, then each body's
+material in the order the bodies first name it. Lengths are mm and times ms throughout (the
+``.pvd`` timesteps are the frames' simulated times, ms).
+
+The frames are written into a temporary directory beside the output directory and renamed into
+place when all are complete (:func:`vibro_openmm.atomic.directory`).
+"""
+
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+
+#: Default output directory, in the run directory.
+DEFAULT_DIR = "vtk"
+#: Stem of the collection file and of the frame files (``section.pvd``, ``section_000000.vtu``).
+STEM = "section"
+
+
+@dataclass
+class VtkExport:
+    """What :func:`export_vtk` wrote.
+
+    Attributes
+    ----------
+    directory : pathlib.Path
+        The output directory.
+    collection : pathlib.Path
+        The ``.pvd`` file.
+    frames : list of pathlib.Path
+        The ``.vtu`` files, in time order.
+    times : ndarray (F,)
+        Their simulated times, ms.
+    spin : bool
+        Whether the media carry ``spin`` (a trajectory without ``/angular_velocity`` gives none).
+    """
+
+    directory: Path
+    collection: Path
+    frames: list
+    times: np.ndarray
+    spin: bool
+
+
+def check_run_dir(run_dir):
+    """The paths of a finished run's scene.toml, results.h5 and trajectory.h5.
+
+    Raises
+    ------
+    UserError
+        ``run_dir`` is not a run directory, the run has not finished, or it has no trajectory; the
+        message names the missing file and how to get it.
+    """
+    run_dir = Path(run_dir)
+    scene, results, trajectory = (run_dir / n for n in ("scene.toml", "results.h5",
+                                                         "trajectory.h5"))
+    if not run_dir.is_dir():
+        raise UserError(f"run directory {str(run_dir)!r} does not exist; give the --out "
+                        "directory of a finished vibro-openmm run")
+    if not scene.is_file():
+        raise UserError(f"{str(run_dir)!r} is not a run directory: it has no scene.toml; give the "
+                        "--out directory of a finished vibro-openmm run")
+    if not results.is_file():
+        raise UserError(f"{str(run_dir)!r} has no results.h5: the run has not finished; finish it "
+                        f"with vibro-openmm run {scene} --out {run_dir} --resume")
+    if not trajectory.is_file():
+        raise UserError(f"{str(run_dir)!r} has no trajectory.h5: the run wrote no trajectory; run "
+                        "the scene again with --trajectory K (a frame every K steps)")
+    return scene, results, trajectory
+
+
+def boundary_materials(scene):
+    """Material index of each body (``scene.material_names()`` order; the media are 0)."""
+    names = scene.material_names()
+    return np.array([names.index(b["material"]) for b in scene.data["bodies"]], dtype=np.int64)
+
+
+class FrameBuilder:
+    """Builds the meshio mesh of one trajectory frame.
+
+    Parameters
+    ----------
+    frames : dict
+        From :func:`vibro_openmm.animation.read_frames`.
+    segments : dict of ndarray
+        The per-segment table of results.h5 (:func:`vibro_openmm.results.read_results`).
+    motions : list of MotionLaw
+        Per body id (``Scene.motion_laws``).
+    body_material : ndarray of int
+        Material index per body id (:func:`boundary_materials`).
+    """
+
+    def __init__(self, frames, segments, motions, body_material):
+        from .report import segment_lines
+        self.frames = frames
+        self.n = n = frames["n_media"]
+        self.segments = segments
+        seg_ids = np.asarray(segments["segment"], dtype=np.int64)
+        if not np.array_equal(np.sort(seg_ids), np.sort(frames["segment"])):
+            raise UserError("trajectory.h5 and results.h5 describe different boundary segments: "
+                            "they come from different runs; export a directory that one run wrote")
+        self.body = np.asarray(segments["body"], dtype=np.int64)
+        if len(self.body) and self.body.max() >= len(motions):
+            raise UserError(f"results.h5 names body {self.body.max()}, scene.toml has "
+                            f"{len(motions)} bodies: the files come from different runs")
+        m = len(seg_ids)
+        self.motions = motions
+        # body frame: the two end points of each segment (rows 2j, 2j + 1) and its normal
+        self.ends = segment_lines(segments, np.arange(m)).reshape(2 * m, 2)
+        self.normals = np.column_stack([segments["nx"], segments["ny"]]).astype(float)
+        self.end_body = np.repeat(self.body, 2)
+        self.end_material = np.asarray(body_material, dtype=np.int64)[self.end_body] if m else \
+            np.zeros(0, np.int64)
+        self.lines = n + np.arange(2 * m, dtype=np.int64).reshape(m, 2)
+        self.cell_data = {}
+        for name, column in segments.items():
+            column = np.asarray(column)
+            if column.dtype == bool:
+                column = column.astype(np.int8)
+            if np.issubdtype(column.dtype, np.integer):
+                fill = np.full(n, -1, dtype=column.dtype)
+            else:
+                column = column.astype(float)
+                fill = np.full(n, np.nan)
+            self.cell_data[name] = [fill, column]
+
+    def boundary(self, t):
+        """End points (2M, 2) mm, their velocities (2M, 2) m/s, the body's angular velocity and
+        angle (2M,) rad/ms and rad, and the segment normals (M, 2) at time ``t`` (ms)."""
+        pos, vel = np.empty_like(self.ends), np.empty_like(self.ends)
+        omg, ang = np.empty(len(self.ends)), np.empty(len(self.ends))
+        nrm = np.empty_like(self.normals)
+        for b in np.unique(self.body):
+            law = self.motions[b]
+            ends, rows = self.end_body == b, self.body == b
+            pos[ends] = law.position(self.ends[ends], t)
+            vel[ends] = law.velocity(self.ends[ends], t)
+            omg[ends] = law.angular_velocity(t)
+            ang[ends] = law.angle(t)
+            nrm[rows] = law.rotate(self.normals[rows], t)
+        return pos, vel, omg, ang, nrm
+
+    def mesh(self, k):
+        """The meshio.Mesh of frame ``k``."""
+        import meshio
+        f, n = self.frames, self.n
+        t = float(f["time"][k])
+        pos, vel, omg, ang, nrm = self.boundary(t)
+        zeros = np.zeros((n + len(pos), 1))
+        points = np.hstack([np.vstack([f["xy"][k, :n], pos]), zeros])
+        velocity = np.hstack([np.vstack([f["velocity"][k], vel]), zeros])
+        point_data = {
+            "radius": np.r_[f["radius"], np.zeros(len(pos))],
+            "velocity": velocity,
+            "speed": np.hypot(velocity[:, 0], velocity[:, 1]),
+            "angle": np.r_[f["angle"][k], ang],
+            "material": np.r_[np.zeros(n, np.int64), self.end_material],
+            "body": np.r_[np.full(n, -1, np.int64), self.end_body]}
+        if f["spin"] is not None:
+            point_data["spin"] = np.r_[f["spin"][k], omg]
+        cell_data = {name: list(blocks) for name, blocks in self.cell_data.items()}
+        cell_data["normal"] = [np.full((n, 3), np.nan),
+                               np.hstack([nrm, np.zeros((len(nrm), 1))])]
+        cells = [("vertex", np.arange(n, dtype=np.int64)[:, None]), ("line", self.lines)]
+        return meshio.Mesh(points, cells, point_data=point_data, cell_data=cell_data)
+
+
+def write_collection(path, entries):
+    """Write a ParaView collection (``.pvd``) of ``entries``: (time, file name) pairs."""
+    root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
+    collection = ET.SubElement(root, "Collection")
+    for t, name in entries:
+        ET.SubElement(collection, "DataSet", timestep=repr(float(t)), group="", part="0",
+                      file=str(name))
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
+
+
+def read_collection(path):
+    """The (time, file name) entries of a ``.pvd`` collection, in file order."""
+    root = ET.parse(path).getroot()
+    return [(float(d.get("timestep")), d.get("file")) for d in root.iter("DataSet")]
+
+
+def export_vtk(run_dir, out=None, every=1, progress=True):
+    """Write the ParaView time series of a finished run.
+
+    Parameters
+    ----------
+    run_dir : str or os.PathLike
+        A directory of ``vibro-openmm run`` with scene.toml, results.h5 and trajectory.h5.
+    out : str or os.PathLike, optional
+        Output directory (default ``RUN_DIR/vtk``); an existing one is replaced whole if it holds
+        an earlier export (a ``section.pvd``) and refused otherwise.
+    every : int
+        Export every ``every``-th trajectory frame.
+    progress : bool
+        A progress bar (tqdm, on stderr) over the frames.
+
+    Returns
+    -------
+    VtkExport
+
+    Raises
+    ------
+    UserError
+        Not a finished run with a trajectory, or an output directory that holds other files;
+        nothing is written.
+    """
+    import meshio
+    from tqdm import tqdm
+    from . import atomic
+    from .animation import read_frames
+    from .results import read_results
+    from .scene import load_scene
+    if int(every) != every or int(every) < 1:
+        raise UserError(f"--every {every!r}: give a positive integer")
+    scene_path, results_path, trajectory_path = check_run_dir(run_dir)
+    out = Path(out) if out is not None else Path(run_dir) / DEFAULT_DIR
+    if out.exists() and (not out.is_dir() or
+                         (any(out.iterdir()) and not (out / f"{STEM}.pvd").is_file())):
+        raise UserError(f"--out {str(out)!r} exists and holds no earlier export ({STEM}.pvd); "
+                        "choose a new directory")
+    scene = load_scene(scene_path)
+    frames = read_frames(trajectory_path)
+    res = read_results(results_path)
+    builder = FrameBuilder(frames, res.segments, scene.motion_laws(), boundary_materials(scene))
+    keep = np.arange(0, len(frames["time"]), int(every))
+    names = [f"{STEM}_{j:06d}.vtu" for j in range(len(keep))]
+    with atomic.directory(out) as tmp:
+        for j in tqdm(range(len(keep)), desc="vtk frames", unit="frame", disable=not progress):
+            meshio.write(os.fspath(tmp / names[j]), builder.mesh(keep[j]), file_format="vtu")
+        write_collection(tmp / f"{STEM}.pvd", zip(frames["time"][keep], names))
+    return VtkExport(out, out / f"{STEM}.pvd", [out / name for name in names],
+                     frames["time"][keep], frames["spin"] is not None)
+
+
+def register(subparsers):
+    """Add the ``export`` subcommand."""
+    p = subparsers.add_parser("export", help="export a finished run for other programs "
+                                             "(--vtk: a ParaView time series)",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("run_dir", help="run directory with trajectory.h5 (run with --trajectory K)")
+    p.add_argument("--vtk", action="store_true",
+                   help="write a ParaView time series: OUT/section.pvd over one .vtu per frame")
+    p.add_argument("--out", help=f"output directory (default RUN_DIR/{DEFAULT_DIR})")
+    p.add_argument("--every", type=int, default=1, help="export every K-th trajectory frame")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_main)
+
+
+def _main(args):
+    if not args.vtk:
+        raise UserError("export: choose a format: --vtk (a ParaView time series)")
+    done = export_vtk(args.run_dir, args.out, args.every, progress=not args.quiet)
+    print(f"vtk: {done.collection} ({len(done.frames)} frames, "
+          f"t = {done.times[0]:.4g} to {done.times[-1]:.4g} ms)" if len(done.frames) else
+          f"vtk: {done.collection} (no frames)")
+    if not done.spin:
+        print("note: the trajectory has no /angular_velocity: the media carry no spin; run the "
+              "scene again with --trajectory K to record it")
+    return 0

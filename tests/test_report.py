@@ -1,6 +1,9 @@
-"""Tests of vibro_openmm.report: plots of a small synthetic run show the part; summary; CLI."""
+"""Tests of vibro_openmm.report: plots of a small synthetic run show the part; summary; the HTML
+page; CLI."""
 
 import argparse
+import base64
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
@@ -151,3 +154,77 @@ def test_plots_name_the_bodies_as_the_scene_does():
     from vibro_openmm.report import body_name
     res = SimpleNamespace(scene_toml='[[bodies]]\nname = "trough"\n[[bodies]]\nrole = "part"\n')
     assert [body_name(res, b) for b in (0, 1, 2)] == ["trough", "body 1", "body 2"]
+
+
+class _Page(HTMLParser):
+    """The headings, paragraphs, list items, tables (rows of cell texts) and images of a page, and
+    every address it refers to."""
+
+    def __init__(self):
+        super().__init__()
+        self.blocks, self.tables, self.images, self.refs = [], [], [], []
+        self._text = None
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        self.refs += [attrs[k] for k in ("src", "href") if k in attrs]
+        if tag == "table":
+            self.tables.append([])
+        elif tag == "tr":
+            self.tables[-1].append([])
+        elif tag in ("h1", "h2", "p", "li", "td", "th"):
+            self._text = []
+        elif tag == "img":
+            self.images.append((attrs["alt"], attrs["src"]))
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th"):
+            self.tables[-1][-1].append("".join(self._text))
+        elif tag in ("h1", "h2", "p", "li"):
+            self.blocks.append("".join(self._text))
+        if tag in ("h1", "h2", "p", "li", "td", "th"):
+            self._text = None
+
+    def handle_data(self, data):
+        if self._text is not None:
+            self._text.append(data)
+
+
+def _markdown(text):
+    """Text blocks (markup removed), tables and linked file names of summary.md."""
+    blocks, tables, links = [], [], []
+    previous = ""
+    for line in text.splitlines():
+        if line.startswith("|"):
+            if not previous.startswith("|"):
+                tables.append([])
+            if not line.startswith("| ---"):
+                tables[-1].append([c.strip() for c in line.strip().strip("|").split(" | ")])
+        elif line.startswith("- ["):
+            links.append(line[3:line.index("]")])
+        elif line:
+            blocks.append(line.lstrip("#- ").replace("`", "").replace("**", ""))
+        previous = line
+    return blocks, tables, links
+
+
+def test_report_html_holds_the_summary_and_every_plot(files, tmp_path):
+    paths, _ = files
+    written = report.make_report(paths[:1], tmp_path)
+    assert tmp_path / "report.html" in written
+    page = _Page()
+    page.feed((tmp_path / "report.html").read_text(encoding="utf-8"))
+    page.close()
+    blocks, tables, links = _markdown((tmp_path / "summary.md").read_text())
+    assert len(tables) >= 4 and any(len(t) > 2 for t in tables)      # the problem areas too
+    assert page.tables == tables
+    assert page.blocks == blocks and "Problem areas" in page.blocks
+    assert any(">=" in b for b in page.blocks)          # escaped in the page, read back as text
+    # every plot of summary.md, embedded: the data URI holds the PNG file's bytes
+    assert [alt for alt, _ in page.images] == links
+    assert len(links) == sum(p.suffix == ".png" for p in written)
+    for alt, src in page.images:
+        head, data = src.split(",", 1)
+        assert head == "data:image/png;base64"
+        assert base64.b64decode(data) == (tmp_path / alt).read_bytes()
+    assert all(ref.startswith("data:") for ref in page.refs)        # no server, no other file

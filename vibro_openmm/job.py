@@ -12,6 +12,7 @@ Output directory::
     scene.toml      the checked scene, defaults filled in
     results.h5      per-segment statistics and technology, fields, provenance (docs/results.md)
     summary.md      headline numbers and problem areas; plots/*.png
+    report.html     summary.md with every plot embedded, one self-contained page
     trajectory.h5   MDTraj HDF5 trajectory (when asked)
     checkpoint.pkl  the state to resume from (kept after the end, so a run can be extended)
 """

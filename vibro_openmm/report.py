@@ -3,12 +3,17 @@
 ``vibro-openmm report RESULTS.h5 [MORE.h5 ...] [--out DIR]`` writes PNG plots (circulation field,
 the section with the part's contour coloured by each parameter, parameters along the arc length,
 histograms, time series of rates; with two or more section files, each parameter interpolated onto
-the part's 3-D surface between the section planes) and ``summary.md`` with the problem areas.
+the part's 3-D surface between the section planes), ``summary.md`` with the problem areas, and
+``report.html``: the same tables and text with every plot embedded (base64 data URIs), one page a
+browser opens without a server. Both are written from one list of blocks (:func:`summary_blocks`).
 Values are shown in display units (1/s, micrometres, minutes; see :data:`DISPLAY`). The 3-D maps
 cover every contour of the part (outer and holes) in the files' section planes
 (:func:`vibro_openmm.technology.sections.surface_maps`).
 """
 
+import base64
+import html
+import mimetypes
 import tomllib
 from pathlib import Path
 
@@ -505,8 +510,16 @@ def _fmt(v, f="{:.4g}"):
     return f.format(v + 0.0)          # + 0.0 turns -0 into 0
 
 
-def technology_rows(res):
-    """The summary's table of technology parameters over the part's segments (markdown lines).
+# The summary is a list of blocks, written as Markdown (summary.md, :func:`markdown_lines`) and as
+# one self-contained HTML page (report.html, :func:`summary_html`):
+#   ("h1", text), ("h2", text), ("p", text), ("table", header, rows), ("list", texts),
+#   ("plots", paths)
+# where a text is a str or a tuple of runs, each a str or ("code", str) or ("strong", str), and
+# header and rows are lists of cell strings.
+
+
+def technology_blocks(res):
+    """The summary's table of technology parameters over the part's segments (summary blocks).
 
     Min, mean and max are over the *confirmed* part segments, those with at least
     :func:`min_impacts` impacts: a segment with a few impacts extrapolates to the processing time
@@ -521,150 +534,263 @@ def technology_rows(res):
                 "peak_residual_stress_depth", "hardened_depth", "removal_depth", "intensity")]
     if not present:
         return []
-    lines = ["", "## Technology over the part's segments", "",
-             f"Min, mean and max over the {int(confirmed.sum())} of {int(part.sum())} part "
-             f"segments with at least {min_impacts(res)} impacts (technology.min_impacts; fewer "
-             "impacts scatter too much to give an extreme); the last two columns take every part "
-             "segment.", "",
-             "| parameter | min | mean | max | min, all segments | max, all segments |",
-             "| --- " * 6 + "|"]
+    rows = []
     for c in present:
         label, v, unit = _display(res, c)
         every = v[part][np.isfinite(v[part])]
         good = v[confirmed][np.isfinite(v[confirmed])]
         if every.size:
             ext = [_fmt(f(good)) if good.size else "-" for f in (np.min, np.mean, np.max)]
-            lines.append(f"| {label}, {unit} | {' | '.join(ext)} | {_fmt(every.min())} | "
-                         f"{_fmt(every.max())} |")
-    return lines
+            rows.append([f"{label}, {unit}", *ext, _fmt(every.min()), _fmt(every.max())])
+    return [("h2", "Technology over the part's segments"),
+            ("p", f"Min, mean and max over the {int(confirmed.sum())} of {int(part.sum())} part "
+                  f"segments with at least {min_impacts(res)} impacts (technology.min_impacts; "
+                  "fewer impacts scatter too much to give an extreme); the last two columns take "
+                  "every part segment."),
+            ("table", ["parameter", "min", "mean", "max", "min, all segments",
+                       "max, all segments"], rows)]
 
 
-def bin_rows(res):
-    """The summary's part-level intervals and problem areas from the arc-length bins (markdown
-    lines)."""
+def technology_rows(res):
+    """:func:`technology_blocks` as Markdown lines."""
+    blocks = technology_blocks(res)
+    return [""] + markdown_lines(blocks) if blocks else []
+
+
+def bin_blocks(res):
+    """The summary's part-level intervals and problem areas from the arc-length bins (summary
+    blocks)."""
     attrs, part = res.bins["attrs"], res.bins["part"]
     batches = int(attrs["complete_batches"])
-    lines = ["", "## Part level, 95% intervals", "",
-             f"Batch means over {batches} complete vibration periods of {float(attrs['period']):.4g}"
-             f" ms from t = {float(attrs['t_start']):.4g} ms (docs/technology.md section 2.2; "
-             "'-': fewer than two periods).", "",
-             "| body | impacts | rate, 1/s | mean v_n, m/s | energy flux, W/mm |",
-             "| --- " * 5 + "|"]
+    rows = []
     for k in range(len(part["body"])):
         cells = [f"{_fmt(part[c][k] * f)} ± {_fmt(part[c + '_hw'][k] * f, '{:.2g}')}"
                  for c, f in (("rate", 1e3), ("mean_v_n", 1.0), ("energy_flux", 1.0))]
-        lines.append(f"| {part['body'][k]} | {part['count'][k]} | {' | '.join(cells)} |")
+        rows.append([str(part["body"][k]), str(part["count"][k]), *cells])
     probs = bin_problem_areas(res)
     targets = {k: _target(res, f"target_{k}") for k in ("coverage", "intensity")}
-    lines += ["", "## Problem areas", "",
-              "Targets: " + ", ".join(f"{k} {_fmt(v)}" for k, v in targets.items()) +
-              f" (coverage fraction, intensity W/mm^2). A bin of {float(attrs['bin_length']):.3g} "
-              "mm of the part's contour is a problem area where the upper end of its 95% "
-              "interval is below the target; the residual stress has no interval and flags no "
-              "bin.", ""]
+    blocks = [("h2", "Part level, 95% intervals"),
+              ("p", f"Batch means over {batches} complete vibration periods of "
+                    f"{float(attrs['period']):.4g} ms from t = {float(attrs['t_start']):.4g} ms "
+                    "(docs/technology.md section 2.2; '-': fewer than two periods)."),
+              ("table", ["body", "impacts", "rate, 1/s", "mean v_n, m/s", "energy flux, W/mm"],
+               rows),
+              ("h2", "Problem areas"),
+              ("p", "Targets: " + ", ".join(f"{k} {_fmt(v)}" for k, v in targets.items()) +
+                    f" (coverage fraction, intensity W/mm^2). A bin of "
+                    f"{float(attrs['bin_length']):.3g} mm of the part's contour is a problem area "
+                    "where the upper end of its 95% interval is below the target; the residual "
+                    "stress has no interval and flags no bin.")]
     if not probs:
-        return lines + ["No part bin misses a target beyond its 95% interval."]
-    lines += [f"{len(probs)} part bins miss a target:", "",
-              "| body | contour | s, mm | impacts | misses | coverage, % (upper) | "
-              "intensity, W/mm^2 (upper) |", "| --- " * 7 + "|"]
+        return blocks + [("p", "No part bin misses a target beyond its 95% interval.")]
+    rows = []
     for q in probs:
         cov = f"{_fmt(100 * q['coverage'])} ({_fmt(100 * q['coverage_high'])})" \
             if "coverage" in q else "-"
         inten = f"{_fmt(q['intensity'])} ({_fmt(q['intensity_high'])})" if "intensity" in q else "-"
-        lines.append(f"| {q['body']} | {q['contour']} | {q['s_lo']:.1f} to {q['s_hi']:.1f} | "
-                     f"{q['count']} | {', '.join(q['missed'])} | {cov} | {inten} |")
-    return lines
+        rows.append([str(q["body"]), str(q["contour"]), f"{q['s_lo']:.1f} to {q['s_hi']:.1f}",
+                     str(q["count"]), ", ".join(q["missed"]), cov, inten])
+    return blocks + [("p", f"{len(probs)} part bins miss a target:"),
+                     ("table", ["body", "contour", "s, mm", "impacts", "misses",
+                                "coverage, % (upper)", "intensity, W/mm^2 (upper)"], rows)]
+
+
+def bin_rows(res):
+    """:func:`bin_blocks` as Markdown lines."""
+    return [""] + markdown_lines(bin_blocks(res))
+
+
+def convergence_blocks(provenance):
+    """The summary's blocks on a run until converged: the stop, and per level and quantity the
+    widest relative 95% half-width against the target."""
+    rows = [[level, q, _fmt(100 * value, "{:.3g}"), "yes" if ok else "no"]
+            for level, q, value, ok in widest_rows(provenance)]
+    blocks = [("h2", "Convergence"),
+              ("p", summary_line(provenance) + " (docs/technology.md section 8)."),
+              ("table", ["level", "quantity", "widest 95% half-width, %", "converged"], rows)]
+    unhit = int(provenance.get("unhit_part_bins", 0))
+    if provenance["convergence_level"] == "bins" and unhit:
+        blocks.append(("p", f"{unhit} part bins without an impact in the complete periods are "
+                            "not checked."))
+    return blocks
 
 
 def convergence_rows(provenance):
-    """The summary's lines on a run until converged (markdown): the stop, and per level and
-    quantity the widest relative 95% half-width against the target."""
-    lines = ["## Convergence", "", summary_line(provenance) + " (docs/technology.md section 8).",
-             "", "| level | quantity | widest 95% half-width, % | converged |",
-             "| --- " * 4 + "|"]
-    for level, q, value, ok in widest_rows(provenance):
-        lines.append(f"| {level} | {q} | {_fmt(100 * value, '{:.3g}')} | {'yes' if ok else 'no'} |")
-    unhit = int(provenance.get("unhit_part_bins", 0))
-    if provenance["convergence_level"] == "bins" and unhit:
-        lines += ["", f"{unhit} part bins without an impact in the complete periods are not "
-                  "checked."]
-    return lines + [""]
+    """:func:`convergence_blocks` as Markdown lines."""
+    return markdown_lines(convergence_blocks(provenance))
 
 
-def summary_markdown(results, paths, plots, notes=()):
-    """The markdown summary: provenance, per-body statistics, technology, problem areas, notes
+def summary_blocks(results, paths, plots, notes=()):
+    """The summary as blocks: provenance, per-body statistics, technology, problem areas, notes
     (such as why there is no 3-D map) and the plots."""
-    lines = []
+    blocks = []
     for res, path in zip(results, paths):
+        path = Path(path)
         try:
             name = tomllib.loads(res.scene_toml).get("scene", {}).get("name", path.stem)
         except tomllib.TOMLDecodeError:
             name = path.stem
         p = res.provenance
-        lines += [f"# vibro-openmm report: {name} (`{path.name}`)", "",
-                  "| program | platform | precision | integrator | dt, ms | simulated, ms | wall, s |",
-                  "| --- | --- | --- | --- | --- | --- | --- |",
-                  f"| {p.get('program_version', '?')} | {p['platform']} | {p['precision']} | "
-                  f"{p['integrator']} | {_fmt(float(p['dt']))} | {_fmt(float(p['simulated_time']))}"
-                  f" | {_fmt(float(p['wall_time']))} |", ""]
+        blocks += [("h1", (f"vibro-openmm report: {name} (", ("code", path.name), ")")),
+                   ("table", ["program", "platform", "precision", "integrator", "dt, ms",
+                              "simulated, ms", "wall, s"],
+                    [[str(p.get("program_version", "?")), str(p["platform"]), str(p["precision"]),
+                      str(p["integrator"]), _fmt(float(p["dt"])),
+                      _fmt(float(p["simulated_time"])), _fmt(float(p["wall_time"]))]])]
         if "convergence_target" in p:
-            lines += convergence_rows(p)
+            blocks += convergence_blocks(p)
         if "note" in res.technology:
-            lines += [f"**Processing time is extrapolated:** {res.technology['note']}.", ""]
+            blocks.append(("p", (("strong", "Processing time is extrapolated:"),
+                                 f" {res.technology['note']}.")))
         b = res.bodies
         carried = b.get("carried_contacts", np.zeros(len(b["body"]), int))
         speed = res.technology.get("min_speed", "")
-        lines += ["## Impacts per body", "",
-                  "Impacts: contacts approaching at v_n >= "
-                  f"{_fmt(float(speed)) if speed != '' else '?'} m/s (technology.min_impact_speed_m_s). "
-                  "Carried: contacts already open when the recording started (from settling; "
-                  "their approach was not seen), counted apart, not as impacts.", "",
-                  "| body | impacts | carried | rate, 1/s | rate, 1/(s mm) | mean v_n, m/s | "
-                  "p90 v_n, m/s | mean energy, mJ | energy flux, W/mm |", "| --- " * 9 + "|"]
-        for k in range(len(b["body"])):
-            lines.append(f"| {b['body'][k]} | {b['count'][k]} | {carried[k]} | "
-                         f"{_fmt(b['rate'][k] * 1e3)} | "
-                         f"{_fmt(b['rate_density'][k] * 1e3)} | {_fmt(b['mean_v_n'][k])} | "
-                         f"{_fmt(b['p90_v_n'][k])} | {_fmt(b['mean_energy'][k])} | "
-                         f"{_fmt(b['energy_flux'][k])} |")
-        lines += technology_rows(res)
+        rows = [[str(b["body"][k]), str(b["count"][k]), str(carried[k]),
+                 _fmt(b["rate"][k] * 1e3), _fmt(b["rate_density"][k] * 1e3),
+                 _fmt(b["mean_v_n"][k]), _fmt(b["p90_v_n"][k]), _fmt(b["mean_energy"][k]),
+                 _fmt(b["energy_flux"][k])] for k in range(len(b["body"]))]
+        blocks += [("h2", "Impacts per body"),
+                   ("p", "Impacts: contacts approaching at v_n >= "
+                         f"{_fmt(float(speed)) if speed != '' else '?'} m/s "
+                         "(technology.min_impact_speed_m_s). Carried: contacts already open when "
+                         "the recording started (from settling; their approach was not seen), "
+                         "counted apart, not as impacts."),
+                   ("table", ["body", "impacts", "carried", "rate, 1/s", "rate, 1/(s mm)",
+                              "mean v_n, m/s", "p90 v_n, m/s", "mean energy, mJ",
+                              "energy flux, W/mm"], rows)]
+        blocks += technology_blocks(res)
         if res.bins is not None:
-            lines += bin_rows(res)
-            lines.append("")
+            blocks += bin_blocks(res)
             continue
         probs = problem_areas(res)
         unconfirmed = problem_areas(res, confirmed=False)
         targets = {k: _target(res, f"target_{k}") for k in ("coverage", "intensity",
                                                              "residual_stress")}
-        lines += ["", "## Problem areas", "",
-                  "Targets: " + ", ".join(f"{k} {_fmt(v)}" for k, v in targets.items()) + " "
-                  "(coverage fraction, intensity W/mm^2, compressive residual stress MPa).", ""]
+        blocks += [("h2", "Problem areas"),
+                   ("p", "Targets: " + ", ".join(f"{k} {_fmt(v)}" for k, v in targets.items()) +
+                         " (coverage fraction, intensity W/mm^2, compressive residual stress "
+                         "MPa).")]
         if probs:
-            lines += [f"{len(probs)} part segments miss a target (each with at least "
-                      f"{min_impacts(res)} impacts):", "",
-                      "| segment | body | x, mm | y, mm | s, mm | impacts | misses | coverage, % | "
-                      "intensity, W/mm^2 | residual stress, MPa |", "| --- " * 10 + "|"]
-            for q in probs:
-                lines.append(f"| {q['segment']} | {q['body']} | {q['x']:.2f} | {q['y']:.2f} | "
-                             f"{q['s']:.2f} | {q['count']} | {', '.join(q['missed'])} | "
-                             f"{_fmt(100 * q['coverage'])} | {_fmt(q['intensity'])} | "
-                             f"{_fmt(q['residual_stress'])} |")
+            rows = [[str(q["segment"]), str(q["body"]), f"{q['x']:.2f}", f"{q['y']:.2f}",
+                     f"{q['s']:.2f}", str(q["count"]), ", ".join(q["missed"]),
+                     _fmt(100 * q["coverage"]), _fmt(q["intensity"]), _fmt(q["residual_stress"])]
+                    for q in probs]
+            blocks += [("p", f"{len(probs)} part segments miss a target (each with at least "
+                             f"{min_impacts(res)} impacts):"),
+                       ("table", ["segment", "body", "x, mm", "y, mm", "s, mm", "impacts",
+                                  "misses", "coverage, %", "intensity, W/mm^2",
+                                  "residual stress, MPa"], rows)]
         else:
-            lines.append(f"No part segment with at least {min_impacts(res)} impacts misses a "
-                         "target.")
+            blocks.append(("p", f"No part segment with at least {min_impacts(res)} impacts "
+                                "misses a target."))
         if unconfirmed:
-            lines += ["", f"{len(unconfirmed)} more part segments miss a target on fewer than "
-                      f"{min_impacts(res)} impacts (unconfirmed: their estimates scatter by about "
-                      "1/sqrt(impacts); a longer run confirms or clears them)."]
-        lines.append("")
+            blocks.append(("p", f"{len(unconfirmed)} more part segments miss a target on fewer "
+                                f"than {min_impacts(res)} impacts (unconfirmed: their estimates "
+                                "scatter by about 1/sqrt(impacts); a longer run confirms or "
+                                "clears them)."))
     if notes:
-        lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
-    lines += ["## Plots", ""] + [f"- [{Path(p).name}]({Path(p).name})" for p in plots] + [""]
-    return "\n".join(lines)
+        blocks += [("h2", "Notes"), ("list", list(notes))]
+    return blocks + [("h2", "Plots"), ("plots", [Path(p) for p in plots])]
+
+
+def _runs(text):
+    return (text,) if isinstance(text, str) else tuple(text)
+
+
+def _markdown_text(text):
+    marks = {"code": "`{}`", "strong": "**{}**"}
+    return "".join(r if isinstance(r, str) else marks[r[0]].format(r[1]) for r in _runs(text))
+
+
+def _plain_text(text):
+    return "".join(r if isinstance(r, str) else r[1] for r in _runs(text))
+
+
+def markdown_lines(blocks):
+    """Summary blocks as Markdown lines, each block followed by an empty line."""
+    lines = []
+    for block in blocks:
+        kind = block[0]
+        if kind in ("h1", "h2"):
+            lines.append(("# " if kind == "h1" else "## ") + _markdown_text(block[1]))
+        elif kind == "p":
+            lines.append(_markdown_text(block[1]))
+        elif kind == "table":
+            header, rows = block[1], block[2]
+            lines += [f"| {' | '.join(header)} |", "| --- " * len(header) + "|"]
+            lines += [f"| {' | '.join(row)} |" for row in rows]
+        elif kind == "list":
+            lines += [f"- {_markdown_text(t)}" for t in block[1]]
+        elif kind == "plots":
+            lines += [f"- [{p.name}]({p.name})" for p in block[1]]
+        lines.append("")
+    return lines
+
+
+def summary_markdown(results, paths, plots, notes=()):
+    """The markdown summary (summary.md) of :func:`summary_blocks`."""
+    return "\n".join(markdown_lines(summary_blocks(results, paths, plots, notes)))
+
+
+#: Style sheet of report.html.
+HTML_STYLE = """body { font-family: sans-serif; max-width: 75em; margin: 1em auto; padding: 0 1em;
+       color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1em; }
+th, td { border: 1px solid #bbb; padding: 0.2em 0.6em; text-align: right; }
+th { background: #eee; }
+td:first-child, th:first-child { text-align: left; }
+figure { display: inline-block; margin: 0.5em; vertical-align: top; }
+figure img { max-width: 100%; }
+figcaption { font-size: 0.9em; color: #555; }"""
+
+
+def _html_text(text):
+    tags = {"code": "code", "strong": "strong"}
+    return "".join(html.escape(r) if isinstance(r, str) else
+                   f"<{tags[r[0]]}>{html.escape(r[1])}</{tags[r[0]]}>" for r in _runs(text))
+
+
+def data_uri(path):
+    """The file at ``path`` as a ``data:`` URI (base64; the MIME type from its suffix)."""
+    mime = mimetypes.guess_type(str(path))[0] or "application/octet-stream"
+    return f"data:{mime};base64,{base64.b64encode(Path(path).read_bytes()).decode('ascii')}"
+
+
+def html_page(blocks):
+    """Summary blocks as one self-contained HTML page: every picture embedded as a data URI, the
+    style sheet inline, no script and no link to another file."""
+    title = next((_plain_text(b[1]) for b in blocks if b[0] == "h1"), "vibro-openmm report")
+    body = []
+    for block in blocks:
+        kind = block[0]
+        if kind in ("h1", "h2", "p"):
+            body.append(f"<{kind}>{_html_text(block[1])}</{kind}>")
+        elif kind == "table":
+            head = "".join(f"<th>{html.escape(c)}</th>" for c in block[1])
+            rows = "\n".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) +
+                             "</tr>" for row in block[2])
+            body.append(f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{rows}\n</tbody>\n"
+                        "</table>")
+        elif kind == "list":
+            body.append("<ul>\n" + "\n".join(f"<li>{_html_text(t)}</li>" for t in block[1]) +
+                        "\n</ul>")
+        elif kind == "plots":
+            body += [f'<figure><img src="{data_uri(p)}" alt="{html.escape(p.name)}">'
+                     f"<figcaption>{html.escape(p.name)}</figcaption></figure>" for p in block[1]]
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{html.escape(title)}</title>\n<style>\n{HTML_STYLE}\n</style>\n</head>\n"
+            "<body>\n" + "\n".join(body) + "\n</body>\n</html>\n")
+
+
+def summary_html(results, paths, plots, notes=()):
+    """The HTML report (report.html) of :func:`summary_blocks`: the tables and text of
+    summary.md and every plot embedded."""
+    return html_page(summary_blocks(results, paths, plots, notes))
 
 
 def make_report(paths, out):
-    """Write the plots and ``summary.md`` for one or more results files.
+    """Write the plots, ``summary.md`` and ``report.html`` (the summary with every plot embedded)
+    for one or more results files.
 
     Parameters
     ----------
@@ -707,9 +833,10 @@ def make_report(paths, out):
         for c in cols if maps else []:
             plots.append(plot_surface_3d(maps, c, out / f"surface_{c}.png",
                                          f"body {body} between {len(results)} sections"))
-    summary = out / "summary.md"
+    summary, page = out / "summary.md", out / "report.html"
     atomic.write_text(summary, summary_markdown(results, paths, plots, notes))
-    return [*plots, summary]
+    atomic.write_text(page, summary_html(results, paths, plots, notes))
+    return [*plots, summary, page]
 
 
 def _run(args):
@@ -721,7 +848,8 @@ def _run(args):
 
 def register(subparsers):
     """Add the ``report`` subcommand."""
-    p = subparsers.add_parser("report", help="plots and a markdown summary of results files",
+    p = subparsers.add_parser("report", help="plots, a markdown summary and an HTML page of "
+                                             "results files",
                               description=__doc__.splitlines()[0])
     p.add_argument("results", nargs="+", help="results files (.h5); several sections of one part "
                                               "in order give the 3-D maps")

@@ -80,8 +80,9 @@ def check_run_dir(run_dir):
     scene, results, trajectory = (run_dir / n for n in ("scene.toml", "results.h5",
                                                          "trajectory.h5"))
     if not run_dir.is_dir():
-        raise UserError(f"run directory {str(run_dir)!r} does not exist; give the --out "
-                        "directory of a finished vibro-openmm run")
+        raise UserError(f"run directory {str(run_dir)!r} "
+                        f"{'is not a directory' if run_dir.exists() else 'does not exist'}; give "
+                        "the --out directory of a finished vibro-openmm run")
     if not scene.is_file():
         raise UserError(f"{str(run_dir)!r} is not a run directory: it has no scene.toml; give the "
                         "--out directory of a finished vibro-openmm run")

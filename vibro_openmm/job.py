@@ -12,6 +12,7 @@ Output directory::
     scene.toml      the checked scene, defaults filled in
     results.h5      per-segment statistics and technology, fields, provenance (docs/results.md)
     summary.md      headline numbers and problem areas; plots/*.png
+    report.html     summary.md with every plot embedded, one self-contained page
     trajectory.h5   MDTraj HDF5 trajectory (when asked)
     checkpoint.pkl  the state to resume from (kept after the end, so a run can be extended)
 """
@@ -586,7 +587,8 @@ def run_job(scene, out_dir, opts=None):
             "trajectory_frames": traj.frames if traj is not None else 0, "version": __version__})
 
     def write_frame():
-        traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities)
+        traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities,
+                   engine.omega[:n])
 
     def record(done, events):
         events = contact.real_moduli_events(events, scale, normal)

@@ -71,7 +71,7 @@ def test_checked_scene_round_trips_through_toml():
 @pytest.mark.parametrize("edit, message", [
     (("media", "diamter_mm", 3.0), "unknown key 'media.diamter_mm': did you mean 'diameter_mm'"),
     (("contact", "normal", "hertz_tsuij"), "did you mean 'hertz_tsuji'"),
-    (("media", "diameter_mm", -1.0), "media.diameter_mm = -1.0: a positive number"),
+    (("media", "diameter_mm", -1.0), "media.diameter_mm = -1.0: a finite number > 0"),
     (("media", "count", 2.5), "media.count = 2.5: expected a int"),
     (("integrator", "scheme", "rk4"), "integrator.scheme = 'rk4'"),
     (("media", "material", "unobtainium"), "material 'unobtainium' is not defined"),

@@ -25,8 +25,9 @@ from .technology.models import DEFAULT_CUTTING_FRACTION, DEFAULT_WEAR_COEFFICIEN
 from .technology.window import DEFAULT_OBSERVE_PERIODS
 
 INTEGRATORS = ("abm4_pece", "abm4_pec", "verlet")
-POSITIVE = dict(check=lambda v: v > 0, allowed="a positive number")
-NON_NEGATIVE = dict(check=lambda v: v >= 0, allowed="a number >= 0")
+#: Checks of float keys ("positive" means finite and > 0: the schema refuses inf and nan anyway).
+POSITIVE = dict(check=lambda v: math.isfinite(v) and v > 0, allowed="a finite number > 0")
+NON_NEGATIVE = dict(check=lambda v: math.isfinite(v) and v >= 0, allowed="a finite number >= 0")
 FRACTION = dict(check=lambda v: 0 < v <= 1, allowed="a number in (0, 1]")
 
 MATERIAL_KEYS = {

@@ -9,6 +9,7 @@ reference page of the docs, so the docs cannot drift from the code.
 """
 
 import difflib
+import math
 from dataclasses import dataclass, field
 
 from .errors import UserError
@@ -51,6 +52,8 @@ def _fail(path, value, allowed):
 
 
 def _check_value(path, spec, value):
+    """The checked value of one key: its type, a finite number for a float (TOML's inf and nan
+    never make sense in a scene: a positive number is a finite one), then the key's own check."""
     kinds = _TYPES[spec.kind]
     if isinstance(value, bool) and spec.kind != "bool":
         _fail(path, value, f"expected a {spec.kind}")
@@ -58,6 +61,9 @@ def _check_value(path, spec, value):
         _fail(path, value, f"expected a {spec.kind}" + (f" ({spec.allowed})" if spec.allowed else ""))
     if spec.kind == "float":
         value = float(value)
+        if not math.isfinite(value):
+            _fail(path, value, spec.allowed if "finite" in spec.allowed else
+                  "give a finite number" + (f" ({spec.allowed})" if spec.allowed else ""))
     if spec.choices and value not in spec.choices:
         near = difflib.get_close_matches(str(value), [str(c) for c in spec.choices], n=1)
         hint = f"; did you mean {near[0]!r}?" if near else ""
@@ -69,6 +75,8 @@ def _check_value(path, spec, value):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 _fail(path, value, f"give a list of {spec.length} numbers")
         value = [float(v) for v in value]
+        if not all(math.isfinite(v) for v in value):
+            _fail(path, value, f"give a list of {spec.length} finite numbers (no inf or nan)")
     if spec.check is not None and not spec.check(value):
         _fail(path, value, spec.allowed or "value out of range")
     return value

@@ -24,9 +24,10 @@ TRAJECTORIES = {
 def _numbers(positive=True):
     def ok(v):
         return len(v) > 0 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                  and (x > 0 if positive else x >= 0) for x in v)
-    return dict(check=ok, allowed="a non-empty list of positive numbers" if positive else
-                "a non-empty list of numbers >= 0")
+                                  and math.isfinite(x) and (x > 0 if positive else x >= 0)
+                                  for x in v)
+    return dict(check=ok, allowed="a non-empty list of finite positive numbers" if positive else
+                "a non-empty list of finite numbers >= 0")
 
 
 STUDY_SCHEMA = {
@@ -46,7 +47,7 @@ STUDY_SCHEMA = {
                    "to the study file); each section without a shape is its cut by the section "
                    "plane"),
         "scale": Key("float", 1.0, "factor from the mesh file's unit to mm (1000 for metres)",
-                     check=lambda v: v > 0, allowed="a positive number"),
+                     check=lambda v: v > 0, allowed="a finite number > 0"),
     }, "the 3-D part"),
     "sections": Table({
         "name": Key("str", REQUIRED, "section name (unique; part of the task ids)"),

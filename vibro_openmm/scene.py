@@ -390,10 +390,13 @@ def _validate_cross_references(scene):
         raise UserError(f"bodies: the name {dupes[0]!r} is used twice; give each body its own name")
     for name in scene.material_names():
         scene.material(name)
+    from .section import check_shape
     for i, b in enumerate(data["bodies"]):
         if b["shape"] is None and not b["walls"]:
             raise UserError(f"bodies[{i}] ({b['name']}): give a shape = {{type = ...}} or "
                             f"[[bodies.walls]]")
+        if b["shape"] is not None:
+            check_shape(b["shape"], f"bodies[{i}] ({b['name']})")
     _validate_section_plane(data["bodies"])
     tech = data["technology"]
     if tech["observe_from_ms"] is not None and tech["observe_from_periods"] is not None:
@@ -456,23 +459,49 @@ def parse_scene(doc, source="<dict>"):
 BUILTIN_SCENES = ("demo",)
 
 
+def read_toml(path, what="scene file"):
+    """The parsed TOML document of a user's file; any unreadable, non-UTF-8, invalid or absurdly
+    nested file is a :class:`UserError` naming it."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise UserError(f"{what} {str(path)!r} is not UTF-8 text (byte {err.start}: "
+                        f"{err.reason}); save it as a UTF-8 TOML file") from None
+    except OSError as err:
+        raise UserError(f"{what} {str(path)!r} cannot be read ({err.strerror or err}); give a "
+                        "readable .toml file") from None
+    return parse_toml(text, str(path))
+
+
+def parse_toml(text, source):
+    """``tomllib.loads`` with its failures (invalid TOML, nesting too deep) as a UserError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise UserError(f"{source}: not valid TOML: {err}") from None
+    except RecursionError:
+        raise UserError(f"{source}: arrays or tables nested too deeply to read; a scene needs "
+                        "only a few levels") from None
+
+
 def load_scene(path_or_name):
-    """Read a scene file, or a built-in scene by name (``demo``: the rib in a trough)."""
-    text = None
+    """Read a scene file, or a built-in scene by name (``demo``: the rib in a trough).
+
+    The relative ``file`` of a body's shape (points, stl) is taken from the scene file's folder
+    (and kept as that absolute path in the scene's data)."""
     if str(path_or_name) in BUILTIN_SCENES:
         text = resources.files("vibro_openmm").joinpath(f"scenes/{path_or_name}.toml").read_text()
         source = f"built-in scene {path_or_name!r}"
-    else:
-        path = Path(path_or_name)
-        if not path.is_file():
-            raise UserError(f"scene file {str(path)!r} not found; give a path to a .toml file or "
-                            f"one of the built-in scenes: {', '.join(BUILTIN_SCENES)}")
-        text, source = path.read_text(), str(path)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"{source}: not valid TOML: {err}") from None
-    return parse_scene(doc, source)
+        return parse_scene(parse_toml(text, source), source)
+    path = Path(path_or_name)
+    if not path.is_file():
+        raise UserError(f"scene file {str(path)!r} not found; give a path to a .toml file or "
+                        f"one of the built-in scenes: {', '.join(BUILTIN_SCENES)}")
+    scene = parse_scene(read_toml(path), str(path))
+    from .section import resolve_shape_files
+    resolve_shape_files(scene.data["bodies"], path.parent)
+    return scene
 
 
 def scene_reference():

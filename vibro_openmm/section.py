@@ -11,12 +11,14 @@ import difflib
 import inspect
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from . import contact, loading, units
 from .errors import UserError
 from .geometry import Body, Contour, read_contours, segment_bodies, shapes
+from .geometry.contours import FREE_SIDES
 from .geometry.stl import section_stl
 from .system import DEMSystem
 
@@ -54,41 +56,147 @@ class Section:
     contact_time: float
 
 
-def _shape_contours(spec, where):
-    spec = dict(spec)
-    kind = spec.pop("type", None)
-    if kind == "points":
-        path = spec.pop("file", None)
-        if path is None:
-            raise UserError(f"{where}.shape: type 'points' needs file = 'PATH.csv' or '.json'")
-        return read_contours(path, closed=spec.pop("closed", None), free=spec.pop("free", None),
-                             scale=float(spec.pop("scale", 1.0)))
-    if kind == "stl":
-        try:
-            return section_stl(spec.pop("file"), spec.pop("origin_mm"), spec.pop("normal"),
-                               spec.pop("u_axis", None), float(spec.pop("scale", 1.0)))
-        except KeyError as err:
-            raise UserError(f"{where}.shape: type 'stl' needs file, origin_mm and normal (missing "
-                            f"{err.args[0]})") from None
-    if kind not in SHAPES:
-        near = difflib.get_close_matches(str(kind), list(SHAPES) + ["points", "stl"], n=1)
-        raise UserError(f"{where}.shape.type = {kind!r}: use one of "
-                        f"{', '.join(list(SHAPES) + ['points', 'stl'])}"
+#: Keys of the file shapes: key -> (kind, required, what is allowed). Kinds: "str", "bool",
+#: "free" (a free side), "scale" (a finite factor > 0), "vector3" (three finite numbers).
+FILE_SHAPE_KEYS = {
+    "points": {"file": ("str", True, "the path of a .csv or .json point list (relative to the "
+                                     "scene file)"),
+               "closed": ("bool", False, "true or false: whether the contour is closed"),
+               "free": ("free", False, "the free side: " + ", ".join(FREE_SIDES)),
+               "scale": ("scale", False, "a finite factor > 0 from the file's unit to mm")},
+    "stl": {"file": ("str", True, "the path of an STL mesh (relative to the scene file)"),
+            "origin_mm": ("vector3", True, "a point of the cutting plane: 3 finite numbers, mm"),
+            "normal": ("vector3", True, "the plane's normal: 3 finite numbers, not all zero"),
+            "u_axis": ("vector3", False, "the section's x axis: 3 finite numbers"),
+            "scale": ("scale", False, "a finite factor > 0 from the file's unit to mm")},
+}
+
+
+def _number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and \
+        math.isfinite(value)
+
+
+def _shape_value_ok(kind, value):
+    if kind == "str":
+        return isinstance(value, str) and value != ""
+    if kind == "bool":
+        return isinstance(value, bool)
+    if kind == "free":
+        return isinstance(value, str) and value in FREE_SIDES
+    if kind == "scale":
+        return _number(value) and value > 0
+    if kind == "vector3":
+        return isinstance(value, list) and len(value) == 3 and all(_number(v) for v in value)
+    if kind == "int":
+        return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+    return _number(value)                               # "float"
+
+
+def _unknown(where, key, kind, known):
+    near = difflib.get_close_matches(key, known, n=1)
+    raise UserError(f"{where}.shape.{key}: not a parameter of {kind}; known: {', '.join(known)}"
+                    + (f"; did you mean {near[0]!r}?" if near else ""))
+
+
+def _builtin_parameters(kind):
+    """The shape table's keys of a built-in shape: key -> (function parameter, kind, radians)."""
+    out = {}
+    for name, p in inspect.signature(SHAPES[kind]).parameters.items():
+        default = p.default
+        sort = "bool" if isinstance(default, bool) else (
+            "int" if isinstance(default, int) and name != "tolerance" else "float")
+        if sort != "float":
+            out[name] = (name, sort, False)
+        elif name.endswith("_angle"):
+            out[name + "_deg"] = (name, sort, True)
+            out[name] = (name, sort, False)                 # unitless spelling, rad
+        else:
+            out[name + "_mm"] = (name, sort, False)
+            if name != "tolerance":
+                out[name] = (name, sort, False)             # unitless spelling, mm
+    return out
+
+
+_SORT_TEXT = {"bool": "true or false", "int": "a whole number >= 0", "float": "a finite number"}
+
+
+def check_shape(spec, where):
+    """Check a body's ``shape`` table before any geometry is built: a known type, only the keys
+    of that type, each of its kind (numbers finite, booleans real booleans, counts whole).
+
+    Raises
+    ------
+    UserError
+        Naming ``<where>.shape.<key>``, the value and what to give.
+    """
+    if not isinstance(spec, dict):
+        raise UserError(f"{where}.shape = {spec!r:.80}: give a table {{type = ..., ...}}")
+    kind = spec.get("type")
+    types = list(SHAPES) + list(FILE_SHAPE_KEYS)
+    if not isinstance(kind, str) or kind not in types:
+        near = difflib.get_close_matches(str(kind), types, n=1) if isinstance(kind, str) else []
+        raise UserError(f"{where}.shape.type = {kind!r:.80}: use one of {', '.join(types)}"
                         + (f"; did you mean {near[0]!r}?" if near else ""))
-    function = SHAPES[kind]
-    params = inspect.signature(function).parameters
+    if kind in FILE_SHAPE_KEYS:
+        keys = FILE_SHAPE_KEYS[kind]
+        for key, value in spec.items():
+            if key == "type":
+                continue
+            if key not in keys:
+                _unknown(where, key, kind, list(keys))
+            sort, _, allowed = keys[key]
+            if not _shape_value_ok(sort, value):
+                raise UserError(f"{where}.shape.{key} = {value!r:.80}: give {allowed}")
+        for key, (_, required, allowed) in keys.items():
+            if required and key not in spec:
+                raise UserError(f"{where}.shape: type {kind!r} needs {key} ({allowed})")
+        if kind == "stl" and not any(spec["normal"]):
+            raise UserError(f"{where}.shape.normal = {spec['normal']!r}: give a non-zero 3-vector")
+        return
+    params = _builtin_parameters(kind)
+    seen = {}
+    for key, value in spec.items():
+        if key == "type":
+            continue
+        if key not in params or key == "tolerance":
+            _unknown(where, key, kind, [k for k, (n, _, _) in params.items()
+                                        if k.endswith(("_mm", "_deg")) or n == k])
+        name, sort, _ = params[key]
+        if name in seen:
+            raise UserError(f"{where}.shape: {seen[name]} and {key} give the same parameter; "
+                            "give one")
+        seen[name] = key
+        if not _shape_value_ok(sort, value):
+            raise UserError(f"{where}.shape.{key} = {value!r:.80}: give {_SORT_TEXT[sort]}")
+
+
+def resolve_shape_files(bodies, root):
+    """Make the relative ``file`` of each body's shape table relative to ``root`` (the scene
+    file's folder), in place: a scene means the same files from any working directory."""
+    for b in bodies:
+        shape = b.get("shape")
+        if isinstance(shape, dict) and isinstance(shape.get("file"), str) and shape["file"] and \
+                not Path(shape["file"]).is_absolute():
+            shape["file"] = str((Path(root) / shape["file"]).resolve())
+
+
+def _shape_contours(spec, where):
+    check_shape(spec, where)
+    spec = dict(spec)
+    kind = spec.pop("type")
+    if kind == "points":
+        return read_contours(spec["file"], closed=spec.get("closed"), free=spec.get("free"),
+                             scale=float(spec.get("scale", 1.0)))
+    if kind == "stl":
+        return section_stl(spec["file"], spec["origin_mm"], spec["normal"], spec.get("u_axis"),
+                           float(spec.get("scale", 1.0)))
+    params = _builtin_parameters(kind)
     kwargs = {}
     for key, value in spec.items():
-        name = key[:-3] if key.endswith("_mm") else key
-        if name.endswith("_deg"):
-            name, value = name[:-4], math.radians(value)
-        if name not in params or name == "tolerance" and not key.endswith("_mm"):
-            known = [f"{p}_mm" if p not in ("hole_count", "open_top") else p for p in params]
-            near = difflib.get_close_matches(key, known, n=1)
-            raise UserError(f"{where}.shape.{key}: not a parameter of {kind}; known: "
-                            f"{', '.join(known)}" + (f"; did you mean {near[0]!r}?" if near else ""))
-        kwargs[name] = value
-    return function(**kwargs)
+        name, _, degrees = params[key]
+        kwargs[name] = math.radians(value) if degrees else value
+    return SHAPES[kind](**kwargs)
 
 
 def _wall_contours(walls, where):

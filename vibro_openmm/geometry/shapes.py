@@ -16,11 +16,21 @@ from .contours import Contour
 
 #: Default largest chord-to-arc deviation of arc polylines, mm.
 ARC_TOLERANCE = 1e-3
+#: Most points of one arc polyline (a radius or tolerance that would need more is refused).
+MAX_ARC_POINTS = 1_000_000
 
 
 def _arc_steps(radius, sweep, tolerance):
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise UserError(f"tolerance = {tolerance!r} mm; give a positive chord tolerance in mm "
+                        f"(default {ARC_TOLERANCE:g})")
     dtheta = 2.0 * np.arccos(max(1.0 - tolerance / radius, -1.0))
-    return max(int(np.ceil(abs(sweep) / dtheta)), 2)
+    steps = abs(sweep) / dtheta if dtheta > 0 else np.inf
+    if not steps <= MAX_ARC_POINTS:
+        raise UserError(f"an arc of radius {radius:.4g} mm at tolerance {tolerance:.4g} mm would "
+                        f"need more than {MAX_ARC_POINTS:,} points; raise tolerance_mm or use "
+                        "sizes in mm (not um)")
+    return max(int(np.ceil(steps)), 2)
 
 
 def arc(centre, radius, start, sweep, tolerance=ARC_TOLERANCE):

@@ -7,7 +7,6 @@ set) are found here, for the task expansion and the merge. Units: mm.
 """
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -85,11 +84,8 @@ def load_study(path):
     path = Path(path)
     if not path.is_file():
         raise UserError(f"study file {str(path)!r} not found; give the path of a .toml study file")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"{path}: not valid TOML: {err}") from None
-    return parse_study(doc, str(path), path.parent)
+    from ..scene import read_toml
+    return parse_study(read_toml(path, "study file"), str(path), path.parent)
 
 
 def _named_body(study, key):

@@ -389,10 +389,30 @@ def read_contours(path, closed=None, free=None, scale=1.0):
     path = Path(path)
     if not path.exists():
         raise UserError(f"contour file {str(path)!r} does not exist; check the path")
+    if not path.is_file():
+        raise UserError(f"contour file {str(path)!r} is not a file (a directory?); give the path "
+                        "of a .csv or .json point list")
+    if closed is not None and not isinstance(closed, bool):
+        raise UserError(f"{path}: closed = {closed!r}; give true or false")
+    if not (isinstance(scale, (int, float)) and not isinstance(scale, bool)
+            and np.isfinite(scale) and scale > 0):
+        raise UserError(f"{path}: scale = {scale!r}; give a finite factor > 0 from the file's "
+                        "unit to mm")
     suffix = path.suffix.lower()
+    if suffix not in (".csv", ".json"):
+        raise UserError(f"contour file {str(path)!r}: suffix {suffix!r} is not supported; "
+                        "use .csv or .json")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise UserError(f"contour file {str(path)!r} is not UTF-8 text (byte {err.start}: "
+                        f"{err.reason}); give a text point list") from None
+    except OSError as err:
+        raise UserError(f"contour file {str(path)!r} cannot be read ({err.strerror or err})") \
+            from None
     if suffix == ".csv":
         rows = []
-        for k, line in enumerate(path.read_text().splitlines()):
+        for k, line in enumerate(text.splitlines()):
             line = line.split("#", 1)[0].strip()
             if not line:
                 continue
@@ -401,21 +421,44 @@ def read_contours(path, closed=None, free=None, scale=1.0):
                 rows.append([float(parts[0]), float(parts[1])])
             except (ValueError, IndexError):
                 if rows:
-                    raise UserError(f"{path}: line {k + 1} {line!r} is not an 'x, y' pair") from None
+                    raise UserError(f"{path}: line {k + 1} {line!r:.80} is not an 'x, y' pair") \
+                        from None
+        if not rows:
+            raise UserError(f"{path}: no 'x, y' lines; give one point per line")
         if closed is None:
             raise UserError(f"{path}: closed is not given; say whether the CSV contour is closed")
         specs = [dict(points=rows, name=path.stem)]
-    elif suffix == ".json":
-        data = json.loads(path.read_text())
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise UserError(f"contour file {str(path)!r} is not valid JSON ({err}); give a list "
+                            "of [x, y] pairs or objects with 'points'") from None
+        except RecursionError:
+            raise UserError(f"contour file {str(path)!r}: lists nested too deeply to read; give "
+                            "a list of [x, y] pairs") from None
         if isinstance(data, dict):
             specs = [data]
-        elif data and isinstance(data[0], dict):
+        elif isinstance(data, list) and data and isinstance(data[0], dict):
             specs = data
-        else:
+        elif isinstance(data, list) and data:
             specs = [dict(points=data, name=path.stem)]
-    else:
-        raise UserError(f"contour file {str(path)!r}: suffix {suffix!r} is not supported; "
-                        "use .csv or .json")
+        else:
+            raise UserError(f"{path}: the JSON is {type(data).__name__} {data!r:.60}; give a list "
+                            "of [x, y] pairs, or an object (or list of objects) with 'points'")
+    for k, spec in enumerate(specs):
+        if not isinstance(spec, dict):
+            raise UserError(f"{path}: contour {k} is {spec!r:.60}, not an object; give every "
+                            "contour as {'points': [...], 'closed': ...}")
+        bad = sorted(set(spec) - {"points", "closed", "free", "name"})
+        if bad:
+            raise UserError(f"{path}: contour {k} has the unknown key {bad[0]!r}; the keys are "
+                            "points, closed, free, name")
+        for key, ok, what in (("closed", lambda v: isinstance(v, bool), "true or false"),
+                              ("free", lambda v: v in FREE_SIDES, "one of " + ", ".join(FREE_SIDES)),
+                              ("name", lambda v: isinstance(v, str), "a string")):
+            if key in spec and not (isinstance(spec[key], (bool, str)) and ok(spec[key])):
+                raise UserError(f"{path}: contour {k}: {key} = {spec[key]!r:.60}; give {what}")
     out = []
     for k, spec in enumerate(specs):
         if "points" not in spec:
@@ -425,6 +468,10 @@ def read_contours(path, closed=None, free=None, scale=1.0):
             raise UserError(f"{path}: contour {k} does not say whether it is closed; add "
                             "'closed': true or false")
         f = free or spec.get("free") or ("outside" if c else "left")
-        pts = _as_points(spec["points"], spec.get("name", f"{path.stem}[{k}]")) * scale
-        out.append(Contour(pts, c, f, spec.get("name", f"{path.stem}[{k}]")))
+        name = spec.get("name", f"{path.stem}[{k}]")
+        try:
+            pts = _as_points(spec["points"], name) * scale
+            out.append(Contour(pts, c, f, name))
+        except UserError as err:
+            raise UserError(f"{path}: {err}") from None
     return out

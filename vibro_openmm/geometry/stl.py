@@ -10,6 +10,8 @@ outside). A CAD export goes to section contours in one call::
 Units: mm (the mesh's own unit times ``scale``).
 """
 
+from pathlib import Path
+
 import numpy as np
 import trimesh
 from matplotlib.path import Path as MplPath
@@ -80,6 +82,16 @@ def _chain(segments, tol):
     return loops
 
 
+def _vector3(value, what):
+    try:
+        v = np.asarray(value, float)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise UserError(f"{what} = {value!r:.80}; give a 3-vector of finite numbers")
+    return v
+
+
 def section_mesh(mesh, origin, normal, u_axis=None, name="section"):
     """Contours of the section of a watertight mesh by a plane.
 
@@ -104,9 +116,10 @@ def section_mesh(mesh, origin, normal, u_axis=None, name="section"):
     UserError
         When the plane misses the mesh or the section is not made of closed loops.
     """
-    origin = np.asarray(origin, float)
-    n = np.asarray(normal, float)
-    if n.shape != (3,) or np.linalg.norm(n) == 0:
+    origin, n = _vector3(origin, "plane origin_mm"), _vector3(normal, "plane normal")
+    if u_axis is not None:
+        _vector3(u_axis, "plane u_axis")
+    if np.linalg.norm(n) == 0:
         raise UserError(f"plane normal = {normal!r}; give a non-zero 3-vector")
     n = n / np.linalg.norm(n)
     lines = trimesh.intersections.mesh_plane(mesh, n, origin)
@@ -142,10 +155,21 @@ def section_stl(path, origin, normal, u_axis=None, scale=1.0, name=None):
     scale : float
         Factor from the file's unit to mm (1000 for metres).
     """
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"mesh file {str(path)!r} " + ("is not a file" if path.exists() else
+                        "does not exist") + "; give the path of an STL file")
+    if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+        raise UserError(f"mesh file {str(path)!r}: scale = {scale!r}; give a finite factor > 0")
     try:
         mesh = trimesh.load_mesh(path)
-    except (OSError, ValueError) as exc:
-        raise UserError(f"mesh file {str(path)!r} cannot be read ({exc}); give an STL file") from exc
+    except Exception as exc:       # trimesh's parsers fail on bad bytes in many ways
+        raise UserError(f"mesh file {str(path)!r} cannot be read as a mesh ({type(exc).__name__}: "
+                        f"{str(exc)[:200]}); give an STL file") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or \
+            not np.all(np.isfinite(mesh.vertices)):
+        raise UserError(f"mesh file {str(path)!r} holds no usable triangle mesh (empty, not a "
+                        "mesh, or with inf/nan vertices); give an STL file of the part")
     if scale != 1.0:
         mesh = mesh.copy()
         mesh.apply_scale(scale)

@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import pickle
 import sys
 import time as _time
@@ -405,13 +406,7 @@ def _field_grid(section, t_start, period):
     """The section's field averager: a grid over the bodies' bounds at rest, in the container's
     frame (``technology.fields_frame``) or the lab's, from ``t_start`` (ms) over whole periods."""
     scene = section.scene
-    d = scene.data["media"]["diameter_mm"]
-    spacing = scene.data["output"]["field_grid_mm"] or 2.0 * d
-    pts = np.vstack([b.bounds for b in section.bodies]) if section.bodies else \
-        section.system.positions
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    x = np.arange(lo[0], hi[0] + 0.5 * spacing, spacing)
-    y = np.arange(lo[1], hi[1] + 0.5 * spacing, spacing)
+    x, y, spacing = _field_axes(section)
     k = container_body(scene.data["bodies"])
     if scene.data["technology"]["fields_frame"] == "container" and k is not None:
         return FieldAverager(x, y, spacing, frame=scene.motion_laws()[k], frame_name="container",
@@ -468,6 +463,8 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     section = build_section(scene)
     check_start(section.system)
     bin_length(section)
+    technology_inputs(scene, section.system)
+    check_field_grid(section)
     scheme = scene.data["integrator"]["scheme"]
     check_stability(scheme, section.dt, section.contact_time, opts.force,
                     name="integrator.time_step_ms")
@@ -484,6 +481,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
         switch="--until-converged" if opts.until_converged else "run.until_converged = true") \
         if until else None
     out_dir = Path(out_dir)
+    check_out_dir(out_dir)
     checkpoint = out_dir / checkpoint_name
     fingerprint = _fingerprint(scene.to_toml(), opts, duration, until)
     if opts.resume:
@@ -498,6 +496,82 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
         choose_platform(opts.platform, opts.precision)
     return dict(section=section, scheme=scheme, dt=section.dt, duration=duration,
                 total_steps=total, fingerprint=fingerprint, window=window, convergence=rule)
+
+
+def check_out_dir(out_dir):
+    """Refuse an output directory that is a file, lies below a file, or cannot be written (the
+    nearest existing folder on its path is not writable); touches nothing."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--out {str(out_dir)!r} is a file, not a directory; give a directory "
+                        "(a new one is made)")
+    existing = out_dir
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UserError(f"--out {str(out_dir)!r}: {str(existing)!r} on its path is a file; give "
+                        "a directory path")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"--out {str(out_dir)!r}: {str(existing)!r} is not writable; give a "
+                        "directory you can write to")
+
+
+#: Most cells of the media fields' grid (output.field_grid_mm).
+MAX_FIELD_CELLS = 1_000_000
+
+
+def _field_axes(section):
+    """The field grid's x and y cell centres and its spacing (mm), as :func:`_field_grid` makes
+    them; a grid of more than :data:`MAX_FIELD_CELLS` cells is refused before it is made."""
+    scene = section.scene
+    spacing = scene.data["output"]["field_grid_mm"] or 2.0 * scene.data["media"]["diameter_mm"]
+    pts = np.vstack([b.bounds for b in section.bodies]) if section.bodies else \
+        section.system.positions
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    cells = np.prod((hi - lo) / spacing + 1.5)
+    if not cells <= MAX_FIELD_CELLS:
+        key = "output.field_grid_mm" if scene.data["output"]["field_grid_mm"] else \
+            "output.field_grid_mm (default: two media.diameter_mm)"
+        raise UserError(f"{key} = {spacing!r}: the media fields over the bodies' "
+                        f"{hi[0] - lo[0]:.4g} x {hi[1] - lo[1]:.4g} mm would need about "
+                        f"{cells:.3g} grid cells (at most {MAX_FIELD_CELLS:,}); give a coarser "
+                        "field_grid_mm, in mm")
+    x = np.arange(lo[0], hi[0] + 0.5 * spacing, spacing)
+    y = np.arange(lo[1], hi[1] + 0.5 * spacing, spacing)
+    return x, y, spacing
+
+
+def check_field_grid(section):
+    """Refuse a media field grid of more than :data:`MAX_FIELD_CELLS` cells."""
+    _field_axes(section)
+
+
+def technology_inputs(scene, system):
+    """The technology models' inputs of a scene (:func:`models.inputs_from_table`), the media
+    radius the mean of ``system``'s media: built up front, so that a part without hardness or
+    yield stress is refused before the run, not while its results are written."""
+    n = system.n_media
+    tech_table = {k: v for k, v in scene.data["technology"].items()
+                  if v is not None and k not in STATISTICS_KEYS}
+    part, media = _part_material(scene), scene.material(scene.data["media"]["material"])
+    return models.inputs_from_table(tech_table, part, media,
+                                    float(np.mean(system.radius[:n])) if n else 1.0,
+                                    scene.pair_properties(media.name, part.name).friction)
+
+
+def _load_checkpoint(path):
+    """The saved state of ``path``; an empty, truncated or foreign file is a UserError."""
+    try:
+        with open(path, "rb") as handle:
+            saved = pickle.load(handle)
+    except Exception as err:    # unpickling bad bytes fails in many ways (EOF, value, type...)
+        raise UserError(f"--resume: {path} is damaged or not a vibro-openmm checkpoint "
+                        f"({type(err).__name__}: {str(err)[:120]}); run again without --resume "
+                        "in a new directory") from None
+    if not isinstance(saved, dict) or "fingerprint" not in saved:
+        raise UserError(f"--resume: {path} is not a vibro-openmm checkpoint; run again without "
+                        "--resume in a new directory")
+    return saved
 
 
 def record_overrides(scene, opts):
@@ -537,8 +611,7 @@ def run_job(scene, out_dir, opts=None):
     wall_start = _time.perf_counter()
 
     if opts.resume:
-        with open(ckpt_path, "rb") as handle:
-            saved = pickle.load(handle)
+        saved = _load_checkpoint(ckpt_path)
         if saved["fingerprint"] != job["fingerprint"]:
             raise UserError(f"--resume: {ckpt_path} belongs to another scene or other options "
                             "(engine, platform, precision, duration); resume with the same ones")
@@ -559,8 +632,12 @@ def run_job(scene, out_dir, opts=None):
         stats, fields, bins = job_statistics(section, system, total, dt, job["window"])
         monitor = ConvergenceMonitor(job["convergence"]) if job["convergence"] else None
         done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
-        out_dir.mkdir(parents=True, exist_ok=True)
-        atomic.write_text(out_dir / "scene.toml", scene.to_toml())
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            atomic.write_text(out_dir / "scene.toml", scene.to_toml())
+        except OSError as err:
+            raise UserError(f"--out {str(out_dir)!r} cannot be written ({err.strerror or err}); "
+                            "give a directory you can write to") from None
     for name in (CHECKPOINT, RESULTS, "scene.toml"):      # left by a run killed mid-write
         atomic.remove_stale(out_dir / name)
 
@@ -821,13 +898,7 @@ def write_job_outputs(scene, out_dir, system, stats, fields, events, provenance,
     """
     from . import report, results as results_io
     out_dir = Path(out_dir)
-    n = system.n_media
-    tech_table = {k: v for k, v in scene.data["technology"].items()
-                  if v is not None and k not in STATISTICS_KEYS}
-    part, media = _part_material(scene), scene.material(scene.data["media"]["material"])
-    inputs = models.inputs_from_table(tech_table, part, media,
-                                      float(np.mean(system.radius[:n])) if n else 1.0,
-                                      scene.pair_properties(media.name, part.name).friction)
+    inputs = technology_inputs(scene, system)
     seg = stats.segment_table()
     tech = models.evaluate(seg, stats.duration, inputs)
     vibration_ms = max(float(provenance["simulated_time"]) - system.time, 1e-300)

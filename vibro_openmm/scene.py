@@ -406,6 +406,11 @@ def _validate_cross_references(scene):
     for p in data["contact"]["pairs"]:
         for m in p["materials"]:
             scene.material(m)
+    media = data["media"]
+    if media["count"] and media["fill_height_mm"] is not None:
+        raise UserError(f"media.count = {media['count']} and media.fill_height_mm = "
+                        f"{media['fill_height_mm']!r}: both say how many media to place; give "
+                        "only one")
     if not data["bodies"] and not data["media"]["particles"]:
         raise UserError("the scene has neither bodies nor particles: add [[bodies]] or "
                         "[[media.particles]]")

@@ -247,6 +247,7 @@ def build_section(scene):
     r_min = 0.5 * media["diameter_mm"] * (1.0 - media["diameter_spread"])
     if explicit.count:
         r_min = min(r_min, float(explicit.radius.min()))
+    _check_sizes(scene, bodies, r_min)
     segments = []
     first = 0
     for k, (body, b) in enumerate(zip(bodies, data["bodies"])):
@@ -258,6 +259,7 @@ def build_section(scene):
         if explicit.count:
             raise UserError("media: give either explicit [[media.particles]] or count / "
                             "fill_height_mm, not both")
+        _check_fill_height(media["fill_height_mm"], bodies)
         count = media["count"] or None
         placement = loading.place_media(bodies, segments, _media_radii(scene, media["count"] or 1)
                                         if count else 0.5 * media["diameter_mm"], count=count,
@@ -287,6 +289,59 @@ def build_section(scene):
     dt = data["integrator"]["time_step_ms"] or contact.default_time_step(
         t_c, data["integrator"]["time_step_fraction"])
     return Section(scene, bodies, segments, placement, system, dt, t_c)
+
+
+#: Most boundary pseudo-particles, and most media, a scene may ask for (far above what a run on one
+#: GPU can simulate; beyond it the arrays alone would need gigabytes).
+MAX_PARTICLES = 2_000_000
+
+
+def _check_sizes(scene, bodies, r_min):
+    """Refuse a scene whose segments or media would number in the millions (a diameter or segment
+    length in um given as mm, say) before any array is made."""
+    data = scene.data
+    media = data["media"]
+    total = 0.0
+    for body, b in zip(bodies, data["bodies"]):
+        total += body.length / (b["segment_length_mm"] or 2.0 * r_min)
+    if total > MAX_PARTICLES:
+        key = "bodies[].segment_length_mm" if all(b["segment_length_mm"] for b in data["bodies"]) \
+            else f"media.diameter_mm = {media['diameter_mm']!r}"
+        raise UserError(f"{key}: the bodies' {sum(b.length for b in bodies):.4g} mm of contour "
+                        f"would be cut into about {total:.3g} boundary segments (at most "
+                        f"{MAX_PARTICLES:,}); give the sizes in mm, larger media or a longer "
+                        "segment_length_mm")
+    if media["count"] > MAX_PARTICLES:
+        raise UserError(f"media.count = {media['count']}: more than {MAX_PARTICLES:,} media; "
+                        "lower the count")
+    if media["fill_height_mm"] is not None or media["count"]:
+        boxes = [b.bounds for b in bodies if b.encloses]
+        if boxes:
+            lo = np.max([b[0] for b in boxes], axis=0)
+            hi = np.min([b[1] for b in boxes], axis=0)
+            pitch = 2.0 * 0.5 * media["diameter_mm"] * (1.0 + media["diameter_spread"])
+            sites = float(np.prod(np.maximum(hi - lo, 0.0))) / (pitch * pitch * np.sqrt(3) / 2)
+            if sites > 4 * MAX_PARTICLES:
+                raise UserError(f"media.diameter_mm = {media['diameter_mm']!r}: the container's "
+                                f"box holds about {sites:.3g} media of that size (at most "
+                                f"{MAX_PARTICLES:,} are placed); give the diameter in mm or a "
+                                "count with larger media")
+
+
+def _check_fill_height(fill, bodies):
+    """A fill height inside the container's box (above it, the media would be clamped to the
+    rim without a word)."""
+    if fill is None:
+        return
+    boxes = [b.bounds for b in bodies if b.encloses]
+    if not boxes:
+        return
+    lo = max(float(b[0][1]) for b in boxes)
+    hi = min(float(b[1][1]) for b in boxes)
+    if not lo < fill <= hi:
+        raise UserError(f"media.fill_height_mm = {fill!r}: the container spans y = {lo:.4g} to "
+                        f"{hi:.4g} mm (scene frame); give a fill height above {lo:.4g} and at most "
+                        f"{hi:.4g} mm, or a media.count")
 
 
 def _renumber(seg, body_id, first, pseudo_radius):

@@ -373,8 +373,9 @@ class TechnologyInputs:
                 raise UserError(f"technology.{name} = {getattr(self, name)!r}: give a positive value")
         if self.part.hardness <= 0 and (self.dynamic_hardness is None or self.flow_pressure is None):
             raise UserError(f"material {self.part.name}: hardness_mpa = {self.part.hardness}: the "
-                            "technology models need the part's hardness (or give dynamic_hardness "
-                            "and flow_pressure)")
+                            "technology models need the part's hardness; give hardness_mpa in "
+                            f"[materials.{self.part.name}] (or technology.dynamic_hardness_mpa "
+                            "and technology.flow_pressure_mpa)")
         if not self.friction >= 0:
             raise UserError(f"contact friction = {self.friction!r} between the media and the part: "
                             "give a non-negative Coulomb coefficient")

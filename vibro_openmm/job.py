@@ -461,6 +461,9 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     """
     _check_options(opts)
     section = build_section(scene)
+    if section.system.n_media == 0:
+        raise UserError("media: the scene places no media (media.count = 0, no "
+                        "media.fill_height_mm, no [[media.particles]]); give a media.count")
     check_start(section.system)
     bin_length(section)
     technology_inputs(scene, section.system)

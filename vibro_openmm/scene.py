@@ -28,13 +28,19 @@ INTEGRATORS = ("abm4_pece", "abm4_pec", "verlet")
 #: Checks of float keys ("positive" means finite and > 0: the schema refuses inf and nan anyway).
 POSITIVE = dict(check=lambda v: math.isfinite(v) and v > 0, allowed="a finite number > 0")
 NON_NEGATIVE = dict(check=lambda v: math.isfinite(v) and v >= 0, allowed="a finite number >= 0")
+#: Fastest impact speed a scene may calibrate at, m/s (far above any vibratory machine's; beyond it
+#: the contact laws' scales overflow).
+MAX_SPEED_M_S = 1000.0
 FRACTION = dict(check=lambda v: 0 < v <= 1, allowed="a number in (0, 1]")
 
 MATERIAL_KEYS = {
-    "youngs_modulus_mpa": Key("float", REQUIRED, "Young's modulus E, MPa", **POSITIVE),
+    "youngs_modulus_mpa": Key("float", REQUIRED, "Young's modulus E, MPa",
+                              check=lambda v: 0 < v <= 1e7,
+                              allowed="a modulus in (0, 1e7] MPa (diamond: 1.2e6)"),
     "poisson_ratio": Key("float", REQUIRED, "Poisson's ratio nu", check=lambda v: -1 < v < 0.5,
                          allowed="a number in (-1, 0.5)"),
-    "density_kg_m3": Key("float", REQUIRED, "density, kg/m^3", **POSITIVE),
+    "density_kg_m3": Key("float", REQUIRED, "density, kg/m^3", check=lambda v: 0 < v <= 1e5,
+                         allowed="a density in (0, 1e5] kg/m^3 (osmium: 22,590)"),
     "yield_stress_mpa": Key("float", 0.0, "yield stress, MPa (technology models)", **NON_NEGATIVE),
     "hardness_mpa": Key("float", 0.0, "hardness as a pressure, MPa (technology models)",
                         **NON_NEGATIVE),
@@ -141,7 +147,9 @@ SCENE_SCHEMA = {
                                 **NON_NEGATIVE),
         "reference_speed_m_s": Key("float", None, "impact speed at which restitution is "
                                    "calibrated and contact times estimated, m/s (default: the "
-                                   "largest body peak speed times 2, at least 0.5)", **POSITIVE),
+                                   "largest body peak speed times 2, at least 0.5)",
+                                   check=lambda v: 0 < v <= MAX_SPEED_M_S,
+                                   allowed=f"a speed in (0, {MAX_SPEED_M_S:g}] m/s"),
         "linear_contact_time_ms": Key("float", None, "contact time of the linear law, ms "
                                       "(default: the Hertz contact time)", **POSITIVE),
         "friction_regularisation_per_ms": Key("float", None, "gamma_t of regularised Coulomb "
@@ -375,7 +383,13 @@ class Scene:
         if given is not None:
             return given
         peaks = [law.peak_speed() for law in self.motion_laws()]
-        return max([0.5] + [2.0 * p for p in peaks])
+        speed = max([0.5] + [2.0 * p for p in peaks])
+        if not speed <= MAX_SPEED_M_S:
+            raise UserError(f"the bodies' motion reaches {max(peaks):.4g} m/s (2 x that is the "
+                            "default contact.reference_speed_m_s, at most "
+                            f"{MAX_SPEED_M_S:g} m/s); give motion amplitudes in mm and "
+                            "frequencies in Hz")
+        return speed
 
     def to_toml(self):
         """The checked scene as TOML text (defaults included), for results files."""

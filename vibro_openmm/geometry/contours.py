@@ -23,6 +23,9 @@ from scipy.spatial import cKDTree
 from ..errors import UserError
 
 FREE_SIDES = ("left", "right", "inside", "outside")
+#: Farthest a contour point may lie from the origin, mm (10 km: beyond any machine; float32
+#: positions and the geometry's tolerances would break down long before).
+MAX_COORDINATE = 1e7
 
 
 def _as_points(points, name):
@@ -36,6 +39,10 @@ def _as_points(points, name):
                         "shape (K, 2), in mm")
     if not np.all(np.isfinite(pts)):
         raise UserError(f"contour {name!r}: points contain nan or inf; remove them")
+    if pts.size and np.abs(pts).max() > MAX_COORDINATE:
+        raise UserError(f"contour {name!r}: a point lies {np.abs(pts).max():.4g} mm from the "
+                        f"origin (at most {MAX_COORDINATE:g} mm); check the sizes, position_mm "
+                        "and scale (mm, not um)")
     return pts
 
 

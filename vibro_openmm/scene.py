@@ -25,15 +25,22 @@ from .technology.models import DEFAULT_CUTTING_FRACTION, DEFAULT_WEAR_COEFFICIEN
 from .technology.window import DEFAULT_OBSERVE_PERIODS
 
 INTEGRATORS = ("abm4_pece", "abm4_pec", "verlet")
-POSITIVE = dict(check=lambda v: v > 0, allowed="a positive number")
-NON_NEGATIVE = dict(check=lambda v: v >= 0, allowed="a number >= 0")
+#: Checks of float keys ("positive" means finite and > 0: the schema refuses inf and nan anyway).
+POSITIVE = dict(check=lambda v: math.isfinite(v) and v > 0, allowed="a finite number > 0")
+NON_NEGATIVE = dict(check=lambda v: math.isfinite(v) and v >= 0, allowed="a finite number >= 0")
+#: Fastest impact speed a scene may calibrate at, m/s (far above any vibratory machine's; beyond it
+#: the contact laws' scales overflow).
+MAX_SPEED_M_S = 1000.0
 FRACTION = dict(check=lambda v: 0 < v <= 1, allowed="a number in (0, 1]")
 
 MATERIAL_KEYS = {
-    "youngs_modulus_mpa": Key("float", REQUIRED, "Young's modulus E, MPa", **POSITIVE),
+    "youngs_modulus_mpa": Key("float", REQUIRED, "Young's modulus E, MPa",
+                              check=lambda v: 0 < v <= 1e7,
+                              allowed="a modulus in (0, 1e7] MPa (diamond: 1.2e6)"),
     "poisson_ratio": Key("float", REQUIRED, "Poisson's ratio nu", check=lambda v: -1 < v < 0.5,
                          allowed="a number in (-1, 0.5)"),
-    "density_kg_m3": Key("float", REQUIRED, "density, kg/m^3", **POSITIVE),
+    "density_kg_m3": Key("float", REQUIRED, "density, kg/m^3", check=lambda v: 0 < v <= 1e5,
+                         allowed="a density in (0, 1e5] kg/m^3 (osmium: 22,590)"),
     "yield_stress_mpa": Key("float", 0.0, "yield stress, MPa (technology models)", **NON_NEGATIVE),
     "hardness_mpa": Key("float", 0.0, "hardness as a pressure, MPa (technology models)",
                         **NON_NEGATIVE),
@@ -140,7 +147,9 @@ SCENE_SCHEMA = {
                                 **NON_NEGATIVE),
         "reference_speed_m_s": Key("float", None, "impact speed at which restitution is "
                                    "calibrated and contact times estimated, m/s (default: the "
-                                   "largest body peak speed times 2, at least 0.5)", **POSITIVE),
+                                   "largest body peak speed times 2, at least 0.5)",
+                                   check=lambda v: 0 < v <= MAX_SPEED_M_S,
+                                   allowed=f"a speed in (0, {MAX_SPEED_M_S:g}] m/s"),
         "linear_contact_time_ms": Key("float", None, "contact time of the linear law, ms "
                                       "(default: the Hertz contact time)", **POSITIVE),
         "friction_regularisation_per_ms": Key("float", None, "gamma_t of regularised Coulomb "
@@ -374,7 +383,13 @@ class Scene:
         if given is not None:
             return given
         peaks = [law.peak_speed() for law in self.motion_laws()]
-        return max([0.5] + [2.0 * p for p in peaks])
+        speed = max([0.5] + [2.0 * p for p in peaks])
+        if not speed <= MAX_SPEED_M_S:
+            raise UserError(f"the bodies' motion reaches {max(peaks):.4g} m/s (2 x that is the "
+                            "default contact.reference_speed_m_s, at most "
+                            f"{MAX_SPEED_M_S:g} m/s); give motion amplitudes in mm and "
+                            "frequencies in Hz")
+        return speed
 
     def to_toml(self):
         """The checked scene as TOML text (defaults included), for results files."""
@@ -389,10 +404,13 @@ def _validate_cross_references(scene):
         raise UserError(f"bodies: the name {dupes[0]!r} is used twice; give each body its own name")
     for name in scene.material_names():
         scene.material(name)
+    from .section import check_shape
     for i, b in enumerate(data["bodies"]):
         if b["shape"] is None and not b["walls"]:
             raise UserError(f"bodies[{i}] ({b['name']}): give a shape = {{type = ...}} or "
                             f"[[bodies.walls]]")
+        if b["shape"] is not None:
+            check_shape(b["shape"], f"bodies[{i}] ({b['name']})")
     _validate_section_plane(data["bodies"])
     tech = data["technology"]
     if tech["observe_from_ms"] is not None and tech["observe_from_periods"] is not None:
@@ -402,6 +420,11 @@ def _validate_cross_references(scene):
     for p in data["contact"]["pairs"]:
         for m in p["materials"]:
             scene.material(m)
+    media = data["media"]
+    if media["count"] and media["fill_height_mm"] is not None:
+        raise UserError(f"media.count = {media['count']} and media.fill_height_mm = "
+                        f"{media['fill_height_mm']!r}: both say how many media to place; give "
+                        "only one")
     if not data["bodies"] and not data["media"]["particles"]:
         raise UserError("the scene has neither bodies nor particles: add [[bodies]] or "
                         "[[media.particles]]")
@@ -455,23 +478,49 @@ def parse_scene(doc, source="<dict>"):
 BUILTIN_SCENES = ("demo",)
 
 
+def read_toml(path, what="scene file"):
+    """The parsed TOML document of a user's file; any unreadable, non-UTF-8, invalid or absurdly
+    nested file is a :class:`UserError` naming it."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise UserError(f"{what} {str(path)!r} is not UTF-8 text (byte {err.start}: "
+                        f"{err.reason}); save it as a UTF-8 TOML file") from None
+    except OSError as err:
+        raise UserError(f"{what} {str(path)!r} cannot be read ({err.strerror or err}); give a "
+                        "readable .toml file") from None
+    return parse_toml(text, str(path))
+
+
+def parse_toml(text, source):
+    """``tomllib.loads`` with its failures (invalid TOML, nesting too deep) as a UserError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise UserError(f"{source}: not valid TOML: {err}") from None
+    except RecursionError:
+        raise UserError(f"{source}: arrays or tables nested too deeply to read; a scene needs "
+                        "only a few levels") from None
+
+
 def load_scene(path_or_name):
-    """Read a scene file, or a built-in scene by name (``demo``: the rib in a trough)."""
-    text = None
+    """Read a scene file, or a built-in scene by name (``demo``: the rib in a trough).
+
+    The relative ``file`` of a body's shape (points, stl) is taken from the scene file's folder
+    (and kept as that absolute path in the scene's data)."""
     if str(path_or_name) in BUILTIN_SCENES:
         text = resources.files("vibro_openmm").joinpath(f"scenes/{path_or_name}.toml").read_text()
         source = f"built-in scene {path_or_name!r}"
-    else:
-        path = Path(path_or_name)
-        if not path.is_file():
-            raise UserError(f"scene file {str(path)!r} not found; give a path to a .toml file or "
-                            f"one of the built-in scenes: {', '.join(BUILTIN_SCENES)}")
-        text, source = path.read_text(), str(path)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"{source}: not valid TOML: {err}") from None
-    return parse_scene(doc, source)
+        return parse_scene(parse_toml(text, source), source)
+    path = Path(path_or_name)
+    if not path.is_file():
+        raise UserError(f"scene file {str(path)!r} not found; give a path to a .toml file or "
+                        f"one of the built-in scenes: {', '.join(BUILTIN_SCENES)}")
+    scene = parse_scene(read_toml(path), str(path))
+    from .section import resolve_shape_files
+    resolve_shape_files(scene.data["bodies"], path.parent)
+    return scene
 
 
 def scene_reference():

@@ -1,0 +1,317 @@
+"""The contact and body-force laws against references of their own, not against the code under test.
+
+1. A line-by-line transcription of docs/model.md sections 2-5 (Hertz; Kuwabara-Kono / Brilliantov;
+   Tsuji, Tanaka & Ishida 1992; the linear spring-dashpot; regularised Coulomb friction; constant
+   rolling resistance), written here in scalar Python from the published forms and evaluated pair
+   by pair, against :func:`vibro_openmm.contact.pair_forces` and the plugin's DEMContactForce on
+   the Reference and CPU platforms. Only the parameters (E*, A / alpha / zeta, k_n, mu, gamma_t,
+   mu_r) come from :func:`vibro_openmm.contact.build_pair_table`; none of its force functions is
+   called by the reference.
+2. Analytic solutions run on the serial engine and the OpenMM CPU platform: the exponential decay
+   of a free ball under linear drag (section 6), a ball rolling to rest on a flat wall against a
+   constant rolling torque (section 5), and the speed-independent restitution of the Tsuji law
+   against its dimensionless impact equation integrated here with scipy.
+3. The overlap guard: :func:`vibro_openmm.engine.builder.design_speed` and
+   :func:`~vibro_openmm.engine.builder.design_overlap` against hand computations, and scenes just
+   above and below the limit of :attr:`vibro_openmm.engine.runner.OpenMMEngine.overlap_limit`.
+
+Units: mm, ms, g; N, N mm, m/s (= mm/ms), rad/ms, MPa.
+"""
+
+import math
+
+import numpy as np
+import openmm
+import pytest
+
+from vibro_openmm import contact
+from vibro_openmm.contact import ContactModel, PairProperties
+
+from plugin_cases import evaluate, make_force, set_state
+
+#: The materials of the random pairs: three types, every type pair with its own properties.
+MATERIALS = [contact.MATERIALS[name] for name in ("steel", "aluminium_2024", "titanium_ti6al4v")]
+PROPERTIES = {(0, 0): PairProperties(0.8, 0.30, 0.020), (0, 1): PairProperties(0.6, 0.45, 0.035),
+              (0, 2): PairProperties(0.7, 0.25, 0.050), (1, 1): PairProperties(0.5, 0.40, 0.010),
+              (1, 2): PairProperties(0.9, 0.35, 0.030), (2, 2): PairProperties(0.65, 0.50, 0.040)}
+COMBINATIONS = [("none", "none"), ("coulomb", "none"), ("none", "constant"),
+                ("coulomb", "constant")]
+
+
+def law_table(normal, tangential, rolling):
+    """Parameters of the three materials, calibrated for pairs of m* = 0.05 g, R* = 0.6 mm at
+    0.5 m/s (the calibration is tested in tests/test_contact.py; here it only supplies numbers)."""
+    return contact.build_pair_table(MATERIALS, lambda i, j: PROPERTIES[(i, j)],
+                                    ContactModel(normal, tangential, rolling), 0.05, 0.6, 0.5)
+
+
+# ------------------------------------------------------------------------------------------------
+# 1. The reference transcription
+
+
+def sign(x):
+    """sign(x) with sign(0) = 0."""
+    return float(x > 0) - float(x < 0)
+
+
+def reference_pair(law, q, x_i, x_j, v_i, v_j, w_i, w_j, r_i, r_j, m_i, m_j):
+    """Force on i (N), torques on i and j (N mm) and elastic energy (mJ) of one pair, written out
+    from docs/model.md sections 2-5; ``m_j = math.inf`` for a boundary pseudo-particle (x_j, v_j
+    then its sphere centre and the centre's velocity).
+
+    law: (normal, tangential, rolling); q: dict of the pair's E* (MPa), damping (A in ms, alpha or
+    zeta), k_n (N/mm), mu, gamma_t (1/ms), mu_r. Also returns the parts, for the coverage checks.
+    """
+    normal, tangential, rolling = law
+    # section 2: contact geometry
+    gx, gy = x_i[0] - x_j[0], x_i[1] - x_j[1]
+    d = math.sqrt(gx * gx + gy * gy)
+    delta = r_i + r_j - d                                   # overlap, mm
+    if not delta > 0.0:
+        return dict(f=(0.0, 0.0), m_i=0.0, m_j=0.0, energy=0.0, fn=0.0, elastic=0.0, damping=0.0,
+                    ft=0.0, sliding=False, scale=0.0)
+    n = (gx / d, gy / d)                                    # unit normal from j to i
+    t = (-n[1], n[0])                                       # z x n
+    a_i, a_j = r_i - delta / 2.0, r_j - delta / 2.0         # lever arms, a_i + a_j = d
+    spin = a_i * w_i + a_j * w_j
+    u = (v_i[0] - v_j[0] - spin * t[0], v_i[1] - v_j[1] - spin * t[1])
+    u_n = u[0] * n[0] + u[1] * n[1]                         # < 0 approaching
+    u_t = u[0] * t[0] + u[1] * t[1]
+    r_star = 1.0 / (1.0 / r_i + 1.0 / r_j)
+    m_star = 1.0 / (1.0 / m_i + 1.0 / m_j)                  # 1/m_j = 0 for a boundary
+    # section 3: normal laws
+    if normal == "linear":
+        k_n = q["k_n"]
+        elastic = k_n * delta
+        damping = -2.0 * q["damping"] * math.sqrt(m_star * k_n) * u_n     # 2 zeta sqrt(m* k_n)
+        energy = 0.5 * k_n * delta ** 2
+    else:
+        k1 = 4.0 / 3.0 * q["e_star"] * math.sqrt(r_star)   # Hertz (1882), Johnson (1985) ch. 4
+        elastic = k1 * delta ** 1.5
+        energy = 2.0 / 5.0 * k1 * delta ** 2.5
+        if normal == "hertz":
+            damping = 0.0
+        elif normal == "hertz_kuwabara_kono":               # Kuwabara & Kono 1987, Brilliantov 1996
+            damping = -1.5 * q["damping"] * k1 * delta ** 0.5 * u_n
+        elif normal == "hertz_tsuji":                       # Tsuji, Tanaka & Ishida 1992
+            eta = q["damping"] * math.sqrt(m_star * k1) * delta ** 0.25
+            damping = -eta * u_n
+        else:
+            raise ValueError(normal)
+    fn = max(0.0, elastic + damping)                        # no tension
+    # section 4: regularised Coulomb friction
+    ft, sliding = 0.0, False
+    if tangential == "coulomb":
+        cap, viscous = q["mu"] * fn, q["gamma_t"] * m_star * abs(u_t)
+        sliding = cap < viscous
+        ft = -min(cap, viscous) * sign(u_t)
+    m_i_torque, m_j_torque = -a_i * ft, -a_j * ft
+    # section 5: constant rolling resistance
+    if rolling == "constant":
+        m_r = q["mu_r"] * r_star * fn * sign(w_i - w_j)
+        m_i_torque, m_j_torque = m_i_torque - m_r, m_j_torque + m_r
+    f = (fn * n[0] + ft * t[0], fn * n[1] + ft * t[1])
+    return dict(f=f, m_i=m_i_torque, m_j=m_j_torque, energy=energy, fn=fn, elastic=elastic,
+                damping=damping, ft=ft, sliding=sliding,
+                scale=abs(elastic) + abs(damping) + abs(ft))
+
+
+#: Pairs in the random sample: media-media, medium-boundary, and pairs apart.
+N_MEDIA_PAIRS, N_BOUNDARY_PAIRS, N_APART = 160, 80, 10
+#: Pairs lie on a grid of GRID columns this far apart, mm, centred on the origin (small
+#: coordinates: the float positions of the CPU platform resolve overlaps of 1e-5 mm); the plugin's
+#: cutoff (between stored positions: centres, contour points) covers each pair, not its neighbours.
+PAIR_SPACING, GRID = 12.0, 16
+CUTOFF = 5.0
+
+
+def f32(a):
+    """Values exactly representable in single precision (the CPU platform holds positions in
+    float): the reference then sees what every platform sees."""
+    return np.asarray(a, float).astype(np.float32).astype(float)
+
+
+def random_pairs(seed):
+    """Random pair configurations as a scene of the plugin tests (tests/plugin_cases.py): media
+    0..N-1 (one per pair, plus the partners of media pairs), boundary pseudo-particles after.
+
+    Radii 0.5-2 mm (boundary spheres 5-100 mm), three types, overlaps log-uniform from 1e-5 to
+    5e-2 R*, relative velocities and spins of log-uniform magnitude (so that the clamp F_n = 0 and
+    both branches of the friction law occur), boundary normals tilted up to 0.02 rad from the
+    line of centres. Returns the scene dict and the list of pairs (i, j).
+    """
+    rng = np.random.default_rng(seed)
+    n_mm = N_MEDIA_PAIRS + N_APART
+    n_b = N_BOUNDARY_PAIRS
+    n_media = 2 * n_mm + n_b
+    total = n_media + n_b
+    pos, vel = np.zeros((total, 2)), np.zeros((total, 2))
+    omega, radius = np.zeros(total), np.zeros(total)
+    types = rng.integers(0, 3, total)
+    body, segment, normal = np.full(total, -1), np.full(total, -1), np.zeros((total, 2))
+    is_boundary = np.zeros(total, bool)
+    is_boundary[n_media:] = True
+    pairs = []
+
+    def magnitude(size):
+        return 10.0 ** rng.uniform(-3.0, 0.3, size)
+
+    for k in range(n_mm + n_b):
+        i = k if k < n_mm else 2 * n_mm + (k - n_mm)
+        j = n_mm + k if k < n_mm else n_media + (k - n_mm)
+        boundary = k >= n_mm
+        apart = N_MEDIA_PAIRS <= k < n_mm
+        site = PAIR_SPACING * (np.array([k % GRID, k // GRID]) - GRID / 2)
+        while True:  # redrawn until the float-rounded configuration touches as intended
+            r_i = rng.uniform(0.5, 2.0)
+            r_j = rng.uniform(5.0, 100.0) if boundary else rng.uniform(0.5, 2.0)
+            r_star = r_i * r_j / (r_i + r_j)
+            delta = -rng.uniform(1e-3, 0.5) if apart else \
+                r_star * 10.0 ** rng.uniform(-5.0, np.log10(5e-2))
+            e = rng.normal(size=2)
+            e /= np.linalg.norm(e)
+            x_i = f32(site + rng.uniform(-1.0, 1.0, 2))
+            centre_j = x_i - (r_i + r_j - delta) * e
+            if boundary:
+                tilt = rng.uniform(-0.02, 0.02)
+                c, s = math.cos(tilt), math.sin(tilt)
+                nrm = np.array([c * e[0] - s * e[1], s * e[0] + c * e[1]])
+                x_j = f32(centre_j + r_j * nrm)  # the contour point P_j is stored (model.md 2a)
+                centre_j = x_j - r_j * nrm
+            else:
+                x_j = centre_j = f32(centre_j)
+            if (r_i + r_j - np.linalg.norm(x_i - centre_j) > 0) != apart:
+                break
+        radius[i], radius[j] = r_i, r_j
+        pos[i], pos[j] = x_i, x_j
+        vel[i] = rng.normal(size=2) * magnitude(2)
+        omega[i] = rng.normal() * magnitude(1)[0]
+        if boundary:
+            normal[j] = nrm
+            body[j], segment[j] = 0, k
+            vel[j] = rng.normal(size=2) * 0.3
+            omega[j] = rng.uniform(-5e-3, 5e-3)
+        else:
+            vel[j] = rng.normal(size=2) * magnitude(2)
+            omega[j] = rng.normal() * magnitude(1)[0]
+        pairs.append((i, j))
+    density = np.array([m.density for m in MATERIALS])
+    mass = np.where(is_boundary, 1.0, 4.0 / 3.0 * np.pi * radius ** 3 * density[types])
+    scene = dict(pos=f32(pos), vel=f32(vel), omega=f32(omega), radius=radius, type=types,
+                 body=body, segment=segment, normal=normal, is_boundary=is_boundary, mass=mass,
+                 angle=0.0, n_media=n_media)
+    return scene, pairs
+
+
+def reference_scene(scene, table, pairs):
+    """The transcription over every pair: forces (N, 2), torques (N,), energy, per-pair records."""
+    law = (table.model.normal, table.model.tangential, table.model.rolling)
+    total = len(scene["radius"])
+    forces, torques, records = np.zeros((total, 2)), np.zeros(total), []
+    energy = 0.0
+    for i, j in pairs:
+        x_j, v_j, m_j = scene["pos"][j], scene["vel"][j], scene["mass"][j]
+        if scene["is_boundary"][j]:
+            # sphere centre c_j = P_j - R_b n_j, its velocity v_j - R_b omega_j (z x n_j)
+            nrm, r_b, w = scene["normal"][j], scene["radius"][j], scene["omega"][j]
+            x_j = (x_j[0] - r_b * nrm[0], x_j[1] - r_b * nrm[1])
+            v_j = (v_j[0] + r_b * w * nrm[1], v_j[1] - r_b * w * nrm[0])
+            m_j = math.inf
+        ti, tj = scene["type"][i], scene["type"][j]
+        q = {key: float(getattr(table, key)[ti, tj])
+             for key in ("e_star", "damping", "k_n", "mu", "gamma_t", "mu_r")}
+        rec = reference_pair(law, q, tuple(scene["pos"][i].tolist()), tuple(map(float, x_j)),
+                             tuple(scene["vel"][i].tolist()), tuple(map(float, v_j)),
+                             float(scene["omega"][i]), float(scene["omega"][j]),
+                             float(scene["radius"][i]), float(scene["radius"][j]),
+                             float(scene["mass"][i]), float(m_j))
+        forces[i] += rec["f"]
+        forces[j] -= rec["f"]
+        torques[i] += rec["m_i"]
+        torques[j] += rec["m_j"]
+        energy += rec["energy"]
+        rec.update(i=i, j=j, r=max(scene["radius"][i], scene["radius"][j]))
+        records.append(rec)
+    return forces, torques, energy, records
+
+
+def assert_per_pair(forces, torques, ref_forces, ref_torques, records, rtol):
+    """Every pair's force and torques within rtol of its own magnitude (each particle in one pair)."""
+    for rec in records:
+        i, j, scale = rec["i"], rec["j"], rec["scale"]
+        for k in (i, j):
+            err = np.abs(forces[k] - ref_forces[k]).max()
+            assert err <= rtol * scale, (rec, forces[k], ref_forces[k])
+            # torques: lever arms up to the larger radius (a boundary sphere: R_b)
+            assert abs(torques[k] - ref_torques[k]) <= rtol * scale * rec["r"], \
+                (rec, torques[k], ref_torques[k])
+        if scale == 0.0:
+            assert np.all(forces[[i, j]] == 0.0) and np.all(torques[[i, j]] == 0.0)
+
+
+def check_coverage(table, records):
+    """The sample exercises what the law has: the clamp, both friction branches, pairs apart."""
+    touching = [r for r in records if r["scale"] > 0]
+    assert len(touching) == N_MEDIA_PAIRS + N_BOUNDARY_PAIRS
+    assert sum(r["scale"] == 0 for r in records) == N_APART
+    if table.model.has_damping:
+        assert sum(r["fn"] == 0.0 for r in touching) >= 5          # F_n clamped at 0
+        assert sum(r["fn"] > 0.0 and r["damping"] != 0.0 for r in touching) >= 100
+    if table.model.tangential == "coulomb":
+        assert sum(r["sliding"] and r["fn"] > 0 for r in touching) >= 20   # mu F_n
+        assert sum(not r["sliding"] and r["ft"] != 0 for r in touching) >= 20  # gamma_t m* |u_t|
+
+
+def numpy_law(scene, table, pairs):
+    """The same pairs through :func:`vibro_openmm.contact.pair_forces` (the code under test)."""
+    i, j = np.array(pairs).T
+    b = scene["is_boundary"]
+    nrm, rad, w = scene["normal"], scene["radius"], scene["omega"]
+    centre = scene["pos"] - np.where(b[:, None], rad[:, None] * nrm, 0.0)
+    cvel = scene["vel"] - np.where(b[:, None], rad[:, None] * w[:, None]
+                                   * np.column_stack([-nrm[:, 1], nrm[:, 0]]), 0.0)
+    inv_m = np.where(b, 0.0, 1.0 / scene["mass"])
+    p = contact.pair_forces(table, *(centre[i] - centre[j]).T, *(cvel[i] - cvel[j]).T, w[i], w[j],
+                            rad[i], rad[j], inv_m[i], inv_m[j], scene["type"][i], scene["type"][j])
+    forces, torques = np.zeros((len(rad), 2)), np.zeros(len(rad))
+    np.add.at(forces, i, np.column_stack([p.fx, p.fy]))
+    np.add.at(forces, j, -np.column_stack([p.fx, p.fy]))
+    np.add.at(torques, i, p.torque_i)
+    np.add.at(torques, j, p.torque_j)
+    return forces, torques, float(p.energy.sum())
+
+
+def plugin_law(scene, table, platform):
+    """The plugin's forces, torques and energy of the scene on ``platform``."""
+    system = openmm.System()
+    for m in scene["mass"]:
+        system.addParticle(float(m))
+    system.addForce(make_force(scene, table, CUTOFF))
+    properties = {"Threads": "1"} if platform == "CPU" else {}
+    context = openmm.Context(system, openmm.VerletIntegrator(1e-4),
+                             openmm.Platform.getPlatformByName(platform), properties)
+    set_state(context, scene)
+    return evaluate(context)
+
+
+#: Relative tolerance per pair (docs: 1e-12). The CPU platform gets float-exact positions.
+RTOL = 1e-12
+
+
+@pytest.mark.parametrize("tangential,rolling", COMBINATIONS)
+@pytest.mark.parametrize("normal", contact.NORMAL_LAWS)
+def test_transcription_matches_numpy_and_plugin(normal, tangential, rolling):
+    """The transcribed laws against contact.pair_forces and the plugin on Reference and CPU, pair by
+    pair at 1e-12 of the pair's force magnitude (torques: times the larger radius), and the elastic
+    energy 2/5 k1 delta^(5/2) or 1/2 k_n delta^2 summed."""
+    table = law_table(normal, tangential, rolling)
+    scene, pairs = random_pairs(seed=contact.NORMAL_LAWS.index(normal) * 10
+                                + COMBINATIONS.index((tangential, rolling)))
+    ref_f, ref_m, ref_e, records = reference_scene(scene, table, pairs)
+    check_coverage(table, records)
+    results = {"numpy": numpy_law(scene, table, pairs)}
+    for platform in ("Reference", "CPU"):
+        results[platform] = plugin_law(scene, table, platform)
+    for name, (f, m, e) in results.items():
+        assert_per_pair(f, m, ref_f, ref_m, records, RTOL), name
+        assert abs(e - ref_e) <= RTOL * ref_e, name

@@ -315,3 +315,172 @@ def test_transcription_matches_numpy_and_plugin(normal, tangential, rolling):
     for name, (f, m, e) in results.items():
         assert_per_pair(f, m, ref_f, ref_m, records, RTOL), name
         assert abs(e - ref_e) <= RTOL * ref_e, name
+
+
+# ------------------------------------------------------------------------------------------------
+# 2. Analytic solutions on the serial engine and the OpenMM CPU platform
+
+from scipy.integrate import solve_ivp  # noqa: E402
+
+from vibro_openmm.engine import OpenMMEngine  # noqa: E402
+from vibro_openmm.serial import SerialEngine  # noqa: E402
+from vibro_openmm.validation import make_system, run_impact  # noqa: E402
+
+#: A soft test material (as tests/engine_cases.py): contact times near 0.25 ms for 3 mm balls.
+SOFT = contact.Material("soft", 70.0, 0.3, 7.8e-3)
+GRAVITY = 9.80665e-3  # mm/ms^2
+
+
+def engine(name, system, dt=None):
+    """The serial engine or the OpenMM engine on the CPU platform, ABM4 PECE."""
+    if name == "serial":
+        return SerialEngine(system, "abm4_pece", dt, allow_unstable=dt is not None)
+    return OpenMMEngine(system, "abm4_pece", dt, platform="CPU", allow_unstable=dt is not None)
+
+
+ENGINES = ("serial", "openmm")
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_linear_drag_decay(name):
+    """A free ball under the fluid's linear drag alone (docs/model.md 6): m v' = -c_v m v and
+    I omega' = -c_w I omega give v(t) = v0 exp(-c_v t), omega(t) = omega0 exp(-c_w t). At
+    c dt = 2e-3 and 5e-3 ABM4 (3 midpoint start-up steps, local error (c dt)^3 / 6) is exact to
+    about 1e-7; a drag law off by 1% of c would be 1e-2 off at c t = 1."""
+    c_v, c_w, dt = 0.1, 0.25, 0.02
+    v0, w0 = np.array([0.3, -0.2]), 0.4
+    system = make_system([[0.0, 0.0]], [v0], 1.5, omega=[w0], gravity=(0.0, 0.0))
+    system.drag_linear, system.drag_angular = c_v, c_w
+    eng = engine(name, system, dt)
+    for _ in range(8):
+        eng.step(50)
+        t = eng.time
+        v, w = eng.velocities[0], eng.omega[0]
+        assert np.abs(v - v0 * np.exp(-c_v * t)).max() < 3e-7 * np.abs(v0).max(), (t, v)
+        assert abs(w - w0 * np.exp(-c_w * t)) < 3e-7 * w0, (t, w)
+    assert t == pytest.approx(8.0)
+    x = eng.positions[0]  # x(t) = v0 (1 - exp(-c_v t)) / c_v
+    assert np.abs(x - v0 * (1 - np.exp(-c_v * t)) / c_v).max() < 1e-7 * np.abs(v0).max() * t
+
+
+def rolling_ball(mu_r=0.2, v0=0.02, mu=0.5):
+    """A soft 3 mm ball resting on a flat wall (one pseudo-particle of R_b = 1e4 R, its top at the
+    origin) at its static overlap under gravity, rolling along +x at v0 (m/s) without slip.
+
+    Returns the system, the lever arm a = R - delta/2 (mm), R* (mm) and delta (mm).
+    """
+    r, r_b = 1.5, 1.5e4
+    props = PairProperties(restitution=0.5, friction=mu, rolling_friction=mu_r)
+    model = ContactModel("hertz_kuwabara_kono", "coulomb", "constant")
+    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": r_b}
+    system = make_system([[0.0, r]], [[v0, 0.0]], r, walls=walls, properties=props, model=model,
+                         gravity=(0.0, -GRAVITY), material=SOFT)
+    m = system.mass[0]
+    r_star = r * r_b / (r + r_b)
+    k1 = 4.0 / 3.0 * system.table.e_star[0, 1] * math.sqrt(r_star)
+    delta = (m * GRAVITY / k1) ** (2.0 / 3.0)  # k1 delta^(3/2) = m g
+    a = r - delta / 2.0
+    system.positions[0, 1] = r - delta
+    system.omega[0] = -v0 / a  # rolling: the contact point at rest, v_x + a omega = 0
+    return system, a, r_star, delta
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_rolling_resistance_stops_a_rolling_ball(name):
+    """A ball rolling on a flat wall decelerates at the constant rate of the constant-torque model
+    and stops at t_s = v0 / a_r after v0^2 / (2 a_r).
+
+    Equations of motion (docs/model.md 2, 4, 5; wall j below, n = (0, 1), t = (-1, 0), the ball
+    rolling along +x with omega < 0): the tangential force F_t along t gives m v_x' = -F_t, the
+    torque on the ball I omega' = -a F_t + M_r with the lever arm a = R - delta/2 and
+    M_r = -mu_r R* F_n sign(omega) = +mu_r R* F_n; vertically F_n = m g. Rolling without slip,
+    v_x = -a omega (up to the constant slip u_t = F_t / (gamma_t m) that the regularised friction
+    needs to carry F_t: its derivative vanishes), so v_x' = -a omega' and
+        -I v_x' / a = -a (-m v_x') + M_r   =>   v_x' = -M_r a / (I + m a^2) = -a_r,
+    a_r = mu_r R* m g a / (I + m a^2), for I = 2/5 m R^2 and a = R* = R: 5/7 mu_r g. The friction
+    it needs, m a_r = 5/7 mu_r m g, is below mu m g (mu = 0.5, mu_r = 0.3): no slip. Without the
+    rolling torque the ball would roll on at v0."""
+    v0, mu_r = 0.02, 0.3
+    system, a, r_star, delta = rolling_ball(mu_r, v0)
+    m, inertia = system.mass[0], 0.4 * system.mass[0] * 1.5 ** 2
+    a_r = mu_r * r_star * m * GRAVITY * a / (inertia + m * a * a)
+    t_s, s_stop = v0 / a_r, v0 ** 2 / (2.0 * a_r)
+    eng = engine(name, system)
+    n_block = max(1, int(round(t_s / 200 / eng.dt)))
+    t, x, vx, w = [], [], [], []
+    while eng.time < 1.3 * t_s:
+        eng.step(n_block)
+        t.append(eng.time)
+        x.append(eng.positions[0, 0])
+        vx.append(eng.velocities[0, 0])
+        w.append(eng.omega[0])
+    t, x, vx, w = map(np.array, (t, x, vx, w))
+    rolling = (t > 0.1 * t_s) & (t < 0.8 * t_s)
+    slope, v_fit = np.polyfit(t[rolling], vx[rolling], 1)
+    assert -slope == pytest.approx(a_r, rel=2e-3)
+    assert v_fit == pytest.approx(v0, rel=2e-3)
+    # still rolling (the contact point nearly at rest) while it decelerates
+    assert np.abs(vx[rolling] + a * w[rolling]).max() < 1e-2 * v0
+    # stopped: below 1% of v0 at 0.99 t_s (analytic), the distance v0^2 / (2 a_r)
+    stop = np.flatnonzero(vx < 0.01 * v0)[0]
+    t_stop = t[stop - 1] + (t[stop] - t[stop - 1]) * (vx[stop - 1] - 0.01 * v0) / \
+        (vx[stop - 1] - vx[stop])
+    assert t_stop == pytest.approx(0.99 * t_s, rel=5e-3)
+    assert x[-1] == pytest.approx(s_stop, rel=5e-3)
+    # at rest after the stop: the torque, reversed with sign(omega), chatters about omega = 0 by
+    # about M_r dt / I a step (the constant-torque model's known limit), the ball creeps by ~1e-3 v0
+    assert np.abs(vx[t > 1.1 * t_s]).max() < 3e-3 * v0
+    assert np.abs(w[t > 1.1 * t_s]).max() < 3e-3 * v0 / a
+
+
+def tsuji_restitution_ode(alpha):
+    """Restitution of the Tsuji law from its dimensionless impact equation, integrated here.
+
+    With x = delta / delta0, tau = t v / delta0 and k1 delta0^(5/2) = m* v^2, the impact
+    m* delta'' = -max(0, k1 delta^(3/2) + alpha sqrt(m* k1) delta^(1/4) delta') becomes
+    x'' = -max(0, x^(3/2) + alpha x^(1/4) x'), x(0) = 0, x'(0) = 1: no v left in it, so e is the
+    same at every speed. The overlap closes (x = 0) with x' = -e; after the force vanishes the
+    clamp keeps it at zero (x^(3/2) falls faster than x^(1/4)), a free flight.
+    """
+    def rhs(_, y):
+        x = max(y[0], 0.0)
+        return [y[1], -max(0.0, x ** 1.5 + alpha * x ** 0.25 * y[1])]
+
+    def closed(_, y):
+        return y[0]
+    closed.terminal, closed.direction = True, -1
+    sol = solve_ivp(rhs, (0.0, 50.0), [0.0, 1.0], method="Radau", events=closed, rtol=1e-10,
+                    atol=1e-12, first_step=1e-6)
+    return -sol.y_events[0][0][1]
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_tsuji_restitution_is_independent_of_speed(name):
+    """A steel ball on a flat wall (R_b = 1e4 R) with the Tsuji law calibrated to e = 0.7: at 0.05,
+    0.5 and 3 m/s the rebound speed over the impact speed equals the e of the dimensionless
+    equation (:func:`tsuji_restitution_ode`, with the alpha of the pair table), at dt = t_c / 200
+    of the fastest impact (to 3e-4); a Kuwabara-Kono law of that e at 0.5 m/s gives 0.79 at 0.05 m/s
+    and 0.61 at 3 m/s."""
+    r, r_b = 1.5, 1.5e4
+    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": r_b}
+    model = ContactModel("hertz_tsuji", "none", "none")
+    expected = None
+    measured = []
+    for speed in (0.05, 0.5, 3.0):
+        system = make_system([[0.0, r]], [[0.0, -speed]], r, walls=walls, model=model,
+                             properties=PairProperties(0.7, 0.0), gravity=(0.0, 0.0))
+        alpha = system.table.damping[0, 1]
+        if expected is None:
+            expected = tsuji_restitution_ode(alpha)
+        m, r_star = system.mass[0], r * r_b / (r + r_b)
+        e_star = system.table.e_star[0, 1]
+        t_c = 2.868 * (m ** 2 / (r_star * e_star ** 2 * 3.0)) ** 0.2
+        dt = t_c / 200
+        system.positions[0, 1] += 5.5 * dt * speed  # the onset between steps
+        eng = engine(name, system, dt)
+        run_impact(eng, 0, 1, settle_steps=5)
+        v = eng.velocities[0]
+        measured.append(v[1] / speed)
+        assert abs(v[0]) < 1e-12 * speed
+    assert expected == pytest.approx(0.7, abs=1e-4)  # the calibration it was built with
+    assert measured == pytest.approx([expected] * 3, abs=3e-4)

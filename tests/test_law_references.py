@@ -484,3 +484,142 @@ def test_tsuji_restitution_is_independent_of_speed(name):
         assert abs(v[0]) < 1e-12 * speed
     assert expected == pytest.approx(0.7, abs=1e-4)  # the calibration it was built with
     assert measured == pytest.approx([expected] * 3, abs=3e-4)
+
+
+# ------------------------------------------------------------------------------------------------
+# 3. The overlap guard: the design speed and depth by hand, scenes above and below the limit
+
+from vibro_openmm.engine.builder import (OVERLAP_BOUNDS, OVERLAP_SAFETY,  # noqa: E402
+                                         design_overlap, design_speed)
+from vibro_openmm.engine.runner import OVERLAP_LIMIT, GuardError  # noqa: E402
+from vibro_openmm.motion import Harmonic, MotionLaw  # noqa: E402
+
+FLOOR = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1.5e4}
+
+
+def hand_e_star(material):
+    """E* of two bodies of one material: 1/E* = 2 (1 - nu^2) / E."""
+    return material.youngs_modulus / (2.0 * (1.0 - material.poisson_ratio ** 2))
+
+
+def hand_depth(m, r, e_star, v):
+    """OVERLAP_SAFETY x the head-on Hertz overlap of a ball (m, R) on a wall at v, clipped."""
+    depth = 4.0 * (15.0 * m * v * v / (16.0 * e_star * math.sqrt(r))) ** 0.4
+    return min(max(depth, 0.01 * r), 0.25 * r)
+
+
+def test_design_speed_rules():
+    """max(0.25 m/s, 2.5 x the fastest body's peak speed, 1.5 x the fastest medium at the start,
+    and -- only where no body moves and there are two media or more -- sqrt(2 g h) over the media's
+    extent h along gravity)."""
+    assert (OVERLAP_SAFETY, OVERLAP_BOUNDS) == (4.0, (0.01, 0.25))
+    still = [[0.0, 1.5], [4.0, 1.5]]
+    assert design_speed(make_system(still, [[0, 0], [0, 0]], 1.5, walls=FLOOR)) == 0.25
+    # free fall over 10 mm under g: sqrt(2 9.80665e-3 10) = 0.4429 m/s
+    tall = [[0.0, 1.5], [4.0, 11.5]]
+    dem = make_system(tall, [[0, 0], [0, 0]], 1.5, walls=FLOOR, gravity=(0.0, -GRAVITY))
+    assert design_speed(dem) == pytest.approx(math.sqrt(2 * GRAVITY * 10.0), rel=1e-12)
+    # a tilted gravity: the extent along it, (8, 6) . (-0.6, -0.8) = -9.6 mm
+    dem = make_system([[0.0, 0.0], [8.0, 6.0]], [[0, 0], [0, 0]], 1.5, walls=FLOOR,
+                      gravity=(-3e-3, -4e-3))
+    assert design_speed(dem) == pytest.approx(math.sqrt(2 * 5e-3 * 9.6), rel=1e-12)
+    # one medium: no fall
+    dem = make_system([[0.0, 11.5]], [[0, 0]], 1.5, walls=FLOOR, gravity=(0.0, -GRAVITY))
+    assert design_speed(dem) == 0.25
+    # a moving body: 2.5 a w (a = 0.5 mm at 50 Hz: 0.157 m/s), the fall left out
+    shaker = MotionLaw(translation=(Harmonic(0.05, (0.0, 0.5)),))
+    dem = make_system(tall, [[0, 0], [0, 0]], 1.5, walls=FLOOR, gravity=(0.0, -GRAVITY),
+                      motions=[shaker])
+    assert design_speed(dem) == pytest.approx(2.5 * 0.5 * 2 * math.pi * 0.05, rel=1e-12)
+    # a fast medium at the start: 1.5 |v| = 1.5 x 0.5
+    dem = make_system(tall, [[0.3, -0.4], [0, 0]], 1.5, walls=FLOOR, gravity=(0.0, -GRAVITY),
+                      motions=[shaker])
+    assert design_speed(dem) == pytest.approx(0.75, rel=1e-12)
+
+
+@pytest.mark.parametrize("material,speed,regime", [
+    (contact.MATERIALS["steel"], 0.0, "low"), (SOFT, 0.0, "within"), (SOFT, 1.0, "high")])
+def test_design_overlap_hertz(material, speed, regime):
+    """(15 m v^2 / (16 E* sqrt(R)))^(2/5) x 4 for the heaviest medium (R_max: media of 1 and
+    1.5 mm) at the design speed, clipped at 1% and 25% of R_max: steel at rest is below the clip,
+    soft at rest within, soft at 1 m/s (design 1.5 m/s) above."""
+    dem = make_system([[0.0, 1.0], [4.0, 1.5]], [[0.0, -speed], [0, 0]], [1.0, 1.5], walls=FLOOR,
+                      material=material)
+    v = max(0.25, 1.5 * speed)
+    m = 4.0 / 3.0 * math.pi * 1.5 ** 3 * material.density
+    raw = 4.0 * (15.0 * m * v * v / (16.0 * hand_e_star(material) * math.sqrt(1.5))) ** 0.4
+    assert {"low": raw < 0.015, "within": 0.015 < raw < 0.375, "high": raw > 0.375}[regime]
+    assert design_overlap(dem) == pytest.approx(hand_depth(m, 1.5, hand_e_star(material), v),
+                                                rel=1e-12)
+
+
+def test_design_overlap_linear():
+    """Linear law: 4 v sqrt(m / k_n) (the largest overlap of an undamped linear impact) with the
+    softest k_n of the media's type pairs: here the media pair's, calibrated for m* = m/2 and so
+    half the wall pair's (m* = m)."""
+    dem = make_system([[0.0, 1.5], [4.0, 1.5]], [[0.0, -0.4], [0, 0]], 1.5, walls=FLOOR,
+                      model=ContactModel("linear", "none"), material=SOFT,
+                      properties=PairProperties(0.8, 0.0), linear_contact_time=0.3)
+    m = 4.0 / 3.0 * math.pi * 1.5 ** 3 * SOFT.density
+    k_n = min(dem.table.k_n[0, 0], dem.table.k_n[0, 1])
+    assert dem.table.k_n[0, 0] == pytest.approx(0.5 * dem.table.k_n[0, 1], rel=1e-12)
+    depth = 4.0 * 0.6 * math.sqrt(m / k_n)
+    assert 0.015 < depth < 0.375
+    assert design_overlap(dem) == pytest.approx(depth, rel=1e-12)
+
+
+def pressed_ball(fraction_of_radius):
+    """A soft ball at rest pressed into a flat wall by ``fraction_of_radius`` x R."""
+    r = 1.5
+    return make_system([[0.0, r - fraction_of_radius * r]], [[0.0, 0.0]], r, walls=FLOOR,
+                       material=SOFT, model=ContactModel("hertz", "none"))
+
+
+def test_guard_on_the_initial_overlap():
+    """At rest the limit is the contact search's depth, 4 x the Hertz overlap at 0.25 m/s over R
+    (0.075, below OVERLAP_LIMIT): a ball 2% deeper stops the engine at its start, with the message
+    that names the overlapping start; 2% shallower runs."""
+    m = 4.0 / 3.0 * math.pi * 1.5 ** 3 * SOFT.density
+    e_star = 1.0 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus * 2)
+    limit = hand_depth(m, 1.5, e_star, 0.25) / 1.5  # R* = R: the wall of R_b = 1e4 R
+    assert 0.05 < limit < OVERLAP_LIMIT
+    eng = engine("openmm", pressed_ball(0.98 * limit))
+    assert eng.overlap_limit == pytest.approx(limit, rel=1e-12)
+    eng.step(10)
+    worst = 1.02 * limit
+    with pytest.raises(GuardError, match=(
+            rf"^initial state: an overlap of {worst:.3g} of the particle radius exceeds the limit "
+            rf"{limit:.3g}; the start is overlapping: place the media apart")):
+        engine("openmm", pressed_ball(worst))
+
+
+def test_guard_during_an_impact():
+    """A fast impact: the design speed 1.5 v makes the search depth clip at 25% of R, so the limit
+    is OVERLAP_LIMIT (10% of R). The elastic head-on overlap (15 m v^2 / (16 E* sqrt(R*)))^(2/5)
+    reaches 0.1 R at v_lim; at 0.97 v_lim the impact runs through, at 1.03 v_lim the engine stops
+    with the message naming the time step."""
+    r = 1.5
+    m = 4.0 / 3.0 * math.pi * r ** 3 * SOFT.density
+    r_star = r * 1.5e4 / (r + 1.5e4)
+    e_star = 1.0 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus * 2)
+    v_lim = math.sqrt((OVERLAP_LIMIT * r) ** 2.5 * 16.0 * e_star * math.sqrt(r_star) / (15.0 * m))
+    for factor, stops in ((0.97, False), (1.03, True)):
+        speed = factor * v_lim
+        system = make_system([[0.0, r]], [[0.0, -speed]], r, walls=FLOOR, material=SOFT,
+                             model=ContactModel("hertz", "none"))
+        eng = engine("openmm", system)
+        assert eng.overlap_limit == OVERLAP_LIMIT
+        n = int(round(1.0 / eng.dt))  # 1 ms at most, one step a time, until the ball is off
+        if not stops:
+            for _ in range(n):
+                eng.step(1)
+                if eng.positions[0, 1] > r:
+                    break
+            assert eng.velocities[0, 1] == pytest.approx(speed, rel=1e-3)
+            continue
+        with pytest.raises(GuardError, match=(
+                r"^an overlap of 0\.1\d* of the particle radius at t = [0-9.e-]+ ms exceeds the "
+                r"limit 0\.1: the time step dt = [0-9.e-]+ ms is probably too large")):
+            for _ in range(n):
+                eng.step(1)
+        assert eng.time < 0.5

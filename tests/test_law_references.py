@@ -23,9 +23,17 @@ import math
 import numpy as np
 import openmm
 import pytest
+from scipy.integrate import solve_ivp
 
 from vibro_openmm import contact
 from vibro_openmm.contact import ContactModel, PairProperties
+from vibro_openmm.engine import OpenMMEngine
+from vibro_openmm.engine.builder import (OVERLAP_BOUNDS, OVERLAP_SAFETY, design_overlap,
+                                         design_speed)
+from vibro_openmm.engine.runner import OVERLAP_LIMIT, GuardError
+from vibro_openmm.motion import Harmonic, MotionLaw
+from vibro_openmm.serial import SerialEngine
+from vibro_openmm.validation import make_system, run_impact
 
 from plugin_cases import evaluate, make_force, set_state
 
@@ -320,12 +328,6 @@ def test_transcription_matches_numpy_and_plugin(normal, tangential, rolling):
 # ------------------------------------------------------------------------------------------------
 # 2. Analytic solutions on the serial engine and the OpenMM CPU platform
 
-from scipy.integrate import solve_ivp  # noqa: E402
-
-from vibro_openmm.engine import OpenMMEngine  # noqa: E402
-from vibro_openmm.serial import SerialEngine  # noqa: E402
-from vibro_openmm.validation import make_system, run_impact  # noqa: E402
-
 #: A soft test material (as tests/engine_cases.py): contact times near 0.25 ms for 3 mm balls.
 SOFT = contact.Material("soft", 70.0, 0.3, 7.8e-3)
 GRAVITY = 9.80665e-3  # mm/ms^2
@@ -488,11 +490,6 @@ def test_tsuji_restitution_is_independent_of_speed(name):
 
 # ------------------------------------------------------------------------------------------------
 # 3. The overlap guard: the design speed and depth by hand, scenes above and below the limit
-
-from vibro_openmm.engine.builder import (OVERLAP_BOUNDS, OVERLAP_SAFETY,  # noqa: E402
-                                         design_overlap, design_speed)
-from vibro_openmm.engine.runner import OVERLAP_LIMIT, GuardError  # noqa: E402
-from vibro_openmm.motion import Harmonic, MotionLaw  # noqa: E402
 
 FLOOR = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1.5e4}
 

@@ -13,6 +13,12 @@ foreach(kernel demContact demAdams)
   string(APPEND VIBRO_KERNEL_DEFINITIONS
          "const std::string VibroOpenMM::CommonDEMKernelSources::${kernel} = R\"VIBRO_KERNEL(\n${kernel_text})VIBRO_KERNEL\";\n")
 endforeach()
+# The contact laws, shared with the Reference kernels (compiled in front of demContact).
+set(laws_file "${CMAKE_CURRENT_SOURCE_DIR}/../../openmmapi/include/internal/DEMContactLaws.h")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${laws_file}")
+file(READ "${laws_file}" laws_text)
+string(APPEND VIBRO_KERNEL_DEFINITIONS
+       "const std::string VibroOpenMM::CommonDEMKernelSources::demContactLaws = R\"VIBRO_KERNEL(\n#define DEM_LAW_DEVICE\n#define dem_real mixed\n${laws_text})VIBRO_KERNEL\";\n")
 file(CONFIGURE OUTPUT "${VIBRO_COMMON_KERNEL_CPP}" @ONLY CONTENT
 "// Generated from src/kernels/*.cc by plugin/platforms/common/CMakeLists.txt; do not edit.
 #include \"CommonDEMKernelSources.h\"

@@ -11,7 +11,9 @@ namespace VibroOpenMM {
  */
 class CommonDEMKernelSources {
 public:
-    /** src/kernels/demContact.cc: pair forces, torques and event sampling. */
+    /** openmmapi/include/internal/DEMContactLaws.h, for the device (dem_real = mixed): the contact laws. */
+    static const std::string demContactLaws;
+    /** src/kernels/demContact.cc: pair forces, torques and event sampling (after demContactLaws). */
     static const std::string demContact;
     /** src/kernels/demAdams.cc: the stages of the DEMAdamsIntegrator step. */
     static const std::string demAdams;

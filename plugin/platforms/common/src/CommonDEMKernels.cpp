@@ -322,7 +322,8 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
         defines["USE_MIXED_PRECISION"] = "1";
     if (context.getPlatform().getName() == "CUDA")
         defines["DEM_CUDA"] = "1";
-    ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContact, defines);
+    ComputeProgram program = cc.compileProgram(CommonDEMKernelSources::demContactLaws + CommonDEMKernelSources::demContact,
+                                               defines);
     linkCellsKernel = program->createKernel("linkDEMCells");
     pairKernel = program->createKernel("computeDEMContacts");
     closeKernel = program->createKernel("closeDEMContacts");

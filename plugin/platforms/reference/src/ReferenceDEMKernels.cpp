@@ -1,5 +1,6 @@
 #include "ReferenceDEMKernels.h"
 #include "internal/DEMContactForceImpl.h"
+#include "internal/DEMContactLaws.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/reference/ReferencePlatform.h"
 #include <algorithm>
@@ -10,6 +11,15 @@
 using namespace VibroOpenMM;
 using namespace OpenMM;
 using namespace std;
+
+static_assert(DEMContactForce::Hertz == DEM_NORMAL_HERTZ &&
+              DEMContactForce::HertzKuwabaraKono == DEM_NORMAL_KUWABARA_KONO &&
+              DEMContactForce::HertzTsuji == DEM_NORMAL_TSUJI && DEMContactForce::Linear == DEM_NORMAL_LINEAR &&
+              DEMContactForce::TangentialNone == DEM_TANGENTIAL_NONE &&
+              DEMContactForce::Coulomb == DEM_TANGENTIAL_COULOMB &&
+              DEMContactForce::RollingNone == DEM_ROLLING_NONE &&
+              DEMContactForce::RollingConstant == DEM_ROLLING_CONSTANT,
+              "the law numbers of DEMContactLaws.h are those of DEMContactForce");
 
 static vector<Vec3>& extractPositions(ContextImpl& context) {
     ReferencePlatform::PlatformData* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
@@ -208,19 +218,8 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
             // The factors of the pair formulas that depend on the pair alone, in the formulas' order.
             const Pair& par = pairs[types];
             PairConstants c;
-            if (normalLaw == DEMContactForce::Linear) {
-                c.k = par.kn;
-                c.damping = -2.0 * par.damping * sqrt(mstar * par.kn);
-            }
-            else {
-                c.k = (4.0 / 3.0) * par.eStar * sqrt(rstar);
-                if (normalLaw == DEMContactForce::HertzKuwabaraKono)
-                    c.damping = -1.5 * par.damping * c.k;
-                else if (normalLaw == DEMContactForce::HertzTsuji)
-                    c.damping = -par.damping * sqrt(mstar * c.k);
-                else
-                    c.damping = 0.0;
-            }
+            c.k = demPairStiffness(normalLaw, par.eStar, par.kn, rstar);
+            c.damping = demPairDamping(normalLaw, par.damping, c.k, mstar);
             c.mu = par.mu;
             c.gammaM = par.gammaT * mstar;
             c.rollingR = par.muR * rstar;
@@ -299,7 +298,6 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
     double energy = 0.0, worstOverlap = 0.0;
     const double cutoff2 = cutoff * cutoff;
     const bool linear = (normalLaw == DEMContactForce::Linear);
-    const bool coulomb = (tangentialLaw == DEMContactForce::Coulomb);
     const bool rolling = (rollingLaw == DEMContactForce::RollingConstant);
     const Particle* P = particles.data();
     // The overlapping pairs are collected in batches; the square roots and divisions of a batch run
@@ -327,30 +325,13 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
             const double spin = ai * wi + aj * wj;
             const double ux = pi.vx - bvx[k] - spin * tx, uy = pi.vy - bvy[k] - spin * ty;
             const double un = ux * nx + uy * ny, ut = ux * tx + uy * ty;
-            double elastic, damping, pairEnergy;
-            if (linear) {
-                elastic = par.k * delta;
-                damping = par.damping * un;
-                pairEnergy = 0.5 * par.k * delta * delta;
-            }
-            else {
-                const double sqrtDelta = broot[k];
-                elastic = par.k * delta * sqrtDelta;
-                pairEnergy = 0.4 * elastic * delta;
-                if (normalLaw == DEMContactForce::HertzKuwabaraKono)
-                    damping = par.damping * sqrtDelta * un;
-                else if (normalLaw == DEMContactForce::HertzTsuji)
-                    damping = par.damping * broot2[k] * un;
-                else
-                    damping = 0.0;
-            }
-            const double fn = max(0.0, elastic + damping);
-            double ft = 0.0;
-            if (coulomb && ut != 0.0) {
-                ft = min(par.mu * fn, par.gammaM * fabs(ut));
-                if (ut > 0.0)
-                    ft = -ft;
-            }
+            const double sqrtDelta = (linear ? 0.0 : broot[k]);
+            const double rootSqrtDelta = (normalLaw == DEMContactForce::HertzTsuji ? broot2[k] : 0.0);
+            const double elastic = demElasticForce(normalLaw, par.k, delta, sqrtDelta);
+            const double damping = demDampingForce(normalLaw, par.damping, sqrtDelta, rootSqrtDelta, un);
+            const double pairEnergy = demElasticEnergy(normalLaw, par.k, delta, elastic);
+            const double fn = demNormalForce(elastic, damping);
+            const double ft = demTangentialForce(tangentialLaw, par.mu, par.gammaM, fn, ut);
             // The external CustomNonbondedForce supplies the elastic term of media pairs in split mode.
             const bool split = (!boundary && !includeElastic);
             const double fnApplied = (split ? fn - elastic : fn);
@@ -359,7 +340,7 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
             const double fx = fnApplied * nx + ft * tx, fy = fnApplied * ny + ft * ty;
             double mi = -ai * ft, mj = -aj * ft;
             if (rolling && wi != wj) {
-                const double mr = par.rollingR * fn * (wi > wj ? -1.0 : 1.0);
+                const double mr = demRollingTorque(rollingLaw, par.rollingR, fn, wi, wj);
                 mi += mr;
                 mj -= mr;
             }

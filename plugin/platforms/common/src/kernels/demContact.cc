@@ -30,12 +30,6 @@
 #define DEM_CELLS 5
 
 #define ROLE_BOUNDARY 1
-// Normal laws (DEMContactForce::NormalLaw; 0, plain Hertz, has no damping term).
-#define LAW_KUWABARA_KONO 1
-#define LAW_TSUJI 2
-#define LAW_LINEAR 3
-#define TANGENTIAL_COULOMB 1
-#define ROLLING_CONSTANT 1
 #define PAIR_FIELDS 8
 
 /** Keep the largest of non-negative floats in *dest, as the int bits that order like them. */
@@ -178,31 +172,16 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     const mixed mstar = (invm > 0 ? 1/invm : (mixed) 0);
     GLOBAL const mixed* par = pairParams+(typei*NUM_TYPES+typej)*PAIR_FIELDS;
     const mixed eStar = par[0], damping = par[1], kn = par[2], mu = par[3], gammaT = par[4], muR = par[5];
-    mixed elastic, damp, pairEnergy;
-    if (normalLaw == LAW_LINEAR) {
-        elastic = kn*delta;
-        damp = -2*damping*sqrt(mstar*kn)*un;
-        pairEnergy = 0.5f*kn*delta*delta;
-    }
-    else {
-        const mixed sqrtDelta = sqrt(delta);
-        const mixed k1 = (mixed) 4/(mixed) 3*eStar*sqrt(rstar);
-        elastic = k1*delta*sqrtDelta;
-        pairEnergy = (mixed) 2/(mixed) 5*elastic*delta;
-        if (normalLaw == LAW_KUWABARA_KONO)
-            damp = -1.5f*damping*k1*sqrtDelta*un;
-        else if (normalLaw == LAW_TSUJI)
-            damp = -damping*sqrt(mstar*k1)*sqrt(sqrtDelta)*un;
-        else
-            damp = 0;
-    }
-    const mixed fn = max(elastic+damp, (mixed) 0);
-    mixed ft = 0;
-    if (tangentialLaw == TANGENTIAL_COULOMB && ut != 0) {
-        ft = min(mu*fn, gammaT*mstar*fabs(ut));
-        if (ut > 0)
-            ft = -ft;
-    }
+    // the laws of DEMContactLaws.h, compiled in front of this file
+    const mixed k = demPairStiffness(normalLaw, eStar, kn, rstar);
+    const mixed sqrtDelta = (normalLaw == DEM_NORMAL_LINEAR ? (mixed) 0 : sqrt(delta));
+    const mixed rootSqrtDelta = (normalLaw == DEM_NORMAL_TSUJI ? sqrt(sqrtDelta) : (mixed) 0);
+    const mixed elastic = demElasticForce(normalLaw, k, delta, sqrtDelta);
+    const mixed damp = demDampingForce(normalLaw, demPairDamping(normalLaw, damping, k, mstar), sqrtDelta,
+                                       rootSqrtDelta, un);
+    const mixed pairEnergy = demElasticEnergy(normalLaw, k, delta, elastic);
+    const mixed fn = demNormalForce(elastic, damp);
+    const mixed ft = demTangentialForce(tangentialLaw, mu, gammaT*mstar, fn, ut);
 #ifdef FUSED
     const mixed fnApplied = fn;
     *energy += pairEnergy;
@@ -214,8 +193,8 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
 #endif
     const mixed fx = fnApplied*nx+ft*tx, fy = fnApplied*ny+ft*ty;
     mixed mi = -ai*ft, mj = -aj*ft;
-    if (rollingLaw == ROLLING_CONSTANT && vi.z != vj.z) {
-        const mixed mr = muR*rstar*fn*(vi.z > vj.z ? (mixed) -1 : (mixed) 1);
+    if (rollingLaw == DEM_ROLLING_CONSTANT && vi.z != vj.z) {
+        const mixed mr = demRollingTorque(rollingLaw, muR*rstar, fn, vi.z, vj.z);
         mi += mr;
         mj -= mr;
     }

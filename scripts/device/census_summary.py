@@ -6,7 +6,7 @@ per launch and the time per step, the steps counted by the launches of the integ
 kernel (``adamsPredict``, one per step of the native ABM4 integrator). ncu flushes the caches and
 fixes the clocks before each launch, so its durations are upper bounds of a normal run's. Usage::
 
-    python scripts/device/census_summary.py benchmarks/gpu_2026-12-12_s4/call4_h200_0c1a000/census_full.csv
+    python scripts/device/census_summary.py $OUT/census_full.csv
 
 Units: us.
 """

@@ -3,29 +3,29 @@
 # (run from the repository root on the device, with .whl carried; results under $OUT, copied into
 # benchmarks/ afterwards, see benchmarks/README.md):
 #
-#   bash scripts/device/h100_session.sh correct   issues 3, 4, 9, 11: the CUDA tests of the plugin
+#   bash scripts/device/h100_session.sh correct   correctness on CUDA: the CUDA tests of the plugin
 #       (forces, torques, events against NumPy), the engine (trajectories against the serial
 #       engine), the native integrator (against Reference and the CustomIntegrator) and batched
 #       sections; every validation case on CUDA in double, and the non-convergence cases in mixed.
-#   bash scripts/device/h100_session.sh speed     issues 7, 8, 9, 11: the native integrator against
+#   bash scripts/device/h100_session.sh speed     the speed targets: the native integrator against
 #       the CustomIntegrator at 1e4 and 1e6 media, the force evaluation against the elastic-only
 #       CustomNonbondedForce, 20 sections batched against one at a time, the demo on CUDA.
-#   bash scripts/device/h100_session.sh probe     the GPU-kernel and engine tests again (the engine's
-#       CUDA statistics against the serial engine are new since the last call) and the per-step cost
+#   bash scripts/device/h100_session.sh probe     the GPU-kernel and engine tests (with the engine's
+#       CUDA statistics against the serial engine) and the per-step cost
 #       by difference (scripts/device/step_cost_probe.py: full model, full without event samples,
 #       full without the walls, stock Hertz ceiling at 1e3, 1e4, 1e6 media): where a step's time goes; and the worst
 #       overlaps of the 1e6 bed every 25 steps (scripts/device/overlap_probe.py: CUDA reached 0.01 R
 #       where CPU and PoCL stay at 0.0018 R); a kernel census under ncu
 #       (scripts/device/kernel_census.py: 1e3 media, full model and stock ceiling; 1e6, full model:
 #       launches and kernel time per step; read with scripts/device/census_summary.py).
-#   bash scripts/device/h100_session.sh records   the records of the issues' GPU targets in one call:
+#   bash scripts/device/h100_session.sh records   the records of the GPU targets in one call:
 #       scaling 1e3-1e5 and the demo rib scene (CUDA mixed, full and stock ceiling, serial), 1e6
 #       (CUDA and serial), 20 sections batched, native against custom at 1e4, one force evaluation.
 #   bash scripts/device/h100_session.sh final     one call after a kernel change: the CUDA tests, the
 #       step cost (full and ceiling), scaling 1e3 and 1e4 (CUDA and serial) with the rib scene
 #       (skipped with FINAL_SCALING=0, where the call's time is short), 1e6 (CUDA only), batch,
 #       native against custom, the impact-speed validation case on CUDA.
-#   bash scripts/device/h100_session.sh issues    the open issues' GPU records, most needed first
+#   bash scripts/device/h100_session.sh issues    the GPU target records, most needed first
 #       (for a call that may be cut short): the CUDA tests, the 1e6 step cost (full and ceiling)
 #       and scaling, native against custom at 1e4, the impact-speed case, the engine tests, 20
 #       sections batched.
@@ -38,12 +38,8 @@
 #   bash scripts/device/h100_session.sh sort      the CUDA tests, then the 1e6 bed in a random order
 #       before and after the native integrator's spatial sort (scripts/device/sort_probe.py).
 #   bash scripts/device/h100_session.sh sweep     the pair kernel's work items per atom against the
-#       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py; at 0ee4834 it
-#       also swept the launch shape and the half shell and torus hash), then under ncu: the kernel
-#       census of the 1e6 bed and the pair kernel's full section set at 1e6.
-#       (The stage chunks of commits 8654432 and c0442cf measured the pair kernel's chunks on
-#       demand against the fixed stride, VIBRO_DEM_STATIC_CHUNKS=1, removed since; see
-#       benchmarks/gpu_2026-12-12_s6/PROVENANCE.md.)
+#       step cost at 1e6, 1e4, the rib scene and 1e3 (scripts/device/kernel_sweep.py), then under
+#       ncu: the kernel census of the 1e6 bed and the pair kernel's full section set at 1e6.
 #   bash scripts/device/h100_session.sh statistics   the CUDA tests of the statistics: the plugin's
 #       and the native integrator's, then the surface contacts, the ramp and the engine on CUDA;
 #       the cost of the event samples and contact merging at the rib scene's size (full model

@@ -3,9 +3,7 @@ configuration of the kernel's tuning variables, the native ABM4 PECE step cost b
 (:func:`step_cost_probe.step_cost`).
 
 A configuration is ``NAME`` or ``NAME:VAR=VALUE,VAR=VALUE`` with the variables that
-``CommonCalcDEMContactForceKernel::createKernels`` reads (now VIBRO_DEM_THREADS_PER_PARTICLE; at
-commit 0ee4834, which the sweep of benchmarks/gpu_2026-12-12_s5 ran, also VIBRO_DEM_SPLIT_TARGET,
-VIBRO_DEM_BLOCK_SIZE, VIBRO_DEM_MIN_BLOCKS, VIBRO_DEM_HALF_SHELL and VIBRO_DEM_GRID_HASH), set
+``CommonCalcDEMContactForceKernel::createKernels`` reads (VIBRO_DEM_THREADS_PER_PARTICLE), set
 while the Context is built and its kernels compiled. Sizes are media counts of :func:`benchlib.bed` (full model with
 walls and events), ``demo`` (the rib scene as placed, as ``bench_scaling.py --scenes demo``) or
 ``batchS`` (S sections of 10,000 media packed into one Context, as ``bench_batch.py``).

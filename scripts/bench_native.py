@@ -110,13 +110,13 @@ def main():
     print(f"wrote {output}, {chart}")
 
 
-#: Issue 11's CPU targets (particle-steps/s, 2 cores, 10,000-particle bed).
+#: The native integrator's CPU targets (particle-steps/s, 2 cores, 10,000-particle bed).
 CPU_TARGETS = {"abm4_pece": 1e7, "abm4_pec": 2e7}
 
 
 def plot(records, platform, path):
     """Bars of particle-steps/s per scheme (native, CustomIntegrator), the native run's force floor
-    (x n_media) as a marker and, on the CPU, issue 11's targets as dashes."""
+    (x n_media) as a marker and, on the CPU, the targets as dashes."""
     plt = benchlib.pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     schemes = ("abm4_pece", "abm4_pec")
@@ -131,7 +131,7 @@ def plot(records, platform, path):
                         markersize=18, label="force floor" if k == 0 else None)
         if platform == "CPU":
             ax.plot([k - 0.45, k + 0.45], [CPU_TARGETS[scheme]] * 2, "r--",
-                    label="issue 11 target" if k == 0 else None)
+                    label="target" if k == 0 else None)
     ax.set_xticks(range(len(schemes)), [s.replace("abm4_", "ABM4 ").upper() for s in schemes])
     ax.set_yscale("log")
     ax.set_ylabel("particle-steps/s")

@@ -122,7 +122,7 @@ def test_forces_torques_energy_match_numpy(normal, tangential, rolling, fused):
     context = make_context(scene, [make_force(scene, table, cutoff, fused)] + extra, MIXED)
     f, t, e = evaluate(context)
     # Fused: the plugin computes every term from positions with their mixed-precision correction
-    # (docs/gpu.md: 4e-8 measured; issue 3's 1e-5). Split: the elastic term is OpenMM's
+    # (docs/gpu.md: 4e-8 measured; the target is 1e-5). Split: the elastic term is OpenMM's
     # CustomNonbondedForce, evaluated in float32 from float32 positions (1.0155e-5 on the H100 for
     # Kuwabara-Kono): bounded by that rounding instead.
     bound = 1e-5 if fused else float32_elastic_bound(scene, table, pairs, np.abs(forces).max())

@@ -1,4 +1,4 @@
-"""The verification cases (issue 2) and the ``validate`` command."""
+"""The verification cases (each against its closed-form value and tolerance) and the ``validate`` command."""
 
 import json
 

@@ -5,7 +5,7 @@ engine and returns :class:`Check` records (measured, expected, error, tolerance,
 values are closed-form results written here independently of :mod:`vibro_openmm.contact`, except
 where a calibration is the thing under test (the restitution a law was calibrated to).
 
-Cases (tolerances from issue 2):
+Cases (with their tolerances):
 
 * ``hertz_impact``: elastic Hertz binary impact at the default time step; contact duration
   2.868 (m*^2/(R* E*^2 v))^(1/5) and largest overlap (15 m* v^2/(16 E* sqrt(R*)))^(2/5), 0.5%.
@@ -21,7 +21,7 @@ Cases (tolerances from issue 2):
   and moves with it; above, it takes off when the plate's downward acceleration reaches g.
 * ``impact_speed``: 200 balls falling onto flat walls at 0.05-1 m/s, contact onsets spread over a
   step; the impact speed v_n that each contact event records against the free-flight speed: the
-  mean within 1% (issue 8) and every impact within 1%, at the default time step.
+  mean within 1% (the accuracy target for the impact-speed mean) and every impact within 1%, at the default time step.
 * ``convergence``: exit-velocity error of an elastic impact against dt for every integrator, with
   the measured order (at least 2: the Hertz force's delta^(3/2) onset caps every scheme near 2.5),
   fitted only on the points above the rounding floor of the engine's force precision
@@ -495,7 +495,7 @@ def case_impact_speed(engine="serial", n=200):
     """The impact speeds that the contact events record, against the free-flight speeds.
 
     Each ball's event must report its approach speed v_n; at the default dt the mean over the
-    ensemble must be within 1% (issue 8's accuracy target for the impact-speed mean) and every
+    ensemble must be within 1% (the 1% accuracy target for the impact-speed mean) and every
     single impact within 1% too. With ABM4 PECE the event is sampled at the corrected state of the
     first step in contact, which the contact force has already slowed: the recorded speed is low by
     about 0.1% at t_c/50 (measured on the serial engine: mean 1.1e-3, largest 2.2e-3; 3.5e-4 at

@@ -1,5 +1,5 @@
 #!/bin/bash
-# The GPU benchmarks of issue 8 on the H100 (run from the repository root on the device machine):
+# The GPU benchmarks of accuracy, stability, scaling and model economy on the H100 (run from the repository root on the device machine):
 #   bash scripts/device/h100_bench.sh
 # It sources scripts/device/setup.sh, then runs, each under its own time limit so that the whole
 # takes less than 8 minutes of wall time (7.25 min of limits plus the setup), writing JSON and PNG

@@ -107,7 +107,7 @@ def settled_bed(n_media, n_boundary, seed=1):
     points[right] = np.column_stack([np.full(right.sum(), width), u[right] - fill - width])
     normals[right] = (-1.0, 0.0)
     boundary_radius = max(2.0 * R_MEAN, s * s / (8.0 * 0.005 * R_MEAN) - R_MEAN)
-    # Centre the section on the origin (DESIGN.md, precision).
+    # Centre the section on the origin (docs/design.md section 6, precision).
     all_pos = np.vstack([pos, points]) - [0.5 * width, 0.5 * fill]
     n = n_media + n_boundary
     contacts = cKDTree(pos).query_pairs(2.0 * radius.max(), output_type="ndarray")

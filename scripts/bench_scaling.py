@@ -19,7 +19,7 @@ Models (``model`` field of the records):
 
 Each record is the fastest of 3 blocks; the block length is set so that a block takes about
 ``--block-s`` seconds, and at least 50 times the block's closing synchronisation (``sync_s`` of the
-record; the H100 records of 2026-12-12 predate this and used shorter blocks at 1e6). The OpenMM
+record). The OpenMM
 engines are timed on ``integrator.step`` alone (their host-side overlap guard runs once after the
 blocks). Units: mm, ms.
 """

@@ -65,7 +65,7 @@ def test_kuwabara_kono_small_dissipation_expansion():
     """Schwager & Poeschel, PRE 57 (1998) 650: e = 1 - C1 b rho^(2/5) v^(1/5) + C2 (...)^2.
 
     Their damping term is rho b xi^(1/2) xi' (rho = k1/m*), so b = 3/2 A in the convention of
-    DESIGN.md (k2 = 3/2 A k1).
+    docs/model.md (k2 = 3/2 A k1).
     """
     m, r, es = steel_pair()
     rho = c.hertz_stiffness(es, r) / m

@@ -1,4 +1,4 @@
-"""Motion laws of rigid bodies (container, part, fixtures): DESIGN.md section 5.
+"""Motion laws of rigid bodies (container, part, fixtures): docs/design.md section 5.
 
 A body point with body-frame position X is at
 
@@ -6,8 +6,8 @@ A body point with body-frame position X is at
 
 where d(t) is a sum of harmonics per axis and theta(t) an optional sum of rotation harmonics. The
 offsets d(0) and theta(0) make every body start at its body-frame position whatever the phases, so
-media placed around the bodies at t = 0 never overlap them (DESIGN.md section 5 writes the law
-without them; a circular motion of amplitude a would otherwise start shifted by a). Velocities and accelerations are the
+media placed around the bodies at t = 0 never overlap them (without them a circular motion of
+amplitude a would start shifted by a). Velocities and accelerations are the
 analytic derivatives. Units: mm, ms, rad; frequencies in 1/ms (kHz).
 
 A ramp R > 0 (``MotionLaw.ramp``, ms; the scene key ``ramp_ms``) scales every harmonic of the body,

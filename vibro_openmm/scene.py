@@ -94,7 +94,7 @@ BODY_KEYS = {
                                             "diameter)", **POSITIVE),
     "pseudo_radius_mm": Key("float", None, "pseudo-particle sphere radius R_b, mm (default: the "
                                            "bump-height rule of docs/model.md 2a)", **POSITIVE),
-    "motion": Table(MOTION_KEYS, "the body's motion law (DESIGN.md section 5); none: at rest"),
+    "motion": Table(MOTION_KEYS, "the body's motion law (docs/design.md section 5); none: at rest"),
     "section_origin_mm": Key("list", None, "the part's section plane (role = \"part\", a shape "
                              "other than an STL cut, which has its own): the point of the part's "
                              "3-D frame where the body frame's origin lies, mm (default [0, 0, 0]; "

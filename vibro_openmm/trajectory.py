@@ -3,7 +3,7 @@
 Every particle (media, then boundary pseudo-particles) is one atom of an OpenMM Topology: media are
 residues ``MED`` of element Fe, boundary pseudo-particles residues ``BND`` of one chain per body.
 Coordinates are written unchanged, so the file's "nm" are mm and its "ps" are ms (the labels of
-DESIGN.md section 2); velocities go into MDTraj's ``/velocities`` dataset (mm/ms = m/s; boundary
+docs/design.md section 2); velocities go into MDTraj's ``/velocities`` dataset (mm/ms = m/s; boundary
 rows: the body's velocity there). The media's rotation angles (rad) go into the extra dataset
 ``/rotation_angle`` (frames, N), the particle radii (mm; boundary rows: the pseudo-particles'
 sphere radii) into ``/radius`` (N+M,), written once. A resumed run continues the file of the

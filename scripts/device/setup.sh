@@ -1,6 +1,6 @@
 #!/bin/bash
-# Set up vibro-openmm on the GPU machine (Python 3.12, CUDA 13, no network), from the wheels that
-# ../shared/scripts/device-wheels.sh put in .whl/ (carried with the working tree).
+# Set up vibro-openmm on the GPU machine (Python 3.12, CUDA 13, no network), from the OpenMM and
+# dependency wheels in .whl/ (downloaded beforehand with pip download, carried with the working tree).
 # Source it from the repository root:   source scripts/device/setup.sh
 # It installs the wheels into /tmp/site, builds and installs the package into /tmp/vo, and exports
 # PYTHONPATH and PATH for both. Build log: $OUT/build.log. On a machine still warm from a call

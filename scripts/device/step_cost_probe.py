@@ -20,8 +20,7 @@ part t(k1) - k1 * cost is reported as the synchronisation cost. Configurations, 
 With ``--blocks K1 K2 ...`` each record also holds the fastest wall time of ``integrator.step(k)``
 blocks (each ended by the synchronising read of the positions) for those k, in that order: a
 fixed cost of each block shows as a higher cost a step in the short blocks, a step cost that
-changes while the bed evolves as a difference between the same length timed early and late (the
-986-media bed's apparent 21.7 ms a block of the fifth session was neither: benchmarks/README.md).
+changes while the bed evolves as a difference between the same length timed early and late.
 
 With ``--interleave ROUNDS STEPS`` the variants of a size are instead built side by side and timed
 in turn, ROUNDS times a block of STEPS steps each; a record holds each variant's fastest block a

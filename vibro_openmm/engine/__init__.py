@@ -1,6 +1,6 @@
 """The OpenMM engine: DEMSystem -> openmm.System, the DEM CustomIntegrators, platforms, run loop.
 
-See DESIGN.md sections 3, 5, 6, ``docs/engine.md`` and ``docs/interfaces.md``. Units: mm, ms, g.
+See docs/design.md sections 3, 5, 6, ``docs/engine.md`` and ``docs/interfaces.md``. Units: mm, ms, g.
 """
 
 from .builder import BuiltSystem, build_system

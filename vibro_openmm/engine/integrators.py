@@ -1,4 +1,4 @@
-"""The DEM time integrators as OpenMM CustomIntegrators (DESIGN.md sections 3, 5, 6).
+"""The DEM time integrators as OpenMM CustomIntegrators (docs/design.md sections 3, 5, 6).
 
 Schemes (the same stages as :mod:`vibro_openmm.serial.integrators`, evaluated at the same states):
 

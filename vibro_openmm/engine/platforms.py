@@ -5,7 +5,7 @@ is installed and a GPU answers, else OpenCL on a GPU device (an OpenCL that only
 such as PoCL, is skipped: the CPU platform is faster there), else CPU. Precision (``single``,
 ``mixed``, ``double``) is a property of CUDA and OpenCL only; the Reference platform is always
 double and the CPU platform computes its own forces in mixed precision. The default precision is
-``double``: DESIGN.md section 6 shows that float32 positions resolve contact overlaps poorly, and
+``double``: docs/design.md section 6 shows that float32 positions resolve contact overlaps poorly, and
 on an H100 double costs about 25% over mixed. A device (one GPU of several) is pinned with the
 ``DeviceIndex`` context property of CUDA and OpenCL (:func:`device_properties`).
 """

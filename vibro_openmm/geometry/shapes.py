@@ -3,7 +3,7 @@
 Every function returns a list of :class:`~vibro_openmm.geometry.contours.Contour` with the free
 side set (part: outside; container: inside). Arcs are polylines whose chords deviate from the arc
 by at most ``tolerance`` (mm). Each section is centred near the origin (float32 positions resolve
-best there, DESIGN.md section 6). The defaults make the built-in default scene: the rib in the
+best there, docs/design.md section 6). The defaults make the built-in default scene: the rib in the
 U trough (docs/geometry.md, "Default scene").
 
 Units: mm.

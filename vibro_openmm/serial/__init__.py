@@ -1,6 +1,6 @@
 """The independent serial engine (NumPy/SciPy, no OpenMM): the reference for every other engine.
 
-See DESIGN.md section 7 and docs/interfaces.md. Units: mm, ms, g.
+See docs/design.md section 7 and docs/interfaces.md. Units: mm, ms, g.
 """
 
 from .engine import SerialEngine

@@ -1,4 +1,4 @@
-"""The serial reference engine: NumPy/SciPy only, no OpenMM (DESIGN.md section 7).
+"""The serial reference engine: NumPy/SciPy only, no OpenMM (docs/design.md section 7).
 
 Media particles move by the chosen integrator; boundary pseudo-particles are kinematic, set from
 their body's motion law at every stage time. Contact events of boundary contacts are sampled once

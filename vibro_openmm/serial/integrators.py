@@ -5,7 +5,7 @@ The derivative is W' = F(W, t) = (vx, vy, omega, Fx/m, Fy/m, M/I), an array (N, 
 the history (docs/model.md section 7), where the contact events are recorded.
 
 * ``abm4_pece`` / ``abm4_pec``: the paper's fourth-order Adams-Bashforth predictor and Adams-Moulton
-  corrector (PAPER.md, "The integrator"), with the explicit midpoint method for the first three steps.
+  corrector (the published method's integrator), with the explicit midpoint method for the first three steps.
   PECE evaluates F at the corrected state (two evaluations per step); PEC keeps F at the predicted
   state in the history (one evaluation per step).
 * ``verlet``: velocity Verlet; forces at x_{n+1} with the half-step velocity v_{n+1/2}.

@@ -7,7 +7,7 @@
  * Units are the project's: mm, ms, g, so force N, energy mJ, stress MPa, stiffness N/mm,
  * velocity mm/ms = m/s. OpenMM's labels (nm, ps, amu, kJ/mol) are only labels.
  *
- * Degrees of freedom (DESIGN.md section 3): every particle moves in the x-y plane; its z velocity is
+ * Degrees of freedom (docs/design.md section 3): every particle moves in the x-y plane; its z velocity is
  * its angular velocity omega about z and its z force is the torque about z. The force reads the
  * positions and velocities of the context and writes the in-plane contact forces and the z torques.
  */

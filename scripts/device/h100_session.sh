@@ -49,8 +49,9 @@
 #   bash scripts/device/h100_session.sh softening_small   softened moduli on a small section: the
 #       small bed at stiffness_scale 1, 0.3, 0.1, 0.03, 0.01 for 1.2 s each
 #       (scripts/bench_softening.py, five runs at a time on the GPU).
-#   bash scripts/device/h100_session.sh softening_demo    softened moduli on the demo: scales 1,
-#       0.1 and 0.01 for 600 ms each, three at a time.
+#   bash scripts/device/h100_session.sh softening_demo    the CUDA tests of the plugin, the native
+#       integrator and the engine, then softened moduli on the demo: scales 1 and 0.1 for 400 ms
+#       each, two at a time.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -253,9 +254,12 @@ softening_small)
     tar czf "$PACK" -C "$OUT" .
     ;;
 softening_demo)
+    tests_cuda 110
+    test_engine_cuda 60
     step $((575 - SECONDS)) softening_demo python3 scripts/bench_softening.py --scene demo \
-        --platform CUDA --jobs 3 --scales 1 0.1 0.01 --duration-ms 600 --settle-max-ms 300 \
+        --platform CUDA --jobs 2 --scales 1 0.1 --duration-ms 400 --settle-max-ms 300 \
         --out "$OUT" --tag _demo_cuda
+    tar czf "$PACK" -C "$OUT" .
     ;;
 all)
     tests_cuda 100

@@ -345,7 +345,8 @@ def outlook(bins, target, quantities, part_bodies, window_start, wall_per_ms):
     -------
     dict
         ``outlook_batches``, ``outlook_observed_ms`` (P T), ``outlook_window_start_ms``,
-        ``outlook_period_ms`` (T), ``outlook_target``, ``outlook_part_<q>``
+        ``outlook_period_ms`` (T), ``outlook_target``, ``outlook_wall_s_per_ms`` (``wall_per_ms``),
+        ``outlook_part_<q>``
         (the part level's widest relative half-width per quantity; inf: none), ``outlook_bins_hit``,
         ``outlook_bins_converged`` (hit part bins within the target in every quantity),
         ``outlook_bins_unhit``, ``outlook_more_ms_90`` and ``outlook_more_ms_all`` (observation
@@ -357,7 +358,7 @@ def outlook(bins, target, quantities, part_bodies, window_start, wall_per_ms):
     observed = batches * bins.period
     out = {"outlook_batches": batches, "outlook_observed_ms": observed,
            "outlook_window_start_ms": float(window_start), "outlook_period_ms": bins.period,
-           "outlook_target": target}
+           "outlook_target": target, "outlook_wall_s_per_ms": float(wall_per_ms)}
     body = bins.body_table()
     on_part = np.isin(body["body"], parts)
     for q in quantities:
@@ -389,9 +390,11 @@ def outlook_lines(record):
     window_start, period = float(record["outlook_window_start_ms"]), float(record["outlook_period_ms"])
     if batches < MIN_BATCHES:
         need = window_start + MIN_BATCHES * period
+        wall = need * float(record["outlook_wall_s_per_ms"])
         return [f"intervals: none yet: the observation window opens at {window_start:.4g} ms and "
                 f"an interval needs {MIN_BATCHES} whole periods of {period:.4g} ms; run at least "
-                f"{need:.4g} ms (--duration), or until converged (--until-converged)"]
+                f"{need:.4g} ms (--duration; about {wall / 60:.3g} min of vibration at this run's "
+                "speed, less on a GPU), or until converged (--until-converged)"]
     part = ", ".join(f"{k[len('outlook_part_'):]} ±{100 * float(v):.3g}%"
                      for k, v in record.items() if k.startswith("outlook_part_"))
     lines = [f"intervals over {batches} periods ({float(record['outlook_observed_ms']):.4g} ms "

@@ -34,6 +34,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
+import openmm
 
 import benchlib
 
@@ -171,7 +172,8 @@ def main():
               f"--scene {args.scene} --duration-ms {args.duration_ms:g} --platform {args.platform} "
               f"--jobs {args.jobs}" + (f" --settle-max-ms {args.settle_max_ms:g}"
                                        if args.settle_max_ms is not None else ""), "version": __version__, "host": platform.node(),
-              "cpu": benchlib.cpu_model(), "platform": args.platform, "scene": args.scene,
+              "cpu": benchlib.cpu_model(), "openmm": openmm.__version__,
+              "platform": args.platform, "scene": args.scene,
               "duration_ms": args.duration_ms, "wall_s": time.perf_counter() - start,
               "units": {"rate_density": "1/(ms mm)", **{f"mean_{k}": v for k, v in MEANS.items()},
                         "coverage": "", "dent_depth": "mm", "residual_stress": "MPa",

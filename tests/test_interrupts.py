@@ -185,3 +185,24 @@ def test_the_recorded_scene_reproduces_a_run_with_overrides(tmp_path):
     ta, tb = mdtraj.load(str(first / "trajectory.h5")), mdtraj.load(str(again / "trajectory.h5"))
     assert ta.n_frames == tb.n_frames > 1
     np.testing.assert_array_equal(ta.xyz, tb.xyz)
+
+
+def test_the_demo_runs_until_converged_on_a_gpu_and_for_a_fixed_time_on_a_cpu(monkeypatch):
+    """`vibro-openmm demo` on a GPU runs until the part-level intervals converge, at most
+    DEMO_DURATION_MS["gpu"]; on a CPU it runs the fixed DEMO_DURATION_MS["cpu"]; an explicit
+    --duration is the maximum or the length."""
+    from vibro_openmm import job
+    from vibro_openmm.cli import main
+    seen = []
+
+    def capture(scene, out_dir, opts=None):
+        seen.append((opts.until_converged, opts.duration, scene.data["run"]["convergence_level"]))
+        raise SystemExit(0)
+    monkeypatch.setattr(job, "run_job", capture)
+    for device, argv in (("gpu", ["demo"]), ("cpu", ["demo", "--platform", "CPU"]),
+                         ("gpu", ["demo", "--duration", "300ms"])):
+        monkeypatch.setattr(job, "_demo_device", lambda args, device=device: device)
+        with pytest.raises(SystemExit):
+            main(argv)
+    assert seen == [(True, job.DEMO_DURATION_MS["gpu"], "part"),
+                    (None, job.DEMO_DURATION_MS["cpu"], "part"), (True, 300.0, "part")]

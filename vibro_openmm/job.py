@@ -1083,18 +1083,24 @@ def _run(args):
 
 
 def _demo(args):
+    device = _demo_device(args)
     if args.duration is None:
-        args.duration = f"{DEMO_DURATION_MS[_demo_device(args)]:g}ms"
+        args.duration = f"{DEMO_DURATION_MS[device]:g}ms"
+    if args.until_converged is None and device == "gpu":
+        args.until_converged = True
     args.scene = "demo"
     if args.out is None:
         args.out = Path("runs") / "demo"
     return _run(args)
 
 
-#: Simulated vibration time of ``vibro-openmm demo``, ms: about 80 s on two CPU cores with the
-#: native integrator (about 1,400 steps/s at 10,000 balls, benchmarks/README.md), a few minutes on
-#: a GPU.
-DEMO_DURATION_MS = {"cpu": 20.0, "gpu": 200.0}
+#: Simulated vibration time of ``vibro-openmm demo``, ms. On a CPU a fixed 20 ms (about 80 s on two
+#: cores with the native integrator at about 1,400 steps/s, benchmarks/README.md): shorter than
+#: the observation window (6 periods, 200 ms), so the run says how long an interval would take.
+#: On a GPU the longest run until the part-level intervals converge (the demo scene's
+#: ``run.convergence_level = "part"``): at about 16,000 steps/s on an H100, 1,500 ms take about
+#: 9 minutes; the 5% target needs about 14 whole periods, 670 ms.
+DEMO_DURATION_MS = {"cpu": 20.0, "gpu": 1500.0}
 #: Longest (softened) settling of the demo, ms: the grid placement is close to a packing (150 ms:
 #: 70-90 s on two CPU cores, bulk packing 0.85); on a GPU up to 300 ms, beyond the free-fall
 #: time over the bed (about 240 ms), though on the H100 the bed had not yet met the rest criterion

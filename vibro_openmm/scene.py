@@ -157,8 +157,9 @@ SCENE_SCHEMA = {
         "stiffness_scale": Key("float", 1.0, "factor on the Young's moduli (linear: on k_n) of "
                                "the dynamics, restitution kept: the time step grows by "
                                "scale^(-2/5); each impact's peak force, duration and overlap are "
-                               "reported as the real moduli give them (docs/model.md, "
-                               "\"Softened moduli\"; 1: real moduli)", **FRACTION),
+                               "reported as the real moduli give them; a dense bed's impact "
+                               "statistics still change with it, by 10% in rate at 0.3 "
+                               "(docs/model.md section 8; 1: real moduli)", **FRACTION),
         "pairs": Table(PAIR_KEYS, "properties of particular material pairs", array=True),
     }, "the contact model"),
     "media": Table({

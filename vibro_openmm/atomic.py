@@ -17,8 +17,10 @@ from pathlib import Path
 
 
 @contextlib.contextmanager
-def _replacing(path):
-    """Yield the temporary path of ``path``; rename it over ``path`` when the block completes."""
+def replacing(path):
+    """Yield the temporary path of ``path`` (``.NAME.PID.tmp`` beside it) for any writer to create;
+    when the block completes the file is flushed to disk and renamed over ``path``; on an
+    exception it is removed and ``path`` is left as it was."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -64,13 +66,13 @@ def _running(pid):
 
 def write_text(path, text):
     """Write ``text`` (str) to ``path``."""
-    with _replacing(path) as tmp:
+    with replacing(path) as tmp:
         tmp.write_text(text)
 
 
 def write_pickle(path, obj):
     """Pickle ``obj`` (highest protocol) to ``path``."""
-    with _replacing(path) as tmp, open(tmp, "wb") as handle:
+    with replacing(path) as tmp, open(tmp, "wb") as handle:
         pickle.dump(obj, handle, protocol=pickle.HIGHEST_PROTOCOL)
 
 
@@ -78,7 +80,7 @@ def write_pickle(path, obj):
 def h5_file(path):
     """An ``h5py.File`` open for writing that becomes ``path`` when the block completes."""
     import h5py
-    with _replacing(path) as tmp:
+    with replacing(path) as tmp:
         with h5py.File(tmp, "w") as f:
             yield f
 

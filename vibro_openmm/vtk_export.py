@@ -101,35 +101,29 @@ def boundary_materials(scene):
     return np.array([names.index(b["material"]) for b in scene.data["bodies"]], dtype=np.int64)
 
 
-class FrameBuilder:
-    """Builds the meshio mesh of one trajectory frame.
+class Boundaries:
+    """The boundary segments of a section, moved by their bodies' motion laws: what every frame's
+    line cells are made of.
 
     Parameters
     ----------
-    frames : dict
-        From :func:`vibro_openmm.animation.read_frames`.
     segments : dict of ndarray
-        The per-segment table of results.h5 (:func:`vibro_openmm.results.read_results`).
+        A per-segment table with the geometry columns ``body``, ``x``, ``y``, ``nx``, ``ny`` and
+        ``length`` in the section's frame at rest (results.h5's, :func:`~vibro_openmm.results.
+        read_results`, or :meth:`~vibro_openmm.technology.stats.SegmentStatistics.segment_table`).
     motions : list of MotionLaw
         Per body id (``Scene.motion_laws``).
     body_material : ndarray of int
         Material index per body id (:func:`boundary_materials`).
     """
 
-    def __init__(self, frames, segments, motions, body_material):
+    def __init__(self, segments, motions, body_material):
         from .report import segment_lines
-        self.frames = frames
-        self.n = n = frames["n_media"]
-        self.segments = segments
-        seg_ids = np.asarray(segments["segment"], dtype=np.int64)
-        if not np.array_equal(np.sort(seg_ids), np.sort(frames["segment"])):
-            raise UserError("trajectory.h5 and results.h5 describe different boundary segments: "
-                            "they come from different runs; export a directory that one run wrote")
         self.body = np.asarray(segments["body"], dtype=np.int64)
         if len(self.body) and self.body.max() >= len(motions):
-            raise UserError(f"results.h5 names body {self.body.max()}, scene.toml has "
+            raise UserError(f"the segment table names body {self.body.max()}, scene.toml has "
                             f"{len(motions)} bodies: the files come from different runs")
-        m = len(seg_ids)
+        m = len(self.body)
         self.motions = motions
         # body frame: the two end points of each segment (rows 2j, 2j + 1) and its normal
         self.ends = segment_lines(segments, np.arange(m)).reshape(2 * m, 2)
@@ -137,20 +131,11 @@ class FrameBuilder:
         self.end_body = np.repeat(self.body, 2)
         self.end_material = np.asarray(body_material, dtype=np.int64)[self.end_body] if m else \
             np.zeros(0, np.int64)
-        self.lines = n + np.arange(2 * m, dtype=np.int64).reshape(m, 2)
-        self.cell_data = {}
-        for name, column in segments.items():
-            column = np.asarray(column)
-            if column.dtype == bool:
-                column = column.astype(np.int8)
-            if np.issubdtype(column.dtype, np.integer):
-                fill = np.full(n, -1, dtype=column.dtype)
-            else:
-                column = column.astype(float)
-                fill = np.full(n, np.nan)
-            self.cell_data[name] = [fill, column]
 
-    def boundary(self, t):
+    def __len__(self):
+        return len(self.body)
+
+    def state(self, t):
         """End points (2M, 2) mm, their velocities (2M, 2) m/s, the body's angular velocity and
         angle (2M,) rad/ms and rad, and the segment normals (M, 2) at time ``t`` (ms)."""
         pos, vel = np.empty_like(self.ends), np.empty_like(self.ends)
@@ -166,29 +151,57 @@ class FrameBuilder:
             nrm[rows] = law.rotate(self.normals[rows], t)
         return pos, vel, omg, ang, nrm
 
-    def mesh(self, k):
-        """The meshio.Mesh of frame ``k``."""
-        import meshio
-        f, n = self.frames, self.n
-        t = float(f["time"][k])
-        pos, vel, omg, ang, nrm = self.boundary(t)
-        zeros = np.zeros((n + len(pos), 1))
-        points = np.hstack([np.vstack([f["xy"][k, :n], pos]), zeros])
-        velocity = np.hstack([np.vstack([f["velocity"][k], vel]), zeros])
-        point_data = {
-            "radius": np.r_[f["radius"], np.zeros(len(pos))],
-            "velocity": velocity,
-            "speed": np.hypot(velocity[:, 0], velocity[:, 1]),
-            "angle": np.r_[f["angle"][k], ang],
-            "material": np.r_[np.zeros(n, np.int64), self.end_material],
-            "body": np.r_[np.full(n, -1, np.int64), self.end_body]}
-        if f["spin"] is not None:
-            point_data["spin"] = np.r_[f["spin"][k], omg]
-        cell_data = {name: list(blocks) for name, blocks in self.cell_data.items()}
-        cell_data["normal"] = [np.full((n, 3), np.nan),
-                               np.hstack([nrm, np.zeros((len(nrm), 1))])]
-        cells = [("vertex", np.arange(n, dtype=np.int64)[:, None]), ("line", self.lines)]
-        return meshio.Mesh(points, cells, point_data=point_data, cell_data=cell_data)
+
+def frame_mesh(boundaries, time, positions, velocities, angle, radius, spin=None, segments=None):
+    """The meshio.Mesh of one frame of a section (the cells and data of the module's docstring).
+
+    Parameters
+    ----------
+    boundaries : Boundaries
+    time : float
+        Simulated time, ms: where the bodies are.
+    positions, velocities : array (N, 2)
+        Media centres (mm) and velocities (m/s); longer arrays: their first N rows, N =
+        ``len(radius)``.
+    angle, radius : array (N,)
+        Media rotation angles (rad) and radii (mm).
+    spin : array (N,), optional
+        Media angular velocities (rad/ms); None: no ``spin`` point data.
+    segments : dict of ndarray, optional
+        Columns put on the line cells, one value per row of ``boundaries`` (booleans as 0/1;
+        NaN or -1 on the media's vertex cells); None: only ``normal``.
+    """
+    import meshio
+    radius = np.asarray(radius, dtype=float)
+    n = len(radius)
+    pos, vel, omg, ang, nrm = boundaries.state(float(time))
+    zeros = np.zeros((n + len(pos), 1))
+    points = np.hstack([np.vstack([np.asarray(positions, dtype=float)[:n], pos]), zeros])
+    velocity = np.hstack([np.vstack([np.asarray(velocities, dtype=float)[:n], vel]), zeros])
+    point_data = {
+        "radius": np.r_[radius, np.zeros(len(pos))],
+        "velocity": velocity,
+        "speed": np.hypot(velocity[:, 0], velocity[:, 1]),
+        "angle": np.r_[np.asarray(angle, dtype=float)[:n], ang],
+        "material": np.r_[np.zeros(n, np.int64), boundaries.end_material],
+        "body": np.r_[np.full(n, -1, np.int64), boundaries.end_body]}
+    if spin is not None:
+        point_data["spin"] = np.r_[np.asarray(spin, dtype=float)[:n], omg]
+    cell_data = {}
+    for name, column in (segments or {}).items():
+        column = np.asarray(column)
+        if column.dtype == bool:
+            column = column.astype(np.int8)
+        if np.issubdtype(column.dtype, np.integer):
+            fill = np.full(n, -1, dtype=column.dtype)
+        else:
+            column = column.astype(float)
+            fill = np.full(n, np.nan)
+        cell_data[name] = [fill, column]
+    cell_data["normal"] = [np.full((n, 3), np.nan), np.hstack([nrm, np.zeros((len(nrm), 1))])]
+    lines = n + np.arange(2 * len(boundaries), dtype=np.int64).reshape(-1, 2)
+    cells = [("vertex", np.arange(n, dtype=np.int64)[:, None]), ("line", lines)]
+    return meshio.Mesh(points, cells, point_data=point_data, cell_data=cell_data)
 
 
 def write_collection(path, entries):
@@ -250,12 +263,20 @@ def export_vtk(run_dir, out=None, every=1, progress=True):
     scene = load_scene(scene_path)
     frames = read_frames(trajectory_path)
     res = read_results(results_path)
-    builder = FrameBuilder(frames, res.segments, scene.motion_laws(), boundary_materials(scene))
+    if not np.array_equal(np.sort(np.asarray(res.segments["segment"], dtype=np.int64)),
+                          np.sort(frames["segment"])):
+        raise UserError("trajectory.h5 and results.h5 describe different boundary segments: "
+                        "they come from different runs; export a directory that one run wrote")
+    boundaries = Boundaries(res.segments, scene.motion_laws(), boundary_materials(scene))
     keep = np.arange(0, len(frames["time"]), int(every))
     names = [f"{STEM}_{j:06d}.vtu" for j in range(len(keep))]
     with atomic.directory(out) as tmp:
         for j in tqdm(range(len(keep)), desc="vtk frames", unit="frame", disable=not progress):
-            meshio.write(os.fspath(tmp / names[j]), builder.mesh(keep[j]), file_format="vtu")
+            k = keep[j]
+            mesh = frame_mesh(boundaries, frames["time"][k], frames["xy"][k], frames["velocity"][k],
+                              frames["angle"][k], frames["radius"],
+                              None if frames["spin"] is None else frames["spin"][k], res.segments)
+            meshio.write(os.fspath(tmp / names[j]), mesh, file_format="vtu")
         write_collection(tmp / f"{STEM}.pvd", zip(frames["time"][keep], names))
     return VtkExport(out, out / f"{STEM}.pvd", [out / name for name in names],
                      frames["time"][keep], frames["spin"] is not None)

@@ -148,3 +148,122 @@ def test_export_needs_a_format_and_a_free_directory(run_dir, tmp_path, capsys):
     assert main(["export", str(run_dir), "--vtk", "--out", str(busy)]) == 2
     assert "holds no earlier export" in capsys.readouterr().err
     assert [p.name for p in busy.iterdir()] == ["notes.txt"]
+
+
+# ------------------------------------------------------------------------------------------------
+# output.vtk_interval_steps: the series written during the run
+
+VTK_EVERY = 50
+
+
+def _with_output(**keys):
+    lines = "".join(f"{k} = {v}\n" for k, v in keys.items())
+    return BOX.replace("[output]\n", "[output]\n" + lines)
+
+
+def test_the_run_writes_the_series_as_it_goes_and_a_resume_continues_it(tmp_path, monkeypatch):
+    """A run with vtk_interval_steps and a trajectory at the same interval, cut after its fourth
+    frame (a checkpoint behind the series, as after a SIGKILL) and resumed: one frame per interval
+    at its time, no duplicates, the trajectory's media in every frame, and the last frame the one
+    `export --vtk` makes of the finished run."""
+    from vibro_openmm import vtk_export
+    from vibro_openmm.job import JobOptions, run_job
+    from vibro_openmm.scene import load_scene
+    from vibro_openmm.section import build_section
+    (tmp_path / "box.toml").write_text(_with_output(vtk_interval_steps=VTK_EVERY))
+    # six intervals: the series' last frame is the run's last step
+    duration = 6 * VTK_EVERY * build_section(load_scene(tmp_path / "box.toml")).dt
+    out = tmp_path / "run"
+    series = out / "vtk"
+    real = vtk_export.VtkSeries.write
+
+    def cut(self, *args, **kw):
+        real(self, *args, **kw)
+        if self.frames == 4:
+            raise RuntimeError("killed")
+
+    monkeypatch.setattr(vtk_export.VtkSeries, "write", cut)
+    opts = JobOptions(platform="CPU", duration=duration, progress="quiet",
+                      trajectory_interval=VTK_EVERY)
+    with pytest.raises(RuntimeError, match="killed"):
+        run_job(load_scene(tmp_path / "box.toml"), out, opts)
+    # the interrupted run left a valid series of its four frames
+    entries = _collection(series / "section.pvd")
+    assert [f for _, f in entries] == [f"section_{k:06d}.vtu" for k in range(4)]
+    assert sorted(p.name for p in series.iterdir()) == ["section.pvd"] + [f for _, f in entries]
+    for _, name in entries:
+        assert len(meshio.read(series / name).cells_dict["vertex"]) == N_MEDIA
+    assert pickle.load(open(out / "checkpoint.pkl", "rb"))["vtk_frames"] == 3
+    monkeypatch.setattr(vtk_export.VtkSeries, "write", real)
+    assert main(["run", str(tmp_path / "box.toml"), "--platform", "CPU", "--out", str(out),
+                 "--duration", f"{duration!r}ms", "--trajectory", str(VTK_EVERY), "--progress",
+                 "quiet",
+                 "--resume"]) == 0
+
+    res = read_results(out / "results.h5")
+    steps, dt = res.provenance["steps"], res.provenance["dt"]
+    entries = _collection(series / "section.pvd")
+    assert steps == 6 * VTK_EVERY and len(entries) == 7
+    assert [f for _, f in entries] == [f"section_{k:06d}.vtu" for k in range(len(entries))]
+    assert sorted(p.name for p in series.iterdir()) == ["section.pvd"] + [f for _, f in entries]
+    np.testing.assert_allclose([t for t, _ in entries], np.arange(len(entries)) * VTK_EVERY * dt,
+                               rtol=1e-12, atol=1e-12)
+    traj = mdtraj.load(str(out / "trajectory.h5"))
+    assert traj.n_frames == len(entries)
+    np.testing.assert_allclose([t for t, _ in entries], traj.time, rtol=1e-6)
+    with h5py.File(out / "trajectory.h5") as h:
+        velocities, spin = h["velocities"][:], h["angular_velocity"][:]
+    run_meshes = [meshio.read(series / name) for _, name in entries]
+    for k, mesh in enumerate(run_meshes):
+        media = mesh.cells_dict["vertex"][:, 0]
+        np.testing.assert_allclose(mesh.points[media, :2], traj.xyz[k, :N_MEDIA, :2], rtol=1e-6,
+                                   atol=1e-5)
+        np.testing.assert_allclose(mesh.point_data["velocity"][media, :2],
+                                   velocities[k, :N_MEDIA, :2], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(mesh.point_data["spin"][media], spin[k], rtol=1e-6, atol=1e-7)
+    # the first frame, before any time is observed, carries the geometry columns only
+    assert "count" not in run_meshes[0].cell_data and "bin" in run_meshes[0].cell_data
+    assert "count" in run_meshes[-1].cell_data
+
+    # export --vtk of the finished run: the same frames, the last one with the same statistics
+    assert main(["export", str(out), "--vtk", "--quiet", "--out", str(tmp_path / "exported")]) == 0
+    exported = _collection(tmp_path / "exported" / "section.pvd")
+    assert [f for _, f in exported] == [f for _, f in entries]
+    np.testing.assert_allclose([t for t, _ in exported], [t for t, _ in entries], rtol=1e-6)
+    for k, (_, name) in enumerate(exported):
+        a, b = meshio.read(tmp_path / "exported" / name), run_meshes[k]
+        np.testing.assert_array_equal(a.cells_dict["line"], b.cells_dict["line"])
+        np.testing.assert_allclose(a.points, b.points, rtol=1e-6, atol=1e-5)
+        assert set(a.point_data) == set(b.point_data)
+        for key in a.point_data:
+            np.testing.assert_allclose(a.point_data[key], b.point_data[key], rtol=1e-6, atol=1e-5,
+                                       err_msg=key)
+    last_a = meshio.read(tmp_path / "exported" / exported[-1][1])
+    assert set(last_a.cell_data) == set(run_meshes[-1].cell_data)
+    for key, blocks in last_a.cell_data.items():
+        for x, y in zip(blocks, run_meshes[-1].cell_data[key]):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=key)
+
+
+@pytest.mark.parametrize("value", ["-1", "1.5", '"x"'])
+def test_a_bad_vtk_interval_exits_2_naming_the_key(tmp_path, capsys, value):
+    (tmp_path / "box.toml").write_text(_with_output(vtk_interval_steps=value))
+    out = tmp_path / "out"
+    assert main(["run", str(tmp_path / "box.toml"), "--platform", "CPU", "--out", str(out),
+                 "--progress", "quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "output.vtk_interval_steps" in err and "Traceback" not in err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["box.toml"]
+
+
+def test_a_batch_refuses_the_vtk_interval(tmp_path):
+    from vibro_openmm.batch import run_batched
+    from vibro_openmm.errors import UserError
+    from vibro_openmm.job import JobOptions
+    from vibro_openmm.scene import load_scene
+    (tmp_path / "box.toml").write_text(_with_output(vtk_interval_steps=VTK_EVERY))
+    scenes = [load_scene(tmp_path / "box.toml")] * 2
+    with pytest.raises(UserError, match="output.vtk_interval_steps = 50: a batched run writes no "
+                                        "ParaView series"):
+        run_batched(scenes, [tmp_path / "a", tmp_path / "b"], JobOptions(platform="CPU"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["box.toml"]

@@ -14,6 +14,7 @@ Output directory::
     summary.md      headline numbers and problem areas; plots/*.png
     report.html     summary.md with every plot embedded, one self-contained page
     trajectory.h5   MDTraj HDF5 trajectory (when asked)
+    vtk/            ParaView time series written during the run (output.vtk_interval_steps)
     checkpoint.pkl  the state to resume from (kept after the end, so a run can be extended)
 """
 
@@ -612,6 +613,7 @@ def run_job(scene, out_dir, opts=None):
     traj_every = opts.trajectory_interval if opts.trajectory_interval is not None else \
         scene.data["output"]["trajectory_interval_steps"]
     field_every = max(1, int(round(scene.data["output"]["field_interval_ms"] / dt)))
+    vtk_every = scene.data["output"]["vtk_interval_steps"]
     wall_start = _time.perf_counter()
 
     if opts.resume:
@@ -630,12 +632,13 @@ def run_job(scene, out_dir, opts=None):
         bins, monitor = saved["bins"], saved.get("convergence")
         settle_record, all_events = saved["settle"], saved["events"]
         wall_before, traj_frames = saved["wall_time"], saved["trajectory_frames"]
+        vtk_frames = saved.get("vtk_frames", 0)
     else:
         system, settle_record = _settle(section, opts, scheme, dt)
         engine = _make_engine(system, scheme, dt, opts)
         stats, fields, bins = job_statistics(section, system, total, dt, job["window"])
         monitor = ConvergenceMonitor(job["convergence"]) if job["convergence"] else None
-        done, all_events, wall_before, traj_frames = 0, [], 0.0, 0
+        done, all_events, wall_before, traj_frames, vtk_frames = 0, [], 0.0, 0, 0
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
             atomic.write_text(out_dir / "scene.toml", scene.to_toml())
@@ -650,6 +653,9 @@ def run_job(scene, out_dir, opts=None):
         from .trajectory import TrajectoryWriter
         traj = TrajectoryWriter(out_dir / "trajectory.h5", system,
                                 keep_frames=traj_frames if opts.resume else None)
+    vtk = run_vtk_series(scene, out_dir, system, stats, vtk_frames if opts.resume else None) \
+        if vtk_every else None
+    inputs = technology_inputs(scene, system)
     keep_log = scene.data["output"]["event_log"]
     interval = scene.data["output"]["checkpoint_minutes"] * 60.0
     progress = _Progress(opts.progress, total, dt, done, convergence=monitor)
@@ -664,11 +670,22 @@ def run_job(scene, out_dir, opts=None):
             "stats": stats, "fields": fields, "bins": bins, "convergence": monitor,
             "steps": done, "settle": settle_record,
             "events": all_events, "wall_time": wall_before + _time.perf_counter() - wall_start,
-            "trajectory_frames": traj.frames if traj is not None else 0, "version": __version__})
+            "trajectory_frames": traj.frames if traj is not None else 0,
+            "vtk_frames": vtk.frames if vtk is not None else 0, "version": __version__})
 
     def write_frame():
         traj.write(engine.time, engine.positions, engine.angle[:n], engine.velocities,
                    engine.omega[:n])
+
+    def write_vtk():
+        vtk.write(engine.time, engine.positions, engine.velocities, engine.angle,
+                  engine.omega, run_segment_table(stats, bins, inputs))
+
+    def begin():
+        if traj is not None:
+            write_frame()
+        if vtk is not None:
+            write_vtk()
 
     def record(done, events):
         events = contact.real_moduli_events(events, scale, normal)
@@ -681,9 +698,11 @@ def run_job(scene, out_dir, opts=None):
                        system.radius[:n], engine.time)
         if traj is not None and done % traj_every == 0:
             write_frame()
+        if vtk is not None and done % vtk_every == 0:
+            write_vtk()
 
-    done = run_blocks(engine, done, total, [field_every, traj_every], record, save, progress,
-                      interval, begin=write_frame if traj is not None and done == 0 else None,
+    done = run_blocks(engine, done, total, [field_every, traj_every, vtk_every], record, save,
+                      progress, interval, begin=begin if done == 0 else None,
                       next_stop=monitor.next_stop if monitor else None,
                       stop=(lambda done: monitor.check(bins)) if monitor else None)
 
@@ -697,6 +716,31 @@ def run_job(scene, out_dir, opts=None):
                                 concatenate_events(all_events) if keep_log else None, provenance,
                                 bins)
     return dataclasses.replace(summary, convergence=convergence)
+
+
+def run_segment_table(stats, bins, inputs):
+    """The per-segment table of a run so far, as results.h5 will hold it at the end: the
+    statistics (:meth:`~vibro_openmm.technology.stats.SegmentStatistics.segment_table`), the
+    technology parameters evaluated on them (:func:`~vibro_openmm.technology.models.evaluate`) and
+    the arc-length ``bin``. Before the observation window opens (no time observed yet) only the
+    geometry columns and ``bin``."""
+    if stats.duration > 0:
+        table = stats.segment_table()
+        table.update(models.evaluate(table, stats.duration, inputs))
+    else:
+        table = stats.geometry_table()
+    table["bin"] = bins.bins.of_segment
+    return table
+
+
+def run_vtk_series(scene, out_dir, system, stats, keep_frames=None):
+    """The :class:`~vibro_openmm.vtk_export.VtkSeries` a run writes into ``out_dir/vtk``
+    (``output.vtk_interval_steps``): the segments of ``stats``, moved by the scene's motion laws,
+    the media radii of ``system``; ``keep_frames``: the frames of an interrupted run to keep."""
+    from .vtk_export import DEFAULT_DIR, Boundaries, VtkSeries, boundary_materials
+    boundaries = Boundaries(stats.geometry_table(), scene.motion_laws(), boundary_materials(scene))
+    return VtkSeries(Path(out_dir) / DEFAULT_DIR, boundaries, system.radius[:system.n_media],
+                     keep_frames=keep_frames)
 
 
 def run_blocks(engine, done, total, every, record, save, progress, interval, begin=None,
@@ -719,7 +763,8 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
     done, total : int
         Steps taken so far and in all.
     every : list of int
-        Step intervals whose multiples end a block (field and trajectory intervals; 0: none).
+        Step intervals whose multiples end a block (field, trajectory and vtk intervals; 0:
+        none).
     record : callable
         ``record(done, events)`` after each block: statistics, fields, trajectory frames.
     save : callable
@@ -728,7 +773,7 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
     interval : float
         Wall time between checkpoints, s.
     begin : callable, optional
-        Called first, under the same closing: the first trajectory frame of a run.
+        Called first, under the same closing: the first trajectory and vtk frames of a run.
     step : callable, optional
         ``step(steps)``; default ``engine.step``.
     next_stop : callable, optional

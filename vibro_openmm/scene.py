@@ -251,6 +251,10 @@ SCENE_SCHEMA = {
         "trajectory_interval_steps": Key("int", 0, "write media and boundary positions every K "
                                          "steps to trajectory.h5 (0: no trajectory)",
                                          check=lambda v: v >= 0, allowed="an integer >= 0"),
+        "vtk_interval_steps": Key("int", 0, "write a ParaView frame every K steps during the "
+                                  "run to vtk/section.pvd and vtk/section_NNNNNN.vtu, readable "
+                                  "while the run goes on (0: none; docs/results.md)",
+                                  check=lambda v: v >= 0, allowed="an integer >= 0"),
         "event_log": Key("bool", False, "keep every contact event in the results file"),
         "field_interval_ms": Key("float", 1.0, "sampling interval of the coarse-grained media "
                                  "fields, ms", **POSITIVE),

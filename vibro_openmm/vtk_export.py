@@ -221,6 +221,74 @@ def read_collection(path):
     return [(float(d.get("timestep")), d.get("file")) for d in root.iter("DataSet")]
 
 
+def frame_name(index):
+    """The file name of frame ``index`` of a series (``section_000000.vtu``)."""
+    return f"{STEM}_{int(index):06d}.vtu"
+
+
+class VtkSeries:
+    """The ParaView time series a run writes while it goes on (``output.vtk_interval_steps``).
+
+    Each :meth:`write` writes one frame (``section_NNNNNN.vtu``) and then rewrites the collection
+    ``section.pvd`` over every frame so far, each file atomically (:func:`vibro_openmm.atomic.
+    replacing`), so the directory holds a valid series at every moment: a run killed or
+    interrupted leaves the frames up to the last one written.
+
+    Parameters
+    ----------
+    directory : str or os.PathLike
+        Made if missing.
+    boundaries : Boundaries
+    radius : array (N,)
+        Media radii, mm.
+    keep_frames : int, optional
+        Continue the series of an interrupted run (``--resume``): keep its first ``keep_frames``
+        entries (those its checkpoint knew of) and delete the frames written after them, which the
+        resumed run writes again; None starts a new series (frames of an earlier one are
+        deleted).
+    """
+
+    def __init__(self, directory, boundaries, radius, keep_frames=None):
+        from . import atomic
+        self.directory = Path(directory)
+        self.collection = self.directory / f"{STEM}.pvd"
+        self.boundaries, self.radius = boundaries, np.asarray(radius, dtype=float)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        for tmp in self.directory.glob(".*.tmp"):          # left by a run killed mid-write
+            atomic.remove_stale(self.directory / tmp.name[1:].rsplit(".", 2)[0])
+        self.entries = []
+        if keep_frames is not None and self.collection.is_file():
+            self.entries = read_collection(self.collection)[:int(keep_frames)]
+        kept = {name for _, name in self.entries}
+        for old in self.directory.glob(f"{STEM}_*.vtu"):
+            if old.name not in kept:
+                old.unlink()
+        self._write_collection()
+
+    @property
+    def frames(self):
+        """The number of frames in the series."""
+        return len(self.entries)
+
+    def _write_collection(self):
+        from . import atomic
+        with atomic.replacing(self.collection) as tmp:
+            write_collection(tmp, self.entries)
+
+    def write(self, time, positions, velocities, angle, spin=None, segments=None):
+        """Add the frame at ``time`` (ms) of :func:`frame_mesh` (media arrays: their first N rows
+        are taken) with the per-segment columns ``segments``, then rewrite the collection."""
+        import meshio
+        from . import atomic
+        mesh = frame_mesh(self.boundaries, time, positions, velocities, angle, self.radius, spin,
+                          segments)
+        name = frame_name(len(self.entries))
+        with atomic.replacing(self.directory / name) as tmp:
+            meshio.write(os.fspath(tmp), mesh, file_format="vtu")
+        self.entries.append((float(time), name))
+        self._write_collection()
+
+
 def export_vtk(run_dir, out=None, every=1, progress=True):
     """Write the ParaView time series of a finished run.
 
@@ -269,7 +337,7 @@ def export_vtk(run_dir, out=None, every=1, progress=True):
                         "they come from different runs; export a directory that one run wrote")
     boundaries = Boundaries(res.segments, scene.motion_laws(), boundary_materials(scene))
     keep = np.arange(0, len(frames["time"]), int(every))
-    names = [f"{STEM}_{j:06d}.vtu" for j in range(len(keep))]
+    names = [frame_name(j) for j in range(len(keep))]
     with atomic.directory(out) as tmp:
         for j in tqdm(range(len(keep)), desc="vtk frames", unit="frame", disable=not progress):
             k = keep[j]

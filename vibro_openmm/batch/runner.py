@@ -72,7 +72,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     UserError
         Anything ``run_job`` refuses, and sections that cannot be batched (:func:`check_batchable`:
         the field is named), durations that differ, or a scene run until converged
-        (``run.until_converged``: its duration is not known in advance).
+        (``run.until_converged``: its duration is not known in advance), or a scene with
+        ``output.vtk_interval_steps`` (a batch writes no ParaView series during the run).
     """
     from .. import job as J
     from ..engine.runner import GuardError
@@ -97,6 +98,14 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             raise UserError(f"{names[k]}: run.until_converged = true (or --until-converged): the "
                             "sections of a batch vibrate for one common duration; run this scene "
                             "on its own (vibro-openmm run), or set run.until_converged = false")
+    for k, scene in enumerate(scenes):
+        if scene.data["output"]["vtk_interval_steps"]:
+            raise UserError(f"{names[k]}: output.vtk_interval_steps = "
+                            f"{scene.data['output']['vtk_interval_steps']}: a batched run writes "
+                            "no ParaView series during the run; set it to 0 and write the series "
+                            "after the run with output.trajectory_interval_steps (or --trajectory) "
+                            "and vibro-openmm export RUN_DIR --vtk, or run this scene on its own "
+                            "(vibro-openmm run)")
     check_batchable([j["section"].system for j in jobs], dt=[j["dt"] for j in jobs],
                     scheme=[j["scheme"] for j in jobs], names=names)
     for k, j in enumerate(jobs):

@@ -421,6 +421,16 @@ class SegmentStatistics:
             segment table knows them) and the statistics; units in :func:`column_units`.
         """
         seg = self.segments
+        cols = self.geometry_table()
+        cols.update(self._summary(self.count, self.contacts, self.carried_contacts, self.sums,
+                                  self.histograms, self.low, self.high, seg.length))
+        return cols
+
+    def geometry_table(self):
+        """The geometry columns of :meth:`segment_table` (segment, body, x, y, nx, ny, s, length;
+        contour and closed where the segment table knows them), available before any time is
+        observed."""
+        seg = self.segments
         cols = {"segment": seg.segment, "body": seg.body, "x": seg.midpoint[:, 0],
                 "y": seg.midpoint[:, 1], "nx": seg.normal[:, 0], "ny": seg.normal[:, 1],
                 "s": seg.s, "length": seg.length}
@@ -428,8 +438,6 @@ class SegmentStatistics:
             cols["contour"] = seg.contour
         if seg.closed is not None:
             cols["closed"] = seg.closed
-        cols.update(self._summary(self.count, self.contacts, self.carried_contacts, self.sums,
-                                  self.histograms, self.low, self.high, seg.length))
         return cols
 
     def body_table(self):

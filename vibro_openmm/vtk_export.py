@@ -25,6 +25,10 @@ material in the order the bodies first name it. Lengths are mm and times ms thro
 
 The frames are written into a temporary directory beside the output directory and renamed into
 place when all are complete (:func:`vibro_openmm.atomic.directory`).
+
+A run with ``output.vtk_interval_steps`` writes the same frames as it goes (:class:`VtkSeries`,
+through :func:`vibro_openmm.job.run_vtk_series`), with the segment statistics so far on the line
+cells (docs/results.md).
 """
 
 import os

@@ -82,6 +82,12 @@ def test_the_series_holds_the_runs_arrays(run_dir, capsys):
             np.testing.assert_array_equal(line_block, np.asarray(values).astype(line_block.dtype))
             assert (np.isnan(vertex_block).all() if vertex_block.dtype.kind == "f"
                     else (vertex_block == -1).all())
+        # each segment's arc-length bin: its estimates and 95% half-widths, read from /bins
+        arc, row = res.bins["arc"], np.asarray(seg["bin"])
+        for name in ("count", "rate_density", "mean_v_n", "energy_flux", "rate_density_hw",
+                     "mean_v_n_hw", "energy_flux_hw"):
+            np.testing.assert_array_equal(mesh.cell_data[f"bin_{name}"][1],
+                                          np.asarray(arc[name])[row])
         # boundaries: each line is its segment (length, normal) where the motion law puts the
         # body at the frame's time: its midpoint is the boundary's P_j(t)
         ends = mesh.points[cells["line"], :2]

@@ -156,6 +156,35 @@ class Boundaries:
         return pos, vel, omg, ang, nrm
 
 
+#: Estimates of a segment's arc-length bin put on its line cell as ``bin_<name>`` (with
+#: ``bin_<name>_hw``, the 95% half-width, where the bins have one).
+BIN_COLUMNS = ("count", "rate_density", "mean_v_n", "energy_flux")
+
+
+def bin_columns(res):
+    """Per segment, its arc-length bin's estimates (docs/technology.md section 2.2):
+    ``bin_<name>`` and ``bin_<name>_hw`` for the names of :data:`BIN_COLUMNS`, in the bins' units
+    (count; 1/(ms mm); m/s; W/mm); empty where the results hold no bins.
+
+    Parameters
+    ----------
+    res : vibro_openmm.results.Results
+
+    Returns
+    -------
+    dict of ndarray (M,)
+    """
+    if not res.bins or "bin" not in res.segments:
+        return {}
+    arc, row = res.bins["arc"], np.asarray(res.segments["bin"], dtype=np.int64)
+    out = {}
+    for name in BIN_COLUMNS:
+        for column in (name, f"{name}_hw"):
+            if column in arc:
+                out[f"bin_{column}"] = np.asarray(arc[column])[row]
+    return out
+
+
 def frame_mesh(boundaries, time, positions, velocities, angle, radius, spin=None, segments=None):
     """The meshio.Mesh of one frame of a section (the cells and data of the module's docstring).
 
@@ -340,6 +369,7 @@ def export_vtk(run_dir, out=None, every=1, progress=True):
         raise UserError("trajectory.h5 and results.h5 describe different boundary segments: "
                         "they come from different runs; export a directory that one run wrote")
     boundaries = Boundaries(res.segments, scene.motion_laws(), boundary_materials(scene))
+    bins = bin_columns(res)
     keep = np.arange(0, len(frames["time"]), int(every))
     names = [frame_name(j) for j in range(len(keep))]
     with atomic.directory(out) as tmp:
@@ -347,7 +377,8 @@ def export_vtk(run_dir, out=None, every=1, progress=True):
             k = keep[j]
             mesh = frame_mesh(boundaries, frames["time"][k], frames["xy"][k], frames["velocity"][k],
                               frames["angle"][k], frames["radius"],
-                              None if frames["spin"] is None else frames["spin"][k], res.segments)
+                              None if frames["spin"] is None else frames["spin"][k],
+                              {**res.segments, **bins})
             meshio.write(os.fspath(tmp / names[j]), mesh, file_format="vtu")
         write_collection(tmp / f"{STEM}.pvd", zip(frames["time"][keep], names))
     return VtkExport(out, out / f"{STEM}.pvd", [out / name for name in names],

@@ -98,6 +98,8 @@ def interpolate_surface(sections, n_u=200, n_between=8):
         Surface points, mm; K = (len(sections) - 1) * n_between + 1 rows, row k * n_between
         on section k.
     values : ndarray (K, n_u)
+        Row k * n_between is section k's values along its contour, whatever the neighbouring
+        sections hold (a NaN there reaches only the rows between the planes).
     """
     if len(sections) < 2:
         raise UserError(f"3-D map: {len(sections)} section(s) given; it needs results of at least "
@@ -108,7 +110,10 @@ def interpolate_surface(sections, n_u=200, n_between=8):
     pts, vals = [], []
     for (p0, v0), (p1, v1) in zip(samples[:-1], samples[1:]):
         pts.append((1 - tau)[:, None, None] * p0[None] + tau[:, None, None] * p1[None])
-        vals.append((1 - tau)[:, None] * v0[None] + tau[:, None] * v1[None])
+        with np.errstate(invalid="ignore"):            # 0 * inf (time_to_coverage) is NaN
+            rows = (1 - tau)[:, None] * v0[None] + tau[:, None] * v1[None]
+        rows[0] = v0            # the section's own row: no NaN of the next section (0 * NaN)
+        vals.append(rows)
     pts.append(samples[-1][0][None])
     vals.append(samples[-1][1][None])
     return np.concatenate(pts), np.concatenate(vals)

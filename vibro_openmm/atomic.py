@@ -68,6 +68,15 @@ def write_text(path, text):
         tmp.write_text(text)
 
 
+def write_with(path, write):
+    """Write ``path`` by calling ``write(tmp)``, which writes a whole file at the temporary path
+    ``tmp`` (a Path) it is given; return ``path``. For library writers (meshio, matplotlib) that
+    take a file name: give them the format explicitly, as ``tmp`` ends in ``.tmp``."""
+    with _replacing(path) as tmp:
+        write(tmp)
+    return Path(path)
+
+
 def write_pickle(path, obj):
     """Pickle ``obj`` (highest protocol) to ``path``."""
     with _replacing(path) as tmp, open(tmp, "wb") as handle:

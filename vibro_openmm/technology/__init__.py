@@ -6,5 +6,6 @@ tallies of the bins and their 95% intervals), :mod:`.fields` (coarse-grained med
 :mod:`.window` (the steady-state observation window and the container's frame),
 :mod:`.convergence` (the stop rule of a run until converged), :mod:`.models` (dent, coverage,
 roughness, residual stress, metal removal), :mod:`.sections` (interpolation across section
-planes). See docs/technology.md.
+planes), :mod:`.surface_mesh` (those maps as the part's triangulated surface, .vtu and .ply). See
+docs/technology.md.
 """

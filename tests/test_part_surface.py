@@ -1,16 +1,22 @@
 """The part's triangulated 3-D surface (technology.surface_mesh): the section maps lofted into a
 mesh whose vertices are the maps' grid, whose values on each section plane are that section's own
 per-segment values interpolated along its contour, written as .vtu and .ply that read back the
-same."""
+same; and a study's merge and the report writing part_surface files and their 3-D view."""
 
 import math
+import sys
+import tomllib
+from pathlib import Path
 from types import SimpleNamespace
 
+import h5py
 import meshio
 import numpy as np
 import pytest
 
+from vibro_openmm import report
 from vibro_openmm.errors import UserError
+from vibro_openmm.results import read_results
 from vibro_openmm.technology.sections import surface_maps
 from vibro_openmm.technology.surface_mesh import (GRID_FIELDS, grid_triangles, surface_columns,
                                                   surface_mesh, triangle_count, write_surface)
@@ -196,3 +202,87 @@ def test_surface_columns_are_the_statistics_and_every_technology_column():
     seg = {c: None for c in ("segment", "count", "rate_density", "coverage", "ra", "problem",
                              "p0", "removal_depth", "x")}
     assert surface_columns(seg) == ["rate_density", "coverage", "ra", "p0", "removal_depth"]
+
+
+# ------------------------------------------------------------------------------------------------
+# a study's merge and the report write the files: two short real sections of the frustum
+
+def test_study_merge_and_report_write_the_part_surface(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_study import TWO_SECTIONS, write_study
+    from vibro_openmm import study as study_mod
+    from vibro_openmm.job import JobOptions, run_job
+    from vibro_openmm.scene import load_scene
+    from vibro_openmm.study.merge import merge_study
+    path = write_study(tmp_path, TWO_SECTIONS, "frequency_hz = [60.0]\nduration_ms = [0.2]")
+    study = study_mod.load_study(path)
+    tasks = study_mod.expand_study(study)
+    out = tmp_path / "out"
+    records = []
+    for t in tasks:                 # each task run alone where the study puts it, no cluster
+        d = out / "tasks" / t.id
+        d.mkdir(parents=True)
+        (d / "scene.toml").write_text(t.scene_toml)
+        with monkeypatch.context() as m:            # the run's own report is not tested here
+            m.setattr(report, "make_report", lambda paths, out: [])
+            run_job(load_scene(d / "scene.toml"), d / "run", JobOptions(platform="CPU",
+                                                                        progress="quiet"))
+        (d / "run" / "results.h5").rename(d / "results.h5")
+        records.append({"id": t.id, "status": "done", "error": "", "wall_time": 0.0})
+    summary = merge_study(study, tasks, records, out)
+    label = tasks[0].regime
+    vtu_path, ply_path, png_path = (out / f"part_surface_{label}.{x}"
+                                    for x in ("vtu", "ply", "png"))
+    assert summary.surfaces == [vtu_path, ply_path] and png_path in summary.plots
+    text = (out / "summary.md").read_text()
+    assert f"part_surface_{label}.vtu" in text and f"part_surface_{label}.png" in text
+    results = [read_results(out / "tasks" / t.id / "results.h5") for t in tasks]
+    rows = study.data["execution"]["surface_rows"]
+    with h5py.File(out / "study.h5") as f:
+        g = f["regimes"][label]["surface"]["0"]
+        grid = g["points"][()]
+        stored = {c: g[c][()] for c in g if c != "points"}
+    vtu, ply = meshio.read(vtu_path), meshio.read(ply_path)
+    assert len(vtu.points) == grid.shape[0] * grid.shape[1]
+    assert len(vtu.cells_dict["triangle"]) == triangle_count(grid.shape[1], grid.shape[0], True)
+    np.testing.assert_array_equal(vtu.points, grid.reshape(-1, 3))
+    # every technology column on the surface, the study.h5 maps among them
+    assert set(surface_columns(results[0].segments)) <= set(vtu.point_data)
+    assert "peak_residual_stress_depth" in vtu.point_data and "problem" not in vtu.point_data
+    for c, values in stored.items():
+        np.testing.assert_array_equal(vtu.point_data[c], values.ravel(), err_msg=c)
+    for name, values in vtu.point_data.items():
+        np.testing.assert_array_equal(ply.point_data[name], values, err_msg=name)
+    np.testing.assert_array_equal(ply.points, vtu.points)
+    # on each section plane: the section's own results along its contour (results.h5 read back;
+    # the scene's placement of the part, position_mm and angle_deg, undone here)
+    for k, (t, res) in enumerate(zip(tasks, results)):
+        part = tomllib.loads(t.scene_toml)["bodies"][1]
+        seg = res.segments
+        r = np.flatnonzero(seg["body"] == 1)
+        r = r[np.argsort(seg["segment"][r])]
+        a = math.radians(part.get("angle_deg", 0.0))
+        xy = (np.column_stack([seg["x"][r], seg["y"][r]]) - part.get("position_mm", [0, 0])) @ \
+            np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]]).T
+        mids = res.section["origin"] + xy[:, :1] * res.section["axis_x"] + \
+            xy[:, 1:] * res.section["axis_y"]
+        on = vtu.point_data["section_index"] == k
+        cols = ["coverage", "residual_stress", "intensity", "ra"]
+        dist, expected = along_contour(vtu.points[on], mids, {c: seg[c][r] for c in cols}, True)
+        assert on.sum() == grid.shape[1] and dist.max() < 1e-9
+        for c in cols:
+            np.testing.assert_allclose(vtu.point_data[c][on], expected[c], rtol=1e-12, atol=1e-12,
+                                       err_msg=c)
+    assert np.all(np.diff(np.unique(vtu.point_data["section_index"])) == pytest.approx(1 / rows))
+    # the report on the two files writes part_surface.vtu, .ply and the 3-D view, with every
+    # surface column, not only those it plots (one here, to keep the test short)
+    monkeypatch.setattr(report, "PLOTTED", ("residual_stress",))
+    written = report.make_report([out / "tasks" / t.id / "results.h5" for t in tasks],
+                                 tmp_path / "report")
+    for name in ("part_surface.vtu", "part_surface.ply", "part_surface.png"):
+        assert tmp_path / "report" / name in written
+    again = meshio.read(tmp_path / "report" / "part_surface.vtu")
+    assert len(again.points) == report.SURFACE_SAMPLES * (report.SURFACE_ROWS + 1)
+    assert set(surface_columns(results[0].segments)) <= set(again.point_data)
+    assert "part_surface.png" in (tmp_path / "report" / "summary.md").read_text()

@@ -3,7 +3,9 @@
 ``vibro-openmm report RESULTS.h5 [MORE.h5 ...] [--out DIR]`` writes PNG plots (circulation field,
 the section with the part's contour coloured by each parameter, parameters along the arc length,
 histograms, time series of rates; with two or more section files, each parameter interpolated onto
-the part's 3-D surface between the section planes), ``summary.md`` with the problem areas, and
+the part's 3-D surface between the section planes, and that surface triangulated with every
+parameter as point data: ``part_surface.vtu``, ``part_surface.ply`` and its 3-D view
+``part_surface.png``, :func:`part_surface_files`), ``summary.md`` with the problem areas, and
 ``report.html``: the same tables and text with every plot embedded (base64 data URIs), one page a
 browser opens without a server. Both are written from one list of blocks (:func:`summary_blocks`).
 Values are shown in display units (1/s, micrometres, minutes; see :data:`DISPLAY`). The 3-D maps
@@ -500,6 +502,78 @@ def plot_surface_3d(maps, column, path, title):
     return path
 
 
+def plot_part_surface(mesh, column, path, title):
+    """A 3-D view of the part's triangulated surface (``part_surface.vtu``), each triangle
+    coloured by the mean of ``column`` at its three vertices (grey where NaN), drawn off-screen
+    (matplotlib's Agg canvas, 3-D axes) and written atomically as PNG.
+
+    Parameters
+    ----------
+    mesh : meshio.Mesh
+        From :func:`~vibro_openmm.technology.surface_mesh.surface_mesh`: points mm, one triangle
+        block, ``column`` as point data in its stored unit.
+    column : str
+        Shown in display units (:data:`DISPLAY`).
+    path : str or Path
+    title : str
+        Title after the column's label.
+
+    Returns
+    -------
+    Path
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    label, factor, unit = DISPLAY.get(column, (column, 1.0, ""))
+    tri = mesh.cells_dict["triangle"]
+    val = factor * np.asarray(mesh.point_data[column], float)
+    face = val[tri].mean(axis=1)
+    finite = face[np.isfinite(face)]
+    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+    cmap = colormaps["viridis"].with_extremes(bad="0.75")
+    fig = Figure(figsize=(8, 7), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    pts = np.asarray(mesh.points, float)
+    ax.add_collection3d(Poly3DCollection(pts[tri], facecolors=cmap(norm(face)), linewidths=0))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    span = hi - lo
+    ax.set_box_aspect(np.maximum(span, 0.05 * span.max()))      # true proportions of the part
+    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7,
+                 pad=0.12)
+    ax.set_xlabel("x, mm")
+    ax.set_ylabel("y, mm")
+    ax.set_zlabel("z, mm")
+    ax.set_title(f"{label} on the part's surface, {title}\n"
+                 f"{len(pts)} vertices, {len(tri)} triangles")
+    return atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=fig.dpi, format="png"))
+
+
+def part_surface_files(maps, n_between, stem, title):
+    """Write the part's surface of section maps: ``STEM.vtu``, ``STEM.ply``
+    (:func:`~vibro_openmm.technology.surface_mesh.write_surface`) and ``STEM.png``, its 3-D view
+    coloured by :func:`~vibro_openmm.technology.surface_mesh.plot_column`.
+
+    Returns
+    -------
+    files : list of Path
+        The ``.vtu`` and ``.ply``.
+    view : Path or None
+        The plot (None when the mesh has no parameter to colour by).
+    """
+    from .technology.surface_mesh import plot_column, surface_mesh, write_surface
+    mesh = surface_mesh(maps, n_between)
+    files = write_surface(mesh, stem)
+    column = plot_column(mesh)
+    if column is None:
+        return files, None
+    stem = Path(stem)
+    return files, plot_part_surface(mesh, column, stem.with_name(f"{stem.name}.png"), title)
+
+
 #: Samples along each contour and rows between two planes of the report's 3-D maps.
 SURFACE_SAMPLES, SURFACE_ROWS = 200, 8
 
@@ -822,21 +896,28 @@ def make_report(paths, out):
         if res.time_series is not None:
             plots.append(plot_time_series(res, out / f"{pre}rates.png"))
     notes = []
+    meshes = []
     if len(results) > 1:
-        cols = [c for c in PLOTTED if all(c in r.segments for r in results)]
+        from .technology.surface_mesh import surface_columns
+        shown = [c for c in PLOTTED if all(c in r.segments for r in results)]
+        cols = list(dict.fromkeys(shown + [c for c in surface_columns(results[0].segments)
+                                           if all(c in r.segments for r in results)]))
         body = int(part_bodies(results[0])[0])
         try:
             maps = surface_maps(results, body, cols, SURFACE_SAMPLES, SURFACE_ROWS)
         except UserError as err:
             maps = None
             notes.append(f"no 3-D maps of body {body}: {err}")
-        for c in cols if maps else []:
-            plots.append(plot_surface_3d(maps, c, out / f"surface_{c}.png",
-                                         f"body {body} between {len(results)} sections"))
+        title = f"body {body} between {len(results)} sections"
+        for c in shown if maps else []:
+            plots.append(plot_surface_3d(maps, c, out / f"surface_{c}.png", title))
+        if maps:
+            meshes, view = part_surface_files(maps, SURFACE_ROWS, out / "part_surface", title)
+            plots += [view] if view is not None else []
     summary, page = out / "summary.md", out / "report.html"
     atomic.write_text(summary, summary_markdown(results, paths, plots, notes))
     atomic.write_text(page, summary_html(results, paths, plots, notes))
-    return [*plots, summary, page]
+    return [*plots, *meshes, summary, page]
 
 
 def _run(args):

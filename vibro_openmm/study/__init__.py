@@ -18,8 +18,9 @@ fingerprint is not run again; a task that fails writes ``error.txt`` and its mes
 ``OUT/study.h5`` (atomically): each task's tables, per regime the part's parameters interpolated
 across the section planes on every contour of the part
 (:func:`vibro_openmm.technology.sections.surface_maps`, in the tasks' section planes), a
-comparison table of the regimes, with plots and ``summary.md``. Units: mm, ms, g (so m/s, MPa,
-W/mm^2).
+comparison table of the regimes, with plots and ``summary.md``; and per regime the part's
+triangulated surface with every parameter as point data, ``part_surface_<regime>.vtu`` and
+``.ply`` (:mod:`vibro_openmm.technology.surface_mesh`). Units: mm, ms, g (so m/s, MPa, W/mm^2).
 
 Output directory::
 
@@ -27,6 +28,7 @@ Output directory::
     study.log           one line per task event
     study.h5            merged results (docs/study.md)
     summary.md          tasks, failures, the regime comparison, plots; *.png
+    part_surface_<regime>.vtu, .ply   the part's triangulated surface, every parameter on it
     tasks/<id>/         each task: scene.toml, results.h5, plots, task.json (or error.txt)
 
 Modules (one job each)::

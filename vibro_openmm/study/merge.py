@@ -3,7 +3,9 @@
 :func:`merge_study` writes ``study.h5`` atomically (layout in ``docs/study.md``): each task's
 results, per regime the part's parameters interpolated across the section planes
 (:func:`vibro_openmm.technology.sections.surface_maps`) and the regime comparison table
-(:data:`COMPARISON_UNITS`), then the plots and ``summary.md``
+(:data:`COMPARISON_UNITS`), then per regime with a 3-D map the part's triangulated surface
+(``part_surface_<regime>.vtu``, ``.ply`` and its 3-D view ``.png``,
+:mod:`vibro_openmm.technology.surface_mesh`), the plots and ``summary.md``
 (:mod:`vibro_openmm.study.summary`); :func:`read_study` reads the comparison and the task index
 back. Units: mm, m/s, W/mm^2, MPa; times in s.
 """
@@ -50,6 +52,9 @@ class StudySummary:
     plots : list of Path
     wall_time : float
         s.
+    surfaces : list of Path
+        The part's surface meshes, ``part_surface_<regime>.vtu`` and ``.ply`` of each regime
+        with a 3-D map.
     """
 
     out_dir: Path
@@ -59,6 +64,7 @@ class StudySummary:
     comparison: dict
     plots: list
     wall_time: float
+    surfaces: list = dataclasses.field(default_factory=list)
 
     @property
     def failed(self):
@@ -153,9 +159,10 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
         Wall time of the run, s.
     """
     import h5py
-    from ..report import plot_surface_3d
+    from ..report import part_surface_files, plot_surface_3d
     from ..results import read_results
     from ..technology.sections import surface_maps
+    from ..technology.surface_mesh import surface_columns
     out = Path(out_dir)
     body = _part_index(study)
     results = {t.id: read_results(out / "tasks" / t.id / "results.h5")
@@ -173,7 +180,9 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
             notes.append(f"regime {label}: no 3-D map, {len(mine) - len(done)} of its sections "
                          "failed")
             continue
-        cols = [c for c in SURFACE_COLUMNS if all(c in results[t.id].segments for t in done)]
+        # the study.h5 maps (SURFACE_COLUMNS) and every column of the surface mesh
+        wanted = dict.fromkeys([*SURFACE_COLUMNS, *surface_columns(results[done[0].id].segments)])
+        cols = [c for c in wanted if all(c in results[t.id].segments for t in done)]
         try:
             surfaces[label] = surface_maps([results[t.id] for t in done], body, cols,
                                            ex["surface_samples"], ex["surface_rows"])
@@ -222,22 +231,27 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
                 g_map = r.create_group(f"surface/{k}")
                 g_map.attrs["closed"] = maps["closed"]
                 for name, arr in maps.items():
-                    if name == "closed":
+                    if name != "points" and name not in SURFACE_COLUMNS:
                         continue
                     ds = g_map.create_dataset(name, data=arr, compression="gzip")
                     ds.attrs["unit"] = "mm" if name == "points" else \
                         results[next(iter(results))].units.get(name, "")
         _write_table(f.create_group("comparison"), comparison, COMPARISON_UNITS)
     plots = plot_comparison(comparison, out / "comparison.png") if results else []
+    meshes = []
     for label, maps in surfaces.items():
         for c in ("coverage", "intensity", "residual_stress"):
             if c in maps[0]:
                 plots.append(plot_surface_3d(maps, c, out / f"surface_{_slug(label)}_{c}.png",
                                              f"regime {label}"))
+        files, view = part_surface_files(maps, ex["surface_rows"],
+                                         out / f"part_surface_{_slug(label)}", f"regime {label}")
+        meshes += files
+        plots += [view] if view is not None else []
     summary = out / "summary.md"
     write_text(summary, summary_markdown(study, tasks, records, comparison, plots, notes,
-                                           wall_time))
-    return StudySummary(out, path, summary, records, comparison, plots, wall_time)
+                                           wall_time, meshes))
+    return StudySummary(out, path, summary, records, comparison, plots, wall_time, meshes)
 
 
 def read_study(path):

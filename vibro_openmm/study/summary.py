@@ -40,8 +40,9 @@ def _fmt(v, factor=1.0):
     return "-" if not np.isfinite(v) else f"{factor * v + 0.0:.4g}"
 
 
-def summary_markdown(study, tasks, records, comparison, plots, notes, wall_time):
-    """The study's ``summary.md``: tasks, failures, the regime comparison and the plots."""
+def summary_markdown(study, tasks, records, comparison, plots, notes, wall_time, surfaces=()):
+    """The study's ``summary.md``: tasks, failures, the regime comparison, the plots and the
+    part's surface meshes (``surfaces``, paths of ``.vtu`` and ``.ply`` files)."""
     n_fail = sum(r["status"] == "failed" for r in records)
     lines = [f"# vibro-openmm study: {study.data['study']['name']}", "",
              f"{len(tasks)} tasks ({len({t.section for t in tasks})} sections x "
@@ -83,5 +84,11 @@ def summary_markdown(study, tasks, records, comparison, plots, notes, wall_time)
                      f"{r.get('worker', '-')} | {dev} |")
     if notes:
         lines += ["", "## Notes", ""] + [f"- {n}" for n in notes]
-    lines += ["", "## Plots", ""] + [f"- [{Path(p).name}]({Path(p).name})" for p in plots] + [""]
+    lines += ["", "## Plots", ""] + [f"- [{Path(p).name}]({Path(p).name})" for p in plots]
+    if surfaces:
+        lines += ["", "## The part's surface", "",
+                  "Triangulated between the section planes, every technology parameter as point "
+                  "data in the units of the results files (open the .vtu in ParaView, docs/"
+                  "study.md):", ""] + [f"- [{Path(p).name}]({Path(p).name})" for p in surfaces]
+    lines += [""]
     return "\n".join(lines)

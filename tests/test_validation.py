@@ -80,13 +80,14 @@ def test_validate_exit_codes(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "[PASS] vibrating_plate" in out and "checks passed" in out
 
-    def fail(names, engine, platform=None, precision=None, integrator_impl="native"):
+    def fail(names, engine, platform=None, precision=None, integrator_impl="native", **kw):
         return [Check("x", "q", 2.0, 1.0, tolerance=0.1)]
     monkeypatch.setattr(validation, "run_cases", fail)
     assert cli.main(["validate"]) == 1
     assert "[FAIL] x: q" in capsys.readouterr().out
 
-    def user_error(names, engine, platform=None, precision=None, integrator_impl="native"):
+    def user_error(names, engine, platform=None, precision=None, integrator_impl="native",
+                   **kw):
         raise UserError("--case = 'nope' is not a validation case")
     monkeypatch.setattr(validation, "run_cases", user_error)
     assert cli.main(["validate"]) == 2

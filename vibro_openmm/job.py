@@ -36,6 +36,7 @@ from .contact import effective_modulus
 from .errors import RunInterrupted, UserError
 from .events import concatenate_events
 from .interrupts import DeferredSignals
+from .progress import PhaseProgress
 from .section import build_section, check_start, initial_overlaps
 from .technology import models
 from .technology.fields import FieldAverager
@@ -296,9 +297,25 @@ def _settle(section, opts, scheme, dt):
                                     f"below {SETTLE_OVERLAP:g} R"
                                     if factor > settle_request(scene) else "")
          + f", dt {soft_dt * 1e3:.3g} us)...")
-    result = loading.settle(soft, section.bodies,
-                            lambda s: _make_engine(s, scheme, soft_dt, opts),
-                            max_time=run["settle_max_ms"])
+    bar = []
+
+    def on_check(time, max_time, ke, threshold, t_fall):
+        # the kinetic energy against the rest criterion of loading.settle; the time left is to
+        # settle_max_ms (an upper bound: settling stops earlier at rest)
+        if not bar:
+            bar.append(PhaseProgress(opts.progress, "settle", max_time, "ms"))
+        bar[0].update(time, f"kinetic energy {ke:.3g} mJ, at rest below {threshold:.3g} mJ "
+                            f"(after {t_fall:.3g} ms)",
+                      sim_time_ms=time, max_ms=max_time, kinetic_energy_mj=ke,
+                      rest_threshold_mj=threshold, free_fall_ms=t_fall)
+
+    try:
+        result = loading.settle(soft, section.bodies,
+                                lambda s: _make_engine(s, scheme, soft_dt, opts),
+                                max_time=run["settle_max_ms"], on_check=on_check)
+    finally:
+        for b in bar:
+            b.close()
     _say(opts, {"phase": "settled", "settled": bool(result.settled), "time_ms": result.time,
                 "wall_s": result.wall_time, "packing_fraction": result.bed.packing_fraction},
          f"settled: {result.time:.3g} ms simulated in {result.wall_time:.0f} s, packing fraction "
@@ -380,7 +397,8 @@ def stiffen(system, softening, scheme, dt, opts):
     positions = system.positions[:n]
     rest = loading.hold_bodies(dataclasses.replace(
         system, velocities=np.zeros_like(system.velocities), omega=np.zeros_like(system.omega)))
-    for factor in factors:
+    bar = PhaseProgress(opts.progress, "stiffen", len(factors), "stage")
+    for k, factor in enumerate(factors, 1):
         table = contact.softened_table(system.table, factor)
         tc = float(np.nanmin(table.contact_time))
         drag = 1.0 / (STIFFEN_DRAG_CONTACT_TIMES * tc)
@@ -391,6 +409,9 @@ def stiffen(system, softening, scheme, dt, opts):
         engine = _make_engine(stage, scheme, dt * tc / real_tc, opts)
         engine.run(STIFFEN_CONTACT_TIMES * tc)
         positions = np.array(engine.positions[:n])
+        bar.update(k, f"stage {k} of {len(factors)}, moduli x {factor:.3g}", stage=k,
+                   stages=len(factors), modulus_factor=factor)
+    bar.close()
     stiff = dataclasses.replace(
         system, positions=np.vstack([positions, system.positions[n:]]),
         velocities=np.vstack([np.zeros((n, 2)), system.velocities[n:]]),

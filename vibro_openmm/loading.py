@@ -513,7 +513,7 @@ def hold_bodies(system):
 
 
 def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, check_interval=None,
-           max_time=None):
+           max_time=None, on_check=None):
     """Let the media settle under gravity with the bodies held at rest.
 
     The run starts from ``system`` with every motion law replaced by a body at rest. It stops at
@@ -536,6 +536,9 @@ def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, chec
         Simulated time between checks, ms; default a twentieth of the free-fall time.
     max_time : float, optional
         Longest simulated time, ms; default 30 free-fall times.
+    on_check : callable, optional
+        Called after each check as ``on_check(time, max_time, kinetic_energy, threshold,
+        t_fall)`` (ms, ms, mJ, mJ, ms): the progress of settling against its rest criterion.
 
     Returns
     -------
@@ -564,6 +567,8 @@ def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, chec
         ke = float(engine.kinetic_energy())
         history.append((engine.time, ke))
         below = below + 1 if ke < threshold else 0
+        if on_check is not None:
+            on_check(float(engine.time), max_time, ke, threshold, float(t_fall))
         if below >= 2 and engine.time >= t_fall:
             break
     pos = np.asarray(engine.positions)[:n]

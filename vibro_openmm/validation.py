@@ -836,12 +836,16 @@ CASES = {
 }
 
 
-def run_cases(names=None, engine="serial", platform=None, precision=None, integrator_impl="native"):
+def run_cases(names=None, engine="serial", platform=None, precision=None, integrator_impl="native",
+              progress="quiet"):
     """Run the named cases (default all) and return their checks.
 
     ``platform``, ``precision`` and ``integrator_impl`` ("native" or "custom") choose the OpenMM
-    platform and integrator of ``engine="openmm"``.
+    platform and integrator of ``engine="openmm"``. ``progress``: a bar over the cases on stderr
+    with the time left ("bar"), nothing ("quiet"), or a JSON line on stdout after each case
+    ("jsonl", :class:`~vibro_openmm.progress.PhaseProgress`).
     """
+    from .progress import PhaseProgress
     names = list(CASES) if not names else list(names)
     for name in names:
         if name not in CASES:
@@ -853,11 +857,18 @@ def run_cases(names=None, engine="serial", platform=None, precision=None, integr
     checks = []
     ENGINES["openmm"] = functools.partial(_openmm_engine, platform=platform, precision=precision,
                                           integrator_impl=integrator_impl)
+    bar = PhaseProgress(progress, "validate", len(names), "case")
     try:
-        for name in names:
-            checks += CASES[name](engine=engine)
+        for k, name in enumerate(names, 1):
+            if bar.bar is not None:
+                bar.bar.set_postfix_str(f"case {k} of {len(names)}: {name}")
+            found = CASES[name](engine=engine)
+            checks += found
+            bar.update(k, f"case {k} of {len(names)}: {name} done", case=name, cases=len(names),
+                       checks=len(found), failed=sum(c.passed is False for c in found))
     finally:
         ENGINES["openmm"] = _openmm_engine
+        bar.close()
     return checks
 
 
@@ -877,7 +888,7 @@ def format_table(checks):
 
 def _command(args):
     checks = run_cases(args.case, args.engine, args.platform, args.precision,
-                       args.integrator_impl)
+                       args.integrator_impl, progress=args.progress)
     if args.json:
         json.dump([c.as_dict() for c in checks], sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -904,4 +915,7 @@ def register(subparsers):
                    help="integrator of --engine openmm: the plugin's native ABM4 (default) or "
                         "the CustomIntegrator")
     p.add_argument("--json", action="store_true", help="print the checks as JSON")
+    p.add_argument("--progress", default="bar", choices=("bar", "quiet", "jsonl"),
+                   help="a bar over the cases with the time left on stderr (default), nothing, "
+                        "or a JSON line on stdout after each case")
     p.set_defaults(func=_command)

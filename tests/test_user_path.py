@@ -1,0 +1,55 @@
+"""The user's path: progress of every long phase, honest records and labels, the headline numbers,
+plots and docs a user reads first."""
+
+import contextlib
+import io
+import json
+
+import pytest
+
+from vibro_openmm.cli import main
+
+from test_job import BOX
+
+
+@pytest.fixture(scope="module")
+def settled_run(tmp_path_factory):
+    """BOX settled (softened, then stiffened in stages) and vibrated 0.5 ms, --progress jsonl,
+    a trajectory frame every 50 steps: (output directory, the JSON lines of stdout)."""
+    tmp = tmp_path_factory.mktemp("settled")
+    path = tmp / "box.toml"
+    path.write_text(BOX.replace("settle = false", "settle = true"))
+    out = tmp / "run"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        code = main(["run", str(path), "--platform", "CPU", "--out", str(out), "--duration",
+                     "0.5ms", "--progress", "jsonl", "--trajectory", "50"])
+    assert code == 0
+    lines = [json.loads(x) for x in stdout.getvalue().splitlines() if x.startswith("{")]
+    return out, lines
+
+
+def test_settling_and_stiffening_report_progress_with_eta(settled_run):
+    """jsonl: settling reports its kinetic energy against the rest criterion after each check,
+    stiffening each stage of n, both with the time left."""
+    _, lines = settled_run
+    settle = [x for x in lines if x.get("progress") == "settle"]
+    assert len(settle) >= 2
+    for x in settle:
+        assert {"kinetic_energy_mj", "rest_threshold_mj", "sim_time_ms", "max_ms", "eta_s"} <= set(x)
+        assert x["unit"] == "ms" and x["total"] == x["max_ms"] and x["rest_threshold_mj"] > 0
+    assert settle[-1]["kinetic_energy_mj"] < settle[-1]["rest_threshold_mj"]   # it settled
+    stiffen = [x for x in lines if x.get("progress") == "stiffen"]
+    n = next(x["stages"] for x in lines if x.get("phase") == "stiffen")
+    assert [x["stage"] for x in stiffen] == list(range(1, n + 1))
+    assert all(x["stages"] == n and x["total"] == n for x in stiffen)
+    assert stiffen[-1]["eta_s"] == 0.0 and stiffen[-1]["modulus_factor"] == 1.0
+
+
+def test_validate_reports_progress_case_by_case(capsys):
+    assert main(["validate", "--case", "hertz_impact", "--case", "restitution",
+                 "--progress", "jsonl"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
+    assert [(x["progress"], x["case"], x["done"], x["total"]) for x in lines] == \
+        [("validate", "hertz_impact", 1.0, 2.0), ("validate", "restitution", 2.0, 2.0)]
+    assert lines[0]["eta_s"] >= 0 and lines[-1]["eta_s"] == 0.0 and lines[0]["failed"] == 0

@@ -53,3 +53,35 @@ def test_validate_reports_progress_case_by_case(capsys):
     assert [(x["progress"], x["case"], x["done"], x["total"]) for x in lines] == \
         [("validate", "hertz_impact", 1.0, 2.0), ("validate", "restitution", 2.0, 2.0)]
     assert lines[0]["eta_s"] >= 0 and lines[-1]["eta_s"] == 0.0 and lines[0]["failed"] == 0
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """test_report's synthetic run (an aluminium part hit from above): (path, technology)."""
+    from test_report import _run_file
+    path = tmp_path_factory.mktemp("synthetic") / "results.h5"
+    return path, _run_file(path, 0.0, 0)
+
+
+def test_the_headline_is_the_peak_compressive_residual_stress(synthetic, tmp_path, capsys):
+    """headline_numbers, the printed summary and summary.md lead with the most compressive peak
+    residual stress below the surface over the confirmed part segments, and its depth."""
+    import numpy as np
+    from vibro_openmm import job, report
+    path, tech = synthetic
+    res = report.read_results(path)
+    h = job.headline_numbers(res, tech)
+    part = (res.segments["body"] == 1) & (res.segments["count"] >= report.min_impacts(res))
+    k = np.flatnonzero(part)[np.nanargmin(tech["peak_residual_stress"][part])]
+    assert h["peak_residual_stress_mpa"] == tech["peak_residual_stress"][k] < 0
+    assert h["peak_residual_stress_depth_mm"] == tech["peak_residual_stress_depth"][k] > 0
+    summary = job.JobSummary(tmp_path, path, [], 100.0, 3.0, 1000, 10, h)
+    job._print_summary(summary, quiet=False)
+    printed = capsys.readouterr().out
+    assert (f"peak compressive residual stress: {h['peak_residual_stress_mpa']:.4g} MPa at "
+            f"{h['peak_residual_stress_depth_mm']:.3g} mm below the surface") in printed
+    assert "surface residual stress" in printed
+    report.make_report([path], tmp_path)
+    text = (tmp_path / "summary.md").read_text()
+    assert f"Peak compressive residual stress:** {h['peak_residual_stress_mpa']:.4g} MPa" in text
+    assert text.index("Peak compressive") < text.index("Impacts per body")

@@ -1004,7 +1004,13 @@ def _scene_has_part(res):
 
 
 def headline_numbers(res, tech):
-    """Mean impact speed, coverage range, residual stress range and problem areas of the parts.
+    """Mean impact speed, peak compressive residual stress, coverage range, surface residual
+    stress range and problem areas of the parts.
+
+    ``peak_residual_stress_mpa``: the most compressive (most negative) peak residual stress below
+    the surface over the confirmed part segments, with its depth
+    (``peak_residual_stress_depth_mm``) and body, from ``technology.models.peak_residual_stress``:
+    the number an engineer asks for first (the surface value is often near 0).
 
     The ranges are over the confirmed part segments, those with at least ``technology.min_impacts``
     impacts (``confirmed_segments`` of them; NaN where there is none): a segment with a few
@@ -1015,7 +1021,8 @@ def headline_numbers(res, tech):
     (:func:`~vibro_openmm.report.bin_problem_areas`, the report's rule); the per-segment counts
     stay beside it.
     """
-    from .report import bin_problem_areas, min_impacts, part_bodies, problem_areas
+    from .report import (bin_problem_areas, min_impacts, part_bodies, peak_compressive,
+                         problem_areas)
     segs = res.segments
     parts = np.isin(segs["body"], part_bodies(res))
     count = segs["count"][parts]
@@ -1025,11 +1032,14 @@ def headline_numbers(res, tech):
     confirmed = parts & (segs["count"] >= min_impacts(res))
     cov = tech["coverage"][confirmed]
     rs = tech["residual_stress"][confirmed]
+    peak = peak_compressive(res, tech)
     return {"has_part": bool(_scene_has_part(res)), "impacts_on_parts": int(count.sum()),
             "carried_contacts_on_parts": int(np.sum(segs["carried_contacts"][parts])),
             "confirmed_segments": int(confirmed.sum()), "mean_impact_speed_m_s": mean_vn,
             "coverage_min": float(np.nanmin(cov)) if cov.size else float("nan"),
             "coverage_max": float(np.nanmax(cov)) if cov.size else float("nan"),
+            "peak_residual_stress_mpa": peak["stress"], "peak_residual_stress_depth_mm":
+            peak["depth"], "peak_residual_stress_body": peak["body"],
             "residual_stress_min_mpa": float(np.nanmin(rs)) if rs.size else float("nan"),
             "residual_stress_max_mpa": float(np.nanmax(rs)) if rs.size else float("nan"),
             "problem_bins": len(bin_problem_areas(res)),
@@ -1093,6 +1103,14 @@ def _options(args):
                       until_converged=args.until_converged)
 
 
+def peak_stress_text(h):
+    """The headline's peak compressive residual stress and its depth, in words."""
+    if not math.isfinite(h.get("peak_residual_stress_mpa", float("nan"))):
+        return "none (no part segment with enough impacts)"
+    return (f"{h['peak_residual_stress_mpa'] + 0.0:.4g} MPa at "
+            f"{h['peak_residual_stress_depth_mm'] + 0.0:.3g} mm below the surface")
+
+
 def _print_summary(summary, quiet):
     h = summary.headline
     where = "the part" if h["has_part"] else "the bodies (the scene names no part)"
@@ -1107,8 +1125,9 @@ def _print_summary(summary, quiet):
         f"mean impact speed on {where}: {speed}",
         f"over the {h['confirmed_segments']} part segments with enough impacts "
         "(technology.min_impacts):",
+        f"  peak compressive residual stress: {peak_stress_text(h)}",
         f"  coverage at the processing time: {h['coverage_min']:.3g} to {h['coverage_max']:.3g}",
-        f"  residual stress: {h['residual_stress_min_mpa'] + 0.0:.4g} to "
+        f"  surface residual stress: {h['residual_stress_min_mpa'] + 0.0:.4g} to "
         f"{h['residual_stress_max_mpa'] + 0.0:.4g} MPa",
         f"problem areas: {h['problem_bins']} arc-length bins whose 95% interval lies below a "
         f"target (per segment: {h['problem_areas']}, {h['unconfirmed_problem_areas']} more with "

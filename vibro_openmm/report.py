@@ -103,6 +103,25 @@ def _part_mask(res):
     return np.isin(res.segments["body"], part_bodies(res))
 
 
+def peak_compressive(res, columns=None):
+    """The most compressive peak residual stress below the surface over the confirmed part
+    segments (at least :func:`min_impacts` impacts): ``{"stress": MPa, "depth": mm, "body": name,
+    "segment": row}``, NaN and None where no confirmed segment has one. ``columns``: the
+    technology columns (default those of ``res.segments``)."""
+    segs = res.segments
+    columns = segs if columns is None else columns
+    confirmed = _part_mask(res) & (segs["count"] >= min_impacts(res))
+    if "peak_residual_stress" not in columns:
+        peak = np.full(len(segs["body"]), np.nan)
+    else:
+        peak = np.where(confirmed, np.asarray(columns["peak_residual_stress"], float), np.nan)
+    if not np.isfinite(peak).any():
+        return {"stress": float("nan"), "depth": float("nan"), "body": None, "segment": None}
+    k = int(np.nanargmin(peak))
+    return {"stress": float(peak[k]), "depth": float(columns["peak_residual_stress_depth"][k]),
+            "body": str(segs["body"][k]), "segment": k}
+
+
 def _target(res, name):
     value = res.technology.get(name, "")
     return None if value is None or value == "" else float(value)
@@ -637,6 +656,7 @@ def summary_blocks(results, paths, plots, notes=()):
                     [[str(p.get("program_version", "?")), str(p["platform"]), str(p["precision"]),
                       str(p["integrator"]), _fmt(float(p["dt"])),
                       _fmt(float(p["simulated_time"])), _fmt(float(p["wall_time"]))]])]
+        head = len(blocks)          # the headline goes right below the provenance
         if "convergence_target" in p:
             blocks += convergence_blocks(p)
         if "note" in res.technology:
@@ -658,6 +678,13 @@ def summary_blocks(results, paths, plots, notes=()):
                    ("table", ["body", "impacts", "carried", "rate, 1/s", "rate, 1/(s mm)",
                               "mean v_n, m/s", "p90 v_n, m/s", "mean energy, mJ",
                               "energy flux, W/mm"], rows)]
+        peak = peak_compressive(res)
+        if peak["body"] is not None:
+            blocks.insert(head, ("p", (("strong", "Peak compressive residual stress:"),
+                                    f" {_fmt(peak['stress'])} MPa at {_fmt(peak['depth'], '{:.3g}')}"
+                                    f" mm below the surface of {peak['body']} (the most "
+                                    "compressive over the part segments with at least "
+                                    f"{min_impacts(res)} impacts).")))
         blocks += technology_blocks(res)
         if res.bins is not None:
             blocks += bin_blocks(res)

@@ -85,3 +85,38 @@ def test_the_headline_is_the_peak_compressive_residual_stress(synthetic, tmp_pat
     text = (tmp_path / "summary.md").read_text()
     assert f"Peak compressive residual stress:** {h['peak_residual_stress_mpa']:.4g} MPa" in text
     assert text.index("Peak compressive") < text.index("Impacts per body")
+
+
+def test_a_study_is_shortened_from_the_command_line(tmp_path, monkeypatch, capsys):
+    """--sections, --regimes (with or without the duration) and --duration pick the tasks that
+    run_study expands; an unknown name is a user error naming the choices."""
+    pytest.importorskip("distributed")
+    import tomllib
+    from vibro_openmm import study as study_mod
+    from vibro_openmm.study import cli as study_cli
+    from test_study import TWO_SECTIONS, write_study
+    path = write_study(tmp_path, TWO_SECTIONS, 'frequency_hz = [40.0, 80.0]\n'
+                       'trajectory = ["circular", "linear_y"]\namplitude_mm = [2.0]\n'
+                       'duration_ms = [50.0]')
+    seen = {}
+
+    def fake_run_study(study, out, **kw):
+        seen["tasks"] = study_mod.expand_study(study)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(study_cli, "run_study", fake_run_study)
+    code = main(["study", str(path), "--out", str(tmp_path / "out"), "--sections", "z15",
+                 "--regimes", "40hz_2mm_circular_50ms,80hz_2mm_linear_y", "--duration", "5ms"])
+    tasks = seen["tasks"]
+    assert [(t.section, t.regime) for t in tasks] == \
+        [("z15", "40hz_2mm_circular_5ms"), ("z15", "80hz_2mm_linear_y_5ms")]
+    assert all(tomllib.loads(t.scene_toml)["run"]["duration_ms"] == 5.0 for t in tasks)
+    # Ctrl-C: a message without a traceback, exit code 130
+    err = capsys.readouterr().err
+    assert code == 130 and "study interrupted" in err and "Traceback" not in err
+    assert "run the same command again" in err
+    study = study_mod.restrict_study(study_mod.load_study(path), regimes=["80hz_2mm_circular"])
+    assert [t.regime for t in study_mod.expand_study(study)] == ["80hz_2mm_circular_50ms"] * 2
+    for args, message in ((["--sections", "tip"], "'tip' is not a section of the study"),
+                          (["--regimes", "99hz"], "'99hz' is not a regime of the study")):
+        assert main(["study", str(path), *args]) == 2
+        assert message in capsys.readouterr().err

@@ -51,13 +51,13 @@ from .parsing import Study, load_study, parse_study
 from .runner import PROGRESS_MODES, finished, run_study, task_fingerprint, task_options
 from .schema import STUDY_SCHEMA, TRAJECTORIES, study_reference
 from .summary import plot_comparison, summary_markdown
-from .tasks import REGIME_AXES, Task, expand_study
+from .tasks import REGIME_AXES, Task, expand_study, restrict_study
 from .worker import run_batch_task, run_task
 
 __all__ = [
     "STUDY_SCHEMA", "TRAJECTORIES", "study_reference",
     "Study", "load_study", "parse_study",
-    "REGIME_AXES", "Task", "expand_study",
+    "REGIME_AXES", "Task", "expand_study", "restrict_study",
     "discover_devices", "start_cluster", "worker_device",
     "run_batch_task", "run_task",
     "PROGRESS_MODES", "finished", "run_study", "task_fingerprint", "task_options",

@@ -5,9 +5,10 @@ import importlib
 import json
 from pathlib import Path
 
-from ..errors import UserError
+from ..errors import RunInterrupted, UserError
 from .parsing import load_study
 from .runner import PROGRESS_MODES, run_study
+from .tasks import restrict_study
 
 
 def _devices_arg(text):
@@ -18,13 +19,25 @@ def _devices_arg(text):
                         "0,1,2") from None
 
 
+def _names(text):
+    return [x.strip() for x in text.split(",") if x.strip()] if text else None
+
+
 def _run(args):
+    from ..job import parse_duration
     study = load_study(args.study)
+    restrict_study(study, None if args.duration is None else parse_duration(args.duration),
+                   _names(args.sections), _names(args.regimes))
     out = args.out or Path("runs") / Path(str(args.study)).stem
-    summary = run_study(study, out, scheduler=args.scheduler, workers=args.workers,
-                        devices=None if args.devices is None else _devices_arg(args.devices),
-                        platform=args.platform, precision=args.precision, engine=args.engine,
-                        progress=args.progress, batch_sections=args.batch_sections or None)
+    try:
+        summary = run_study(study, out, scheduler=args.scheduler, workers=args.workers,
+                            devices=None if args.devices is None else _devices_arg(args.devices),
+                            platform=args.platform, precision=args.precision, engine=args.engine,
+                            progress=args.progress, batch_sections=args.batch_sections or None)
+    except KeyboardInterrupt:
+        raise RunInterrupted(f"study interrupted (Ctrl-C): the finished tasks are kept in "
+                             f"{out / 'tasks'}; run the same command again to run the rest and "
+                             "merge") from None
     if args.progress == "bar":
         print(f"study: {summary.study_h5}\nsummary and plots: {summary.summary}")
         for r in summary.failed:
@@ -62,6 +75,14 @@ def register(subparsers):
     p.add_argument("--batch-sections", action="store_true",
                    help="run each regime's sections together in one engine (default: the "
                         "study's execution.batch_sections)")
+    p.add_argument("--duration", default=None,
+                   help="simulated vibration time of every task with its unit, e.g. 5ms "
+                        "(default: the study's regimes.duration_ms, else the base scene's)")
+    p.add_argument("--sections", default=None, metavar="NAMES",
+                   help="run only these sections, names separated by commas (default: all)")
+    p.add_argument("--regimes", default=None, metavar="LABELS",
+                   help="run only these regimes, labels separated by commas as in study.log, "
+                        "e.g. 40hz_2mm_circular (the duration may be left off; default: all)")
     p.add_argument("--progress", default="bar", choices=PROGRESS_MODES,
                    help="progress bar over the tasks (default), quiet, or JSON lines")
     p.set_defaults(func=_run)

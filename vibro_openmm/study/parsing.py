@@ -30,12 +30,16 @@ class Study:
         Where it came from.
     root : Path
         Directory that relative paths of the study file start from.
+    regimes_only : list of dict, optional
+        The values of the regimes to run (:func:`~vibro_openmm.study.restrict_study`); None: every
+        regime of the grid.
     """
 
     data: dict
     base: object
     source: str = "<dict>"
     root: Path = Path(".")
+    regimes_only: list | None = None
 
 
 def parse_study(doc, source="<dict>", root="."):

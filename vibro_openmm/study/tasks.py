@@ -90,7 +90,59 @@ def _regimes(study):
     if twice:
         raise UserError(f"regimes: two regimes are both labelled {twice[0]!r} (values that agree "
                         "to 6 significant digits, or a value given twice); give distinct values")
+    if getattr(study, "regimes_only", None) is not None:
+        out = [(label, values) for label, values in out if values in study.regimes_only]
     return out
+
+
+def restrict_study(study, duration_ms=None, sections=None, regimes=None):
+    """Shorten a study from the command line (``vibro-openmm study --duration --sections
+    --regimes``), in place; return it.
+
+    Parameters
+    ----------
+    study : Study
+    duration_ms : float, optional
+        The simulated vibration time of every task (replaces ``regimes.duration_ms``).
+    sections : list of str, optional
+        Names of the sections to run (a subset of ``[[sections]]``, in the study's order).
+    regimes : list of str, optional
+        Labels of the regimes to run, as the study labels them (``40hz_2mm_circular_50ms``) or
+        without their duration (``40hz_2mm_circular``: every duration of the file, or the one of
+        ``duration_ms``).
+    """
+    if sections:
+        names = [s["name"] for s in study.data["sections"]] or ["base"]
+        unknown = [n for n in sections if n not in names]
+        if unknown:
+            raise UserError(f"--sections: {unknown[0]!r} is not a section of the study; use "
+                            f"some of {', '.join(names)}")
+        if study.data["sections"]:
+            study.data["sections"] = [s for s in study.data["sections"] if s["name"] in sections]
+    if duration_ms is not None and not duration_ms > 0:
+        raise UserError(f"--duration {duration_ms!r} ms: give a positive duration, e.g. 50ms")
+    if regimes:
+        def strip(values):
+            return {k: v for k, v in values.items() if k != "duration_ms"}
+        full = _regimes(dataclasses.replace(study, regimes_only=None))
+        reg = dict(study.data["regimes"], duration_ms=None)
+        short = _regimes(dataclasses.replace(study, regimes_only=None,
+                                             data={**study.data, "regimes": reg}))
+        labels = [label for label, _ in full] + [label for label, _ in short
+                                                 if label not in dict(full)]
+        unknown = [r for r in regimes if r not in labels]
+        if unknown:
+            raise UserError(f"--regimes: {unknown[0]!r} is not a regime of the study; use some "
+                            f"of {', '.join(labels)}")
+        picked = [strip(v) for label, v in full + short if label in regimes]
+        if duration_ms is None:
+            study.regimes_only = [v for _, v in full if strip(v) in picked]
+        else:
+            study.regimes_only = [{**v, "duration_ms": float(duration_ms)}
+                                  for k, v in enumerate(picked) if v not in picked[:k]]
+    if duration_ms is not None:
+        study.data["regimes"]["duration_ms"] = [float(duration_ms)]
+    return study
 
 
 def _apply_regime(doc, study, values):

@@ -120,3 +120,47 @@ def test_a_study_is_shortened_from_the_command_line(tmp_path, monkeypatch, capsy
                           (["--regimes", "99hz"], "'99hz' is not a regime of the study")):
         assert main(["study", str(path), *args]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_the_trajectory_says_its_true_units(settled_run):
+    """MDTraj's unit labels stay (mdtraj.load reads the values unchanged), and the datasets and
+    the file carry the true units, mm and ms."""
+    import h5py
+    import mdtraj
+    import numpy as np
+    out, _ = settled_run
+    def text(value):
+        return value.decode() if isinstance(value, bytes) else str(value)
+    with h5py.File(out / "trajectory.h5") as f:
+        assert (text(f.attrs["length_unit"]), text(f.attrs["time_unit"])) == ("mm", "ms")
+        assert {k: text(f[k].attrs["true_units"]) for k in ("coordinates", "time", "velocities")} \
+            == {"coordinates": "millimeters", "time": "milliseconds",
+                "velocities": "millimeters/millisecond"}
+        assert text(f["coordinates"].attrs["units"]) == "nanometers"     # MDTraj's, kept
+        xyz = f["coordinates"][()]
+    np.testing.assert_array_equal(mdtraj.load(str(out / "trajectory.h5")).xyz, xyz)
+
+
+def test_results_reader_takes_unit_and_units(synthetic, tmp_path):
+    """results.h5 names every unit attribute `unit`, the histograms' too; a file that says
+    `units` (another writer) reads the same."""
+    import shutil
+    import h5py
+    from vibro_openmm.results import read_results
+    path, _ = synthetic
+    names = set()
+    with h5py.File(path) as f:
+        f.visititems(lambda n, o: names.update(k for k in o.attrs if k.startswith("unit")))
+    assert names == {"unit"}
+    other = tmp_path / "units.h5"
+    shutil.copy(path, other)
+    with h5py.File(other, "a") as f:
+        for group in (f["histograms"], f["segments"]):
+            for obj in group.values():
+                obj.attrs["units"] = obj.attrs["unit"]
+                del obj.attrs["unit"]
+    a, b = read_results(path), read_results(other)
+    assert a.units == b.units and a.units["mean_v_n"] == "m/s"
+    assert {k: h["unit"] for k, h in a.histograms.items()} == \
+        {k: h["unit"] for k, h in b.histograms.items()} and any(
+            h["unit"] for h in a.histograms.values())

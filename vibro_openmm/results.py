@@ -164,7 +164,12 @@ def _read_attrs(obj):
 
 
 def _read_table(group):
-    return {k: group[k][()] for k in group}, {k: _str(group[k].attrs.get("unit", "")) for k in group}
+    return {k: group[k][()] for k in group}, {k: _unit(group[k]) for k in group}
+
+
+def _unit(obj):
+    """The ``unit`` attribute of a dataset or group (``units`` in files of other writers)."""
+    return _str(obj.attrs.get("unit", obj.attrs.get("units", "")))
 
 
 def read_results(path):
@@ -196,7 +201,7 @@ def read_results(path):
         bodies, body_units = _read_table(f["bodies"])
         units.update(body_units)
         histograms = {name: {"edges": g["edges"][()], "counts": g["counts"][()],
-                             "unit": _str(g.attrs["unit"]), "log": bool(g.attrs["log"])}
+                             "unit": _unit(g), "log": bool(g.attrs["log"])}
                       for name, g in f["histograms"].items()}
         series = _read_table(f["time_series"])[0] if "time_series" in f else None
         bins = None

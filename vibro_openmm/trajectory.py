@@ -3,7 +3,8 @@
 Every particle (media, then boundary pseudo-particles) is one atom of an OpenMM Topology: media are
 residues ``MED`` of element Fe, boundary pseudo-particles residues ``BND`` of one chain per body.
 Coordinates are written unchanged, so the file's "nm" are mm and its "ps" are ms (the labels of
-docs/design.md section 2); velocities go into MDTraj's ``/velocities`` dataset (mm/ms = m/s; boundary
+docs/design.md section 2; MDTraj's ``units`` attributes keep its names, and each dataset's
+``true_units`` attribute and the file's ``length_unit`` and ``time_unit`` say mm and ms); velocities go into MDTraj's ``/velocities`` dataset (mm/ms = m/s; boundary
 rows: the body's velocity there). The media's rotation angles (rad) go into the extra dataset
 ``/rotation_angle`` (frames, N), their angular velocities (rad/ms) into ``/angular_velocity``
 (frames, N), the particle radii (mm; boundary rows: the pseudo-particles'
@@ -98,6 +99,7 @@ class TrajectoryWriter:
                         time=np.array([b[0] for b in self._buffer], dtype=np.float32),
                         velocities=np.stack([b[1][1] for b in self._buffer]))
                 handle = f._handle
+                _label_true_units(handle)
                 if RADIUS_DATASET not in handle.root:
                     node = handle.create_array("/", RADIUS_DATASET, obj=self._radius)
                     node.attrs.units = "millimetres"
@@ -113,6 +115,21 @@ class TrajectoryWriter:
             f.close()
         self._created = True
         self._buffer = []
+
+
+#: The units of MDTraj's datasets as written: MDTraj's own ``units`` attributes must stay
+#: nanometers and picoseconds (MDTraj converts from them on reading), so the true ones go into
+#: a ``true_units`` attribute of each dataset, and ``length_unit`` / ``time_unit`` of the file.
+TRUE_UNITS = {"coordinates": "millimeters", "time": "milliseconds",
+              "velocities": "millimeters/millisecond", "cell_lengths": "millimeters"}
+
+
+def _label_true_units(handle):
+    root = handle.root
+    root._v_attrs.length_unit, root._v_attrs.time_unit = "mm", "ms"
+    for name, unit in TRUE_UNITS.items():
+        if name in root:
+            handle.get_node("/", name).attrs.true_units = unit
 
 
 def _truncate(path, frames):

@@ -164,3 +164,27 @@ def test_results_reader_takes_unit_and_units(synthetic, tmp_path):
     assert {k: h["unit"] for k, h in a.histograms.items()} == \
         {k: h["unit"] for k, h in b.histograms.items()} and any(
             h["unit"] for h in a.histograms.values())
+
+
+def test_scenes_can_be_written_from_the_docs_alone():
+    """docs/scene.md (generated) lists every shape type's keys, the point file's among them, and
+    says fill_height_mm is the y of the bed's top; geometry.md gives the scene's key names; the
+    placement's errors name the scene's keys, not place_media's arguments."""
+    from pathlib import Path
+    import numpy as np
+    from vibro_openmm import loading
+    from vibro_openmm.errors import UserError
+    from vibro_openmm.scene import scene_reference
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    text = (docs / "scene.md").read_text()
+    assert text == scene_reference()
+    row = next(line for line in text.splitlines() if line.startswith("| `points` |"))
+    assert all(f"`{k}`" in row for k in ("file", "closed", "free", "scale"))
+    assert "`width_mm`" in next(line for line in text.splitlines()
+                                if line.startswith("| `u_trough` |"))
+    assert "y coordinate" in next(line for line in text.splitlines()
+                                  if line.startswith("| `fill_height_mm` |"))
+    assert "width_mm = 300.0" in (docs / "geometry.md").read_text()
+    with pytest.raises(UserError) as err:
+        loading.place_media([], None, np.array([1.0, 2.0])[:1])
+    assert "fill_level" not in str(err.value) and "media.fill_height_mm" in str(err.value)

@@ -189,8 +189,8 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
     if count is not None and (int(count) != count or count < 1):
         raise UserError(f"count = {count!r}; give a whole number of media >= 1")
     if count is None and fill_level is None:
-        raise UserError("neither count nor fill_level is given; give the number of media or the "
-                        "fill level (mm)")
+        raise UserError("neither a count nor a fill height is given; give media.count (the "
+                        "number of media) or media.fill_height_mm (the y of the bed's top, mm)")
     rmax = float(r.max())
     gap = DEFAULT_GAP_FRACTION * 2.0 * rmax if gap is None else float(gap)
     lo, hi = _container_box(bodies)
@@ -223,7 +223,7 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
 def _too_many(count, capacity, rmax, method, top):
     raise UserError(f"count = {count}: only {capacity} media of radius {rmax:.4g} mm fit in the "
                     f"free region below y = {top:.4g} mm (method {method!r}); lower the count, "
-                    "raise fill_level, use smaller media or a larger container")
+                    "raise media.fill_height_mm, use smaller media or a larger container")
 
 
 def _random_fill(bodies, index, r, count, lo, hi, top, gap, seed, attempts=20, chunk=2048):

@@ -170,8 +170,10 @@ SCENE_SCHEMA = {
                                allowed="a number in [0, 0.5)"),
         "count": Key("int", 0, "number of media particles to place (0: only explicit particles)",
                      check=lambda v: v >= 0, allowed="an integer >= 0"),
-        "fill_height_mm": Key("float", None, "fill the container up to this height instead of a "
-                              "count, mm", **POSITIVE),
+        "fill_height_mm": Key("float", None, "place media instead of a count up to this y "
+                              "coordinate (scene frame, mm): the tops of the placed media reach "
+                              "it at most, before settling; the bed's top, not a height above "
+                              "the container's bottom", **POSITIVE),
         "seed": Key("int", 1, "random seed of the placement"),
         "particles": Table(PARTICLE_KEYS, "explicit particles", array=True),
     }, "the working medium"),
@@ -529,8 +531,23 @@ def load_scene(path_or_name):
 
 
 def scene_reference():
-    """The scene key reference (Markdown), as kept in ``docs/scene.md``."""
-    return reference_markdown(SCENE_SCHEMA, "Scene file reference")
+    """The scene key reference (Markdown), as kept in ``docs/scene.md``: the schema's keys, then
+    the keys of each ``bodies.shape`` type (``vibro_openmm.section``)."""
+    from .section import FILE_SHAPE_KEYS, SHAPES, _builtin_parameters
+    lines = ["## `bodies.shape` types", "",
+             "`shape = {type = NAME, ...}`; the built-in shapes' parameters are mm (`_mm`) or "
+             "degrees (`_deg`), their defaults those of docs/geometry.md.", "",
+             "| type | keys |", "| --- | --- |"]
+    for kind in SHAPES:
+        keys = [k for k, (name, sort, _) in _builtin_parameters(kind).items()
+                if k.endswith(("_mm", "_deg")) or sort != "float"]
+        lines.append(f"| `{kind}` | " + ", ".join(f"`{k}`" for k in keys) + " |")
+    for kind, keys in FILE_SHAPE_KEYS.items():
+        lines.append(f"| `{kind}` | " + "; ".join(
+            f"`{k}` ({'required' if required else 'optional'}): {what}"
+            for k, (_, required, what) in keys.items()) + " |")
+    return reference_markdown(SCENE_SCHEMA, "Scene file reference") + "\n" + \
+        "\n".join(lines) + "\n"
 
 
 def _toml_value(v):

@@ -192,7 +192,8 @@ def test_flagged_check(monkeypatch, capsys):
     assert flagged.as_dict()["measured"] is None and flagged.as_dict()["flag"] == "too few"
     assert validation.format_table([flagged]) == ["[FLAG] convergence: order: too few"]
 
-    def one_flagged(names, engine, platform=None, precision=None, integrator_impl="native"):
+    def one_flagged(names, engine, platform=None, precision=None, integrator_impl="native",
+                    **kw):
         return [Check("x", "q", 1.0, 1.0, tolerance=0.1), flagged]
     monkeypatch.setattr(validation, "run_cases", one_flagged)
     assert cli.main(["validate"]) == 0

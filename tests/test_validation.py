@@ -80,13 +80,14 @@ def test_validate_exit_codes(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "[PASS] vibrating_plate" in out and "checks passed" in out
 
-    def fail(names, engine, platform=None, precision=None, integrator_impl="native"):
+    def fail(names, engine, platform=None, precision=None, integrator_impl="native", **kw):
         return [Check("x", "q", 2.0, 1.0, tolerance=0.1)]
     monkeypatch.setattr(validation, "run_cases", fail)
     assert cli.main(["validate"]) == 1
     assert "[FAIL] x: q" in capsys.readouterr().out
 
-    def user_error(names, engine, platform=None, precision=None, integrator_impl="native"):
+    def user_error(names, engine, platform=None, precision=None, integrator_impl="native",
+                   **kw):
         raise UserError("--case = 'nope' is not a validation case")
     monkeypatch.setattr(validation, "run_cases", user_error)
     assert cli.main(["validate"]) == 2
@@ -191,7 +192,8 @@ def test_flagged_check(monkeypatch, capsys):
     assert flagged.as_dict()["measured"] is None and flagged.as_dict()["flag"] == "too few"
     assert validation.format_table([flagged]) == ["[FLAG] convergence: order: too few"]
 
-    def one_flagged(names, engine, platform=None, precision=None, integrator_impl="native"):
+    def one_flagged(names, engine, platform=None, precision=None, integrator_impl="native",
+                    **kw):
         return [Check("x", "q", 1.0, 1.0, tolerance=0.1), flagged]
     monkeypatch.setattr(validation, "run_cases", one_flagged)
     assert cli.main(["validate"]) == 0

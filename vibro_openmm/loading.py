@@ -189,8 +189,8 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
     if count is not None and (int(count) != count or count < 1):
         raise UserError(f"count = {count!r}; give a whole number of media >= 1")
     if count is None and fill_level is None:
-        raise UserError("neither count nor fill_level is given; give the number of media or the "
-                        "fill level (mm)")
+        raise UserError("neither a count nor a fill height is given; give media.count (the "
+                        "number of media) or media.fill_height_mm (the y of the bed's top, mm)")
     rmax = float(r.max())
     gap = DEFAULT_GAP_FRACTION * 2.0 * rmax if gap is None else float(gap)
     lo, hi = _container_box(bodies)
@@ -223,7 +223,7 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
 def _too_many(count, capacity, rmax, method, top):
     raise UserError(f"count = {count}: only {capacity} media of radius {rmax:.4g} mm fit in the "
                     f"free region below y = {top:.4g} mm (method {method!r}); lower the count, "
-                    "raise fill_level, use smaller media or a larger container")
+                    "raise media.fill_height_mm, use smaller media or a larger container")
 
 
 def _random_fill(bodies, index, r, count, lo, hi, top, gap, seed, attempts=20, chunk=2048):
@@ -513,7 +513,7 @@ def hold_bodies(system):
 
 
 def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, check_interval=None,
-           max_time=None):
+           max_time=None, on_check=None):
     """Let the media settle under gravity with the bodies held at rest.
 
     The run starts from ``system`` with every motion law replaced by a body at rest. It stops at
@@ -536,6 +536,9 @@ def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, chec
         Simulated time between checks, ms; default a twentieth of the free-fall time.
     max_time : float, optional
         Longest simulated time, ms; default 30 free-fall times.
+    on_check : callable, optional
+        Called after each check as ``on_check(time, max_time, kinetic_energy, threshold,
+        t_fall)`` (ms, ms, mJ, mJ, ms): the progress of settling against its rest criterion.
 
     Returns
     -------
@@ -564,6 +567,8 @@ def settle(system, bodies, engine_factory=None, *, ke_fraction=KE_FRACTION, chec
         ke = float(engine.kinetic_energy())
         history.append((engine.time, ke))
         below = below + 1 if ke < threshold else 0
+        if on_check is not None:
+            on_check(float(engine.time), max_time, ke, threshold, float(t_fall))
         if below >= 2 and engine.time >= t_fall:
             break
     pos = np.asarray(engine.positions)[:n]

@@ -228,3 +228,26 @@ def test_report_html_holds_the_summary_and_every_plot(files, tmp_path):
         assert head == "data:image/png;base64"
         assert base64.b64decode(data) == (tmp_path / alt).read_bytes()
     assert all(ref.startswith("data:") for ref in page.refs)        # no server, no other file
+
+
+def test_a_section_maps_colour_scale_ignores_one_outlier():
+    """The colour scale runs between the 1st and 99th percentiles: one segment 100 times faster
+    than the rest leaves the others spread over the scale, and the bar says so."""
+    from vibro_openmm.report import colour_norm
+    values = np.concatenate([np.linspace(0.1, 0.2, 199), [20.0], [np.nan]])
+    norm, note = colour_norm(values)
+    assert norm.vmax < 0.25 and norm.vmin == pytest.approx(np.percentile(values[:-1], 1.0))
+    assert "percentile" in note
+    norm, note = colour_norm(np.linspace(0.1, 0.2, 50))
+    assert (norm.vmin, norm.vmax) == pytest.approx((0.101, 0.199)) and "percentile" in note
+    assert colour_norm([np.nan])[1] == ""
+
+
+def test_arc_plots_draw_one_line_per_contour():
+    """A body of two contours (an outer one and a hole) gives two runs, each in order of s: the
+    hole is not joined into the outer contour."""
+    from vibro_openmm.report import contour_runs
+    seg = {"body": np.array([0, 0, 0, 0, 1, 0]), "contour": np.array([0, 1, 0, 1, 0, 0]),
+           "s": np.array([3.0, 2.0, 1.0, 0.5, 9.0, 2.0])}
+    runs = contour_runs(seg, 0)
+    assert [r.tolist() for r in runs] == [[2, 5, 0], [3, 1]]

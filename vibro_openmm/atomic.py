@@ -74,7 +74,7 @@ def write_with(path, write):
     """Write ``path`` by calling ``write(tmp)``, which writes a whole file at the temporary path
     ``tmp`` (a Path) it is given; return ``path``. For library writers (meshio, matplotlib) that
     take a file name: give them the format explicitly, as ``tmp`` ends in ``.tmp``."""
-    with _replacing(path) as tmp:
+    with replacing(path) as tmp:
         write(tmp)
     return Path(path)
 

@@ -287,6 +287,35 @@ def _frame(ax, res):
     ax.set_ylabel("y, mm")
 
 
+#: Percentiles of the finite values that bound a section map's colour scale: one fast segment
+#: or bin does not turn the rest into one colour; values outside take the end colours.
+COLOUR_PERCENTILES = (1.0, 99.0)
+
+
+def colour_norm(values):
+    """The colour scale of a section map: the :data:`COLOUR_PERCENTILES` of the finite
+    ``values`` ((0, 1) where none is finite), and the colour bar's note of it."""
+    finite = np.asarray(values, float)
+    finite = finite[np.isfinite(finite)]
+    if not finite.size:
+        return Normalize(0, 1), ""
+    lo, hi = np.percentile(finite, COLOUR_PERCENTILES)
+    if hi <= lo:
+        lo, hi = finite.min(), finite.max()
+    clipped = finite.min() < lo or finite.max() > hi
+    note = (f" (scale: {COLOUR_PERCENTILES[0]:g}th-{COLOUR_PERCENTILES[1]:g}th percentile)"
+            if clipped else "")
+    return Normalize(lo, hi), note
+
+
+def contour_runs(seg, body):
+    """The rows of body ``body``'s segments, one array per contour, each in order of s."""
+    rows = np.flatnonzero(seg["body"] == body)
+    contours = seg["contour"][rows] if "contour" in seg else np.zeros(len(rows), int)
+    return [rows[contours == c][np.argsort(seg["s"][rows[contours == c]])]
+            for c in np.unique(contours)]
+
+
 def plot_section(res, column, path):
     """The section: the part's contour coloured by ``column`` (colour bar, units), problems marked.
 
@@ -302,12 +331,11 @@ def plot_section(res, column, path):
     fig = Figure(figsize=(7, 6), dpi=100)
     ax = fig.add_subplot()
     _draw_boundary(ax, res, "0.75")
-    finite = value[part][np.isfinite(value[part])]
-    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+    norm, note = colour_norm(value[part])
     lines = LineCollection(segment_lines(seg, part), array=value[part], cmap="viridis", norm=norm,
                            linewidths=4.0)
     ax.add_collection(lines)
-    fig.colorbar(lines, ax=ax, label=f"{label}, {unit}")
+    fig.colorbar(lines, ax=ax, label=f"{label}, {unit}{note}", extend="both" if note else "neither")
     probs = problem_areas(res)
     if probs:
         # small, thin marks: the colour of the contour under them must stay readable
@@ -334,13 +362,12 @@ def _plot_section_bins(res, column, path):
         ax.add_collection(LineCollection(segment_lines(seg, marked), colors="red",
                                          linewidths=9.0, label=PROBLEM_LABEL))
     shown = value[seg["bin"][part]]
-    finite = shown[np.isfinite(shown)]
-    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+    norm, note = colour_norm(shown)
     band = LineCollection(segment_lines(seg, part), array=shown,
                           cmap=colormaps["viridis"].with_extremes(bad="0.6"), norm=norm,
                           linewidths=5.0, capstyle="round")
     ax.add_collection(band)
-    fig.colorbar(band, ax=ax, label=f"{label}, {unit}")
+    fig.colorbar(band, ax=ax, label=f"{label}, {unit}{note}", extend="both" if note else "neither")
     if marked.size:
         ax.legend(loc="best")
     _frame(ax, res)
@@ -363,13 +390,17 @@ def plot_along_arc(res, column, path):
     label, value, unit = _display(res, column)
     fig = Figure(figsize=(8, 4), dpi=100)
     ax = fig.add_subplot()
+    flagged = False
     for b in part_bodies(res):
-        rows = np.flatnonzero(seg["body"] == b)
-        rows = rows[np.argsort(seg["s"][rows])]
-        ax.plot(seg["s"][rows], value[rows], "-", label=body_name(res, b))
-        bad = rows[seg["problem"][rows] != 0] if "problem" in seg else rows[:0]
-        if bad.size:
-            ax.plot(seg["s"][bad], value[bad], "x", color="red")
+        runs = contour_runs(seg, b)
+        for c, rows in enumerate(runs):
+            ax.plot(seg["s"][rows], value[rows], "-", label=body_name(res, b) +
+                    (f", contour {c}" if len(runs) > 1 else ""))
+            bad = rows[seg["problem"][rows] != 0] if "problem" in seg else rows[:0]
+            if bad.size:
+                ax.plot(seg["s"][bad], value[bad], "x", color="red",
+                        label=None if flagged else "problem area")
+                flagged = True
     ax.set_xlabel("arc length s, mm")
     ax.set_ylabel(f"{label}, {unit}")
     ax.legend()
@@ -455,6 +486,7 @@ def plot_histograms(res, path):
             ax.set_xlim(edges[nz[0]], edges[nz[-1] + 1])
         ax.set_xlabel(f"{_HIST_LABELS.get(name, name)}, {h['unit']}")
         ax.set_ylabel("impacts")
+    fig.suptitle("impacts on " + ", ".join(body_name(res, b) for b in part_bodies(res)))
     fig.tight_layout()
     fig.savefig(path, dpi=fig.dpi)
     return path
@@ -469,6 +501,7 @@ def plot_time_series(res, path):
         ax.step(ts["t"], rate * 1e3, where="post", label=body_name(res, b))
     ax.set_xlabel("t, ms")
     ax.set_ylabel("impact rate, 1/s")
+    ax.set_title("impact rate of each body")
     ax.legend()
     fig.savefig(path, dpi=fig.dpi)
     return path

@@ -251,3 +251,14 @@ def test_arc_plots_draw_one_line_per_contour():
            "s": np.array([3.0, 2.0, 1.0, 0.5, 9.0, 2.0])}
     runs = contour_runs(seg, 0)
     assert [r.tolist() for r in runs] == [[2, 5, 0], [3, 1]]
+
+
+@pytest.mark.parametrize("command", ["report", "animate", "export", "run", "demo", "validate",
+                                     "study", "inspect"])
+def test_help_texts_are_plain_text(command, capsys):
+    """No reStructuredText markup (double back-quotes, :func: roles) in a subcommand's help."""
+    from vibro_openmm.cli import main
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out
+    assert "usage:" in text and "``" not in text and ":func:" not in text

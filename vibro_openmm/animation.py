@@ -269,7 +269,7 @@ def animate(run_dir, out=None, fmt=None, fps=15, every=1, progress=True):
 def register(subparsers):
     """Add the ``animate`` subcommand."""
     p = subparsers.add_parser("animate", help="animate a run's section from its trajectory",
-                              description=__doc__.splitlines()[0])
+                              description="an animation of a run's section from its trajectory")
     p.add_argument("run_dir", help="run directory with trajectory.h5 (run with --trajectory K)")
     p.add_argument("--out", help="output file (default RUN_DIR/animation.gif or .mp4)")
     p.add_argument("--format", choices=sorted(FORMATS), default=None,

@@ -991,7 +991,8 @@ def register(subparsers):
     """Add the ``report`` subcommand."""
     p = subparsers.add_parser("report", help="plots, a markdown summary and an HTML page of "
                                              "results files",
-                              description=__doc__.splitlines()[0])
+                              description="plots, a Markdown summary and an HTML page of "
+                                          "results files")
     p.add_argument("results", nargs="+", help="results files (.h5); several sections of one part "
                                               "in order give the 3-D maps")
     p.add_argument("--out", type=Path, default=None,

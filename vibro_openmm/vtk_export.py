@@ -389,7 +389,7 @@ def register(subparsers):
     """Add the ``export`` subcommand."""
     p = subparsers.add_parser("export", help="export a finished run for other programs "
                                              "(--vtk: a ParaView time series)",
-                              description=__doc__.splitlines()[0])
+                              description="a finished run as a ParaView time series")
     p.add_argument("run_dir", help="run directory with trajectory.h5 (run with --trajectory K)")
     p.add_argument("--vtk", action="store_true",
                    help="write a ParaView time series: OUT/section.pvd over one .vtu per frame")

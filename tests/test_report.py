@@ -262,3 +262,22 @@ def test_help_texts_are_plain_text(command, capsys):
         main([command, "--help"])
     text = capsys.readouterr().out
     assert "usage:" in text and "``" not in text and ":func:" not in text
+
+
+def test_a_study_comparison_says_no_data_where_a_regime_has_none(tmp_path):
+    """Regimes without a value (NaN) get a "no data" label instead of an empty panel."""
+    from vibro_openmm.study.summary import COMPARED, plot_comparison
+    import matplotlib.figure
+    comparison = {"regime": ["a", "b"], **{col: [1.0, np.nan] for col, *_ in COMPARED}}
+    texts = []
+    original = matplotlib.axes.Axes.text
+
+    def spy(self, x, y, s, *args, **kwargs):
+        texts.append(s)
+        return original(self, x, y, s, *args, **kwargs)
+    matplotlib.axes.Axes.text = spy
+    try:
+        plot_comparison(comparison, tmp_path / "comparison.png")
+    finally:
+        matplotlib.axes.Axes.text = original
+    assert texts.count("no data") == len(COMPARED) and (tmp_path / "comparison.png").is_file()

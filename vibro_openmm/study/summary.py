@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 
-_COMPARED = (("coverage_mean", "mean coverage", 100.0, "%"),
+#: The regime comparison's panels: (column, title, factor on the value, unit).
+COMPARED = (("coverage_mean", "mean coverage", 100.0, "%"),
              ("coverage_min", "lowest coverage", 100.0, "%"),
              ("intensity_mean", "mean impact intensity", 1.0, "W/mm^2"),
              ("residual_stress_mean", "mean residual stress", 1.0, "MPa"),
@@ -24,9 +25,15 @@ def plot_comparison(comparison, path):
     labels = list(comparison["regime"])
     fig = Figure(figsize=(max(8.0, 1.2 * len(labels) + 4), 9), dpi=100)
     x = np.arange(len(labels))
-    for k, (col, title, factor, unit) in enumerate(_COMPARED):
+    for k, (col, title, factor, unit) in enumerate(COMPARED):
         ax = fig.add_subplot(3, 2, k + 1)
-        ax.bar(x, factor * np.asarray(comparison[col], float), color="tab:blue")
+        values = factor * np.asarray(comparison[col], float)
+        ax.bar(x, np.nan_to_num(values), color="tab:blue")
+        for i in np.flatnonzero(~np.isfinite(values)):
+            ax.text(i, 0.0, "no data", rotation=90, ha="center", va="bottom", fontsize=8,
+                    color="0.4")
+        if not np.isfinite(values).any():
+            ax.set_ylim(0.0, 1.0)
         ax.set_title(title, fontsize=10)
         ax.set_ylabel(unit)
         ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)

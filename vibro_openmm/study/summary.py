@@ -12,11 +12,11 @@ import numpy as np
 
 #: The regime comparison's panels: (column, title, factor on the value, unit).
 COMPARED = (("coverage_mean", "mean coverage", 100.0, "%"),
-             ("coverage_min", "lowest coverage", 100.0, "%"),
-             ("intensity_mean", "mean impact intensity", 1.0, "W/mm^2"),
-             ("residual_stress_mean", "mean residual stress", 1.0, "MPa"),
-             ("mean_impact_speed", "mean normal impact speed", 1.0, "m/s"),
-             ("problem_fraction", "part length in confirmed problem areas", 100.0, "%"))
+            ("coverage_min", "lowest coverage", 100.0, "%"),
+            ("intensity_mean", "mean impact intensity", 1.0, "W/mm^2"),
+            ("residual_stress_mean", "mean residual stress", 1.0, "MPa"),
+            ("mean_impact_speed", "mean normal impact speed", 1.0, "m/s"),
+            ("problem_fraction", "part length in confirmed problem areas", 100.0, "%"))
 
 
 def plot_comparison(comparison, path):

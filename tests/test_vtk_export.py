@@ -245,9 +245,12 @@ def test_the_run_writes_the_series_as_it_goes_and_a_resume_continues_it(tmp_path
             np.testing.assert_allclose(a.point_data[key], b.point_data[key], rtol=1e-6, atol=1e-5,
                                        err_msg=key)
     last_a = meshio.read(tmp_path / "exported" / exported[-1][1])
-    assert set(last_a.cell_data) == set(run_meshes[-1].cell_data)
-    for key, blocks in last_a.cell_data.items():
-        for x, y in zip(blocks, run_meshes[-1].cell_data[key]):
+    # the export adds the bins' estimates (bin_*), which the series of the run leaves out
+    assert set(last_a.cell_data) - set(run_meshes[-1].cell_data) == \
+        {k for k in last_a.cell_data if k.startswith("bin_")}
+    assert set(run_meshes[-1].cell_data) <= set(last_a.cell_data)
+    for key, blocks in run_meshes[-1].cell_data.items():
+        for x, y in zip(last_a.cell_data[key], blocks):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=key)
 
 

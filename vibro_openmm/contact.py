@@ -134,6 +134,15 @@ class ContactModel:
         _require("contact.rolling", self.rolling, self.rolling in ROLLING_LAWS,
                  f"one of {ROLLING_LAWS}")
 
+    def to_state(self):
+        """The model's names (checkpoints): rebuild with :meth:`from_state`."""
+        return {"normal": self.normal, "tangential": self.tangential, "rolling": self.rolling}
+
+    @classmethod
+    def from_state(cls, state):
+        """The model of a :meth:`to_state` (the names checked as the constructor checks them)."""
+        return cls(str(state["normal"]), str(state["tangential"]), str(state["rolling"]))
+
     @property
     def is_hertz(self):
         """True for the three Hertz laws."""
@@ -325,6 +334,23 @@ class PairTable:
     def n_types(self):
         """Number of material types T."""
         return self.e_star.shape[0]
+
+    _ARRAYS = ("e_star", "damping", "k_n", "mu", "gamma_t", "mu_r", "contact_time")
+
+    def to_state(self):
+        """The table as its model's names and (T, T) arrays (copies; checkpoints): rebuild with
+        :meth:`from_state`."""
+        out = {"model": self.model.to_state()}
+        out.update({k: None if getattr(self, k) is None else np.array(getattr(self, k))
+                    for k in self._ARRAYS})
+        return out
+
+    @classmethod
+    def from_state(cls, state):
+        """The table of a :meth:`to_state`."""
+        return cls(model=ContactModel.from_state(state["model"]),
+                   **{k: None if state[k] is None else np.array(state[k], dtype=float)
+                      for k in cls._ARRAYS})
 
 
 def build_pair_table(materials, properties, model, m_star_ref, r_star_ref, speed_ref,

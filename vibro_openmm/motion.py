@@ -109,6 +109,18 @@ class Harmonic:
         """d''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, mm/ms^2, shape (2,)."""
         return _ramped(self, t, ramp, 2)
 
+    def to_state(self):
+        """The harmonic as plain numbers (checkpoints): rebuild with :meth:`from_state`."""
+        return {"frequency": float(self.frequency),
+                "amplitude": [float(a) for a in self.amplitude],
+                "phase": [float(p) for p in self.phase]}
+
+    @classmethod
+    def from_state(cls, state):
+        """The harmonic of a :meth:`to_state`."""
+        return cls(float(state["frequency"]), tuple(float(a) for a in state["amplitude"]),
+                   tuple(float(p) for p in state["phase"]))
+
 
 @dataclass(frozen=True)
 class RotationHarmonic:
@@ -143,6 +155,16 @@ class RotationHarmonic:
         """theta''(t) = s'' a sin + 2 s' a w cos - s a w^2 sin, rad/ms^2."""
         return _ramped(self, t, ramp, 2)
 
+    def to_state(self):
+        """The harmonic as plain numbers (checkpoints): rebuild with :meth:`from_state`."""
+        return {"frequency": float(self.frequency), "amplitude": float(self.amplitude),
+                "phase": float(self.phase)}
+
+    @classmethod
+    def from_state(cls, state):
+        """The harmonic of a :meth:`to_state`."""
+        return cls(float(state["frequency"]), float(state["amplitude"]), float(state["phase"]))
+
 
 def _rotation(theta):
     c, s = np.cos(theta), np.sin(theta)
@@ -165,6 +187,20 @@ class MotionLaw:
     def __post_init__(self):
         if not (np.isfinite(self.ramp) and self.ramp >= 0):
             raise ValueError(f"MotionLaw.ramp = {self.ramp!r}: give a finite number of ms >= 0")
+
+    def to_state(self):
+        """The law as plain numbers (checkpoints): rebuild with :meth:`from_state`."""
+        return {"centre": [float(c) for c in self.centre],
+                "translation": [h.to_state() for h in self.translation],
+                "rotation": [h.to_state() for h in self.rotation], "ramp": float(self.ramp)}
+
+    @classmethod
+    def from_state(cls, state):
+        """The law of a :meth:`to_state`."""
+        return cls(tuple(float(c) for c in state["centre"]),
+                   tuple(Harmonic.from_state(h) for h in state["translation"]),
+                   tuple(RotationHarmonic.from_state(h) for h in state["rotation"]),
+                   float(state["ramp"]))
 
     @property
     def is_fixed(self):

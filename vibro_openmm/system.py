@@ -81,6 +81,27 @@ class DEMSystem:
                               or self.body[boundary].max() >= len(self.motions)):
             raise ValueError("every boundary particle needs a body id with a motion law")
 
+    _ARRAYS = ("positions", "velocities", "omega", "radius", "mass", "type", "is_boundary", "body",
+               "segment", "body_frame", "normal_body", "gravity")
+
+    def state(self):
+        """The system as plain data (checkpoints): its arrays (copies), the motion laws' and the
+        pair table's states and the numbers; rebuild with :meth:`from_state`."""
+        out = {k: np.array(getattr(self, k)) for k in self._ARRAYS}
+        out.update(motions=[law.to_state() for law in self.motions], table=self.table.to_state(),
+                   drag_linear=float(self.drag_linear), drag_angular=float(self.drag_angular),
+                   time=float(self.time))
+        return out
+
+    @classmethod
+    def from_state(cls, state, **extra):
+        """The system of a :meth:`state` (``extra``: the fields a subclass adds)."""
+        return cls(**{k: state[k] for k in cls._ARRAYS},
+                   motions=[MotionLaw.from_state(law) for law in state["motions"]],
+                   table=PairTable.from_state(state["table"]),
+                   drag_linear=float(state["drag_linear"]),
+                   drag_angular=float(state["drag_angular"]), time=float(state["time"]), **extra)
+
     @property
     def n_particles(self):
         """N + M."""

@@ -39,6 +39,22 @@ class SectionSlot:
     offset: np.ndarray
     type_offset: int = 0
 
+    def state(self):
+        """The slot as plain numbers (checkpoints): rebuild with :meth:`from_state`."""
+        return {"media": [int(i) for i in self.media], "boundary": [int(i) for i in self.boundary],
+                "body_offset": int(self.body_offset), "n_bodies": int(self.n_bodies),
+                "segment_offset": int(self.segment_offset), "offset": np.array(self.offset),
+                "type_offset": int(self.type_offset)}
+
+    @classmethod
+    def from_state(cls, state):
+        """The slot of a :meth:`state`."""
+        return cls(media=tuple(int(i) for i in state["media"]),
+                   boundary=tuple(int(i) for i in state["boundary"]),
+                   body_offset=int(state["body_offset"]), n_bodies=int(state["n_bodies"]),
+                   segment_offset=int(state["segment_offset"]),
+                   offset=np.array(state["offset"]), type_offset=int(state["type_offset"]))
+
     @property
     def rows(self):
         """Packed rows of the section in its own order (media, then boundary)."""
@@ -67,6 +83,21 @@ class BatchLayout:
     grid: tuple
     pitch: np.ndarray
     quantum: float
+
+    def state(self):
+        """The layout as plain data (checkpoints): the systems' and slots' states, the grid, pitch
+        and quantum; rebuild with :meth:`from_state`."""
+        return {"systems": [s.state() for s in self.systems], "slots": [s.state() for s in self.slots],
+                "grid": [int(g) for g in self.grid], "pitch": np.array(self.pitch),
+                "quantum": float(self.quantum)}
+
+    @classmethod
+    def from_state(cls, state):
+        """The layout of a :meth:`state`."""
+        return cls(systems=[DEMSystem.from_state(s) for s in state["systems"]],
+                   slots=[SectionSlot.from_state(s) for s in state["slots"]],
+                   grid=tuple(int(g) for g in state["grid"]), pitch=np.array(state["pitch"]),
+                   quantum=float(state["quantum"]))
 
     @property
     def n_sections(self):
@@ -104,6 +135,18 @@ class PackedSystem(DEMSystem):
     """
 
     layout: object = None
+
+    def state(self):
+        """The packed system as plain data (DEMSystem.state and the layout's state, or None)."""
+        out = super().state()
+        out["layout"] = None if self.layout is None else self.layout.state()
+        return out
+
+    @classmethod
+    def from_state(cls, state):
+        """The packed system of a :meth:`state`."""
+        layout = None if state["layout"] is None else BatchLayout.from_state(state["layout"])
+        return super().from_state(state, layout=layout)
 
     def escaped_media(self, media_positions, t):
         """Packed indices of media outside their own section's guard box (see DEMSystem)."""

@@ -183,6 +183,19 @@ class Evaluation:
         """Whether every checked relative half-width lies below the target."""
         return self.overall < self.target
 
+    def to_state(self):
+        """The evaluation as plain data (checkpoints): rebuild with :meth:`from_state`."""
+        return {"batches": int(self.batches), "unhit_bins": int(self.unhit_bins),
+                "target": float(self.target),
+                "widest": [[level, q, float(w)] for (level, q), w in self.widest.items()]}
+
+    @classmethod
+    def from_state(cls, state):
+        """The evaluation of a :meth:`to_state`."""
+        return cls(int(state["batches"]), {(str(level), str(q)): float(w)
+                                           for level, q, w in state["widest"]},
+                   int(state["unhit_bins"]), float(state["target"]))
+
     def record(self):
         """``widest_half_width`` and ``widest_<level>_<quantity>`` (fractions; inf: none
         finite), ``convergence_batches`` and ``unhit_part_bins``, for results.h5."""
@@ -249,6 +262,18 @@ class ConvergenceMonitor:
         self.last = None
         self.stopped = False
         self._checked = 0
+
+    def state(self):
+        """The decision so far as plain data (checkpoints): restore with :meth:`set_state` on a
+        monitor of the same rule."""
+        return {"last": None if self.last is None else self.last.to_state(),
+                "stopped": bool(self.stopped), "checked": int(self._checked)}
+
+    def set_state(self, state):
+        """Restore a :meth:`state` (of a monitor of the same rule)."""
+        self.last = None if state["last"] is None else Evaluation.from_state(state["last"])
+        self.stopped = bool(state["stopped"])
+        self._checked = int(state["checked"])
 
     def next_stop(self, done):
         """The step after ``done`` at which the next check falls (a block must end there):

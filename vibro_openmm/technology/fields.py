@@ -74,6 +74,29 @@ class FieldAverager:
         self._open_period = 0
         self.whole_periods = 0
 
+    _COUNTS = ("n_snapshots", "_whole_snapshots", "_open_snapshots", "_open_period",
+               "whole_periods")
+
+    def state(self):
+        """The accumulated sums and counts (copies), for checkpoints: restore with
+        :meth:`set_state` on an averager built with the same arguments."""
+        out = {"whole": {k: v.copy() for k, v in self._whole.items()},
+               "open": {k: v.copy() for k, v in self._open.items()}}
+        out.update({k.lstrip("_"): int(getattr(self, k)) for k in self._COUNTS})
+        return out
+
+    def set_state(self, state):
+        """Restore a :meth:`state` of an averager built with the same arguments."""
+        for name in ("whole", "open"):
+            sums = state[name]
+            if set(sums) != set(self._shapes) or any(
+                    np.shape(sums[k]) != self._shapes[k] for k in self._shapes):
+                raise ValueError(f"FieldAverager.set_state: {name} sums of another grid")
+        self._whole = {k: np.array(state["whole"][k], dtype=float) for k in self._shapes}
+        self._open = {k: np.array(state["open"][k], dtype=float) for k in self._shapes}
+        for k in self._COUNTS:
+            setattr(self, k, int(state[k.lstrip("_")]))
+
     def _zeros(self):
         return {k: np.zeros(shape) for k, shape in self._shapes.items()}
 

@@ -260,11 +260,11 @@ def test_damaged_checkpoint_on_resume_exits_2(tmp_path, capsys, content):
     path = _write_scene(tmp_path, None)
     out = tmp_path / "out"
     out.mkdir()
-    (out / "checkpoint.pkl").write_bytes(content)
+    (out / "checkpoint.h5").write_bytes(content)
     code, err = _run(["run", str(path), "--out", str(out), "--resume", "--engine", "serial",
                       "--progress", "quiet", "--duration", "0.05ms"], capsys)
-    _assert_user_error(code, err, ["--resume", "checkpoint.pkl"])
-    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pkl"]
+    _assert_user_error(code, err, ["--resume", "checkpoint.h5"])
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.h5"]
 
 
 # ------------------------------------------------------------------------------------- fuzzing

@@ -281,7 +281,7 @@ def test_restart_is_bit_identical_on_reference(scheme, tmp_path):
     first = OpenMMEngine(system, scheme, platform="Reference")
     first.step(2)
     first.step(198)
-    path = tmp_path / "state.pkl"
+    path = tmp_path / "state.h5"
     save_checkpoint(path, first.get_state())    # holds the open contacts and the undrained events
     resumed = OpenMMEngine(system, scheme, platform="Reference")
     resumed.set_state(load_checkpoint(path))
@@ -319,7 +319,7 @@ def test_time_step_too_large_stops_with_last_good_state(tmp_path):
     with pytest.raises(UserError, match="stability limit"):
         OpenMMEngine(system, "abm4_pece", dt=0.4, platform="Reference")
     engine = OpenMMEngine(system, "abm4_pece", dt=0.4, platform="Reference", allow_unstable=True)
-    path = tmp_path / "run.pkl"
+    path = tmp_path / "run.h5"
     with pytest.raises(GuardError, match="time step"):
         engine.run_blocks(400.0, block_steps=1, checkpoint=path)
     good = load_checkpoint(path)

@@ -64,7 +64,7 @@ def test_a_signal_ends_the_run_at_a_block_and_resume_is_exact(whole, tmp_path, s
     assert p.returncode == 130, stderr
     assert "Traceback" not in stderr and "--resume" in stderr
     assert signal.Signals(signum).name in stderr
-    assert not (cut / "results.h5").exists() and (cut / "checkpoint.pkl").exists()
+    assert not (cut / "results.h5").exists() and (cut / "checkpoint.h5").exists()
     p = _run_cli(["run", str(scene), "--out", str(cut), "--resume", *common])
     assert p.wait(timeout=600) == 0, p.stderr.read()
     a, b = _datasets(whole_out / "results.h5"), _datasets(cut / "results.h5")
@@ -114,11 +114,11 @@ def test_stale_temporary_files_of_killed_writers_are_removed(tmp_path):
     """A writer killed mid-write leaves .NAME.PID.tmp; remove_stale deletes it where no process
     has that PID, and keeps the temporary file of a writer still running (this one)."""
     from vibro_openmm import atomic
-    target = tmp_path / "checkpoint.pkl"
+    target = tmp_path / "checkpoint.h5"
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    stale = tmp_path / f".checkpoint.pkl.{dead.pid}.tmp"
-    live = tmp_path / f".checkpoint.pkl.{os.getpid()}.tmp"
+    stale = tmp_path / f".checkpoint.h5.{dead.pid}.tmp"
+    live = tmp_path / f".checkpoint.h5.{os.getpid()}.tmp"
     stale.write_bytes(b"x" * 100)
     live.write_bytes(b"y")
     assert atomic.remove_stale(target) == [stale]
@@ -145,16 +145,15 @@ def test_run_demo_settles_within_the_demo_cap(monkeypatch):
 def test_resume_from_a_checkpoint_without_this_versions_state_is_a_clear_error(whole, tmp_path):
     """A checkpoint of an older version (no arc-bin state) is refused with exit 2, not a
     KeyError."""
-    import pickle
     import shutil
+
+    from vibro_openmm.checkpoint import read_checkpoint, write_checkpoint
     scene, whole_out, common = whole
     out = tmp_path / "old"
     shutil.copytree(whole_out, out)
-    with open(out / "checkpoint.pkl", "rb") as handle:
-        saved = pickle.load(handle)
+    saved = read_checkpoint(out / "checkpoint.h5")
     del saved["bins"]
-    with open(out / "checkpoint.pkl", "wb") as handle:
-        pickle.dump(saved, handle)
+    write_checkpoint(out / "checkpoint.h5", saved)
     p = _run_cli(["run", str(scene), "--out", str(out), "--resume", *common])
     assert p.wait(timeout=120) == 2
     err = p.stderr.read()

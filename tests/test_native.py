@@ -127,7 +127,7 @@ def check_resume_is_exact(scheme, tmp_path, steps, **engine_options):
     first.step(5)
     first.set_state(inside)  # back into the start-up, then on past it
     first.step(98)
-    path = tmp_path / "state.pkl"
+    path = tmp_path / "state.h5"
     save_checkpoint(path, first.get_state())
     events = [first.drain_events()]
     resumed = OpenMMEngine(system, scheme, **engine_options)

@@ -3,7 +3,6 @@ back independently (trajectory.h5 with h5py and MDTraj, results.h5 with read_res
 checkpoint's DEMSystem for the motion of the bodies, the .vtu files with meshio); bad input is
 refused with exit code 2 and nothing written."""
 
-import pickle
 import shutil
 import xml.etree.ElementTree as ET
 
@@ -13,8 +12,10 @@ import mdtraj
 import numpy as np
 import pytest
 
+from vibro_openmm.checkpoint import read_checkpoint
 from vibro_openmm.cli import main
 from vibro_openmm.results import read_results
+from vibro_openmm.system import DEMSystem
 
 from test_job import BOX
 
@@ -49,7 +50,7 @@ def test_the_series_holds_the_runs_arrays(run_dir, capsys):
     traj = mdtraj.load(str(run_dir / "trajectory.h5"))
     res = read_results(run_dir / "results.h5")
     seg = res.segments
-    system = pickle.load(open(run_dir / "checkpoint.pkl", "rb"))["system"]
+    system = DEMSystem.from_state(read_checkpoint(run_dir / "checkpoint.h5")["system"])
     entries = _collection(out / "section.pvd")
     # one entry per trajectory frame, at the frame's time (ms)
     assert traj.n_frames >= 3 and len(entries) == traj.n_frames
@@ -199,7 +200,7 @@ def test_the_run_writes_the_series_as_it_goes_and_a_resume_continues_it(tmp_path
     assert sorted(p.name for p in series.iterdir()) == ["section.pvd"] + [f for _, f in entries]
     for _, name in entries:
         assert len(meshio.read(series / name).cells_dict["vertex"]) == N_MEDIA
-    assert pickle.load(open(out / "checkpoint.pkl", "rb"))["vtk_frames"] == 3
+    assert read_checkpoint(out / "checkpoint.h5")["vtk_frames"] == 3
     monkeypatch.setattr(vtk_export.VtkSeries, "write", real)
     assert main(["run", str(tmp_path / "box.toml"), "--platform", "CPU", "--out", str(out),
                  "--duration", f"{duration!r}ms", "--trajectory", str(VTK_EVERY), "--progress",

@@ -11,7 +11,6 @@ the target, and renamed into place when every file in it is complete.
 
 import contextlib
 import os
-import pickle
 import shutil
 from pathlib import Path
 
@@ -68,12 +67,6 @@ def write_text(path, text):
     """Write ``text`` (str) to ``path``."""
     with replacing(path) as tmp:
         tmp.write_text(text)
-
-
-def write_pickle(path, obj):
-    """Pickle ``obj`` (highest protocol) to ``path``."""
-    with replacing(path) as tmp, open(tmp, "wb") as handle:
-        pickle.dump(obj, handle, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 @contextlib.contextmanager

@@ -15,7 +15,7 @@ Output directory::
     report.html     summary.md with every plot embedded, one self-contained page
     trajectory.h5   MDTraj HDF5 trajectory (when asked)
     vtk/            ParaView time series written during the run (output.vtk_interval_steps)
-    checkpoint.pkl  the state to resume from (kept after the end, so a run can be extended)
+    checkpoint.h5   the state to resume from (kept after the end, so a run can be extended)
 """
 
 import dataclasses
@@ -23,7 +23,6 @@ import hashlib
 import json
 import math
 import os
-import pickle
 import sys
 import time as _time
 import tomllib
@@ -32,10 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, atomic, contact, loading
+from .checkpoint import read_checkpoint, write_checkpoint
 from .contact import effective_modulus
 from .errors import RunInterrupted, UserError
 from .events import concatenate_events
 from .interrupts import DeferredSignals
+from .system import DEMSystem
 from .section import build_section, check_start, initial_overlaps
 from .technology import models
 from .technology.fields import FieldAverager
@@ -53,7 +54,7 @@ ENGINES = ("openmm", "serial")
 PROGRESS_MODES = ("bar", "quiet", "jsonl")
 #: Largest number of steps between two progress reports / guard checks.
 MAX_BLOCK_STEPS = 2000
-CHECKPOINT = "checkpoint.pkl"
+CHECKPOINT = "checkpoint.h5"
 #: Keys of the scene's technology table that set the statistics, not the models.
 STATISTICS_KEYS = ("min_impact_speed_m_s", "bin_length_mm", "observe_from_ms",
                    "observe_from_periods", "fields_frame")
@@ -72,7 +73,7 @@ class JobOptions:
     duration : float, optional
         Simulated vibration time, ms (default: the scene's run.duration_ms).
     resume : bool
-        Continue from ``checkpoint.pkl`` in the output directory.
+        Continue from ``checkpoint.h5`` in the output directory.
     progress : {"bar", "quiet", "jsonl"}
     trajectory_interval : int, optional
         Trajectory every K steps (default: the scene's output.trajectory_interval_steps; 0 off).
@@ -564,19 +565,39 @@ def technology_inputs(scene, system):
                                     scene.pair_properties(media.name, part.name).friction)
 
 
-def _load_checkpoint(path):
-    """The saved state of ``path``; an empty, truncated or foreign file is a UserError."""
+def load_checkpoint(path):
+    """The saved tree of the checkpoint ``path`` (:func:`vibro_openmm.checkpoint.read_checkpoint`:
+    plain data, nothing in the file is run); an empty, truncated, foreign or crafted file is a
+    UserError."""
     try:
-        with open(path, "rb") as handle:
-            saved = pickle.load(handle)
-    except Exception as err:    # unpickling bad bytes fails in many ways (EOF, value, type...)
-        raise UserError(f"--resume: {path} is damaged or not a vibro-openmm checkpoint "
-                        f"({type(err).__name__}: {str(err)[:120]}); run again without --resume "
-                        "in a new directory") from None
-    if not isinstance(saved, dict) or "fingerprint" not in saved:
+        saved = read_checkpoint(path)
+    except UserError as err:
+        raise UserError(f"--resume: {err}; run again without --resume in a new "
+                        "directory") from None
+    if not isinstance(saved.get("fingerprint"), str):
         raise UserError(f"--resume: {path} is not a vibro-openmm checkpoint; run again without "
                         "--resume in a new directory")
     return saved
+
+
+def checkpoint_fingerprint(path):
+    """The fingerprint of the checkpoint ``path``; None where it is missing or not a valid
+    checkpoint."""
+    try:
+        fingerprint = read_checkpoint(path).get("fingerprint")
+    except (UserError, OSError):
+        return None
+    return fingerprint if isinstance(fingerprint, str) else None
+
+
+def restore_statistics(section, system, total_steps, dt, window, saved):
+    """The statistics of :func:`job_statistics`, built as the run built them and set to their
+    checkpointed ``saved`` states (``stats``, ``fields``, ``bins``)."""
+    stats, fields, bins = job_statistics(section, system, total_steps, dt, window)
+    stats.set_state(saved["stats"])
+    fields.set_state(saved["fields"])
+    bins.set_state(saved["bins"])
+    return stats, fields, bins
 
 
 def record_overrides(scene, opts):
@@ -617,7 +638,7 @@ def run_job(scene, out_dir, opts=None):
     wall_start = _time.perf_counter()
 
     if opts.resume:
-        saved = _load_checkpoint(ckpt_path)
+        saved = load_checkpoint(ckpt_path)
         if saved["fingerprint"] != job["fingerprint"]:
             raise UserError(f"--resume: {ckpt_path} belongs to another scene or other options "
                             "(engine, platform, precision, duration); resume with the same ones")
@@ -625,14 +646,25 @@ def run_job(scene, out_dir, opts=None):
             raise UserError(f"--resume: {ckpt_path} was written by vibro-openmm "
                             f"{saved.get('version', '(unknown)')} without the state this version "
                             f"({__version__}) keeps; run again without --resume")
-        system = saved["system"]
-        engine = _make_engine(system, scheme, dt, opts)
-        engine.set_state(saved["engine"])
-        stats, fields, done = saved["stats"], saved["fields"], saved["steps"]
-        bins, monitor = saved["bins"], saved.get("convergence")
-        settle_record, all_events = saved["settle"], saved["events"]
-        wall_before, traj_frames = saved["wall_time"], saved["trajectory_frames"]
-        vtk_frames = saved.get("vtk_frames", 0)
+        try:
+            system = DEMSystem.from_state(saved["system"])
+            engine = _make_engine(system, scheme, dt, opts)
+            engine.set_state(saved["engine"])
+            stats, fields, bins = restore_statistics(section, system, total, dt, job["window"],
+                                                     saved)
+            done = int(saved["steps"])
+            monitor = None
+            if job["convergence"]:
+                monitor = ConvergenceMonitor(job["convergence"])
+                monitor.set_state(saved["convergence"])
+            settle_record = saved["settle"]
+            all_events = [concatenate_events([saved["events"]])] if len(saved["events"]) else []
+            wall_before, traj_frames = float(saved["wall_time"]), int(saved["trajectory_frames"])
+            vtk_frames = int(saved.get("vtk_frames", 0))
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+            raise UserError(f"--resume: {ckpt_path} does not hold the state of this run "
+                            f"({type(err).__name__}: {str(err)[:120]}); run again without "
+                            "--resume in a new directory") from None
     else:
         system, settle_record = _settle(section, opts, scheme, dt)
         engine = _make_engine(system, scheme, dt, opts)
@@ -665,11 +697,12 @@ def run_job(scene, out_dir, opts=None):
     def save(done):
         if traj is not None:
             traj.flush()
-        atomic.write_pickle(ckpt_path, {
-            "fingerprint": job["fingerprint"], "system": system, "engine": engine.get_state(),
-            "stats": stats, "fields": fields, "bins": bins, "convergence": monitor,
-            "steps": done, "settle": settle_record,
-            "events": all_events, "wall_time": wall_before + _time.perf_counter() - wall_start,
+        write_checkpoint(ckpt_path, {
+            "fingerprint": job["fingerprint"], "system": system.state(),
+            "engine": engine.get_state(), "stats": stats.state(), "fields": fields.state(),
+            "bins": bins.state(), "convergence": monitor.state() if monitor else None,
+            "steps": int(done), "settle": settle_record, "events": concatenate_events(all_events),
+            "wall_time": wall_before + _time.perf_counter() - wall_start,
             "trajectory_frames": traj.frames if traj is not None else 0,
             "vtk_frames": vtk.frames if vtk is not None else 0, "version": __version__})
 

@@ -11,17 +11,41 @@ import time as _time
 from pathlib import Path
 
 from .. import __version__, atomic, contact
+from ..checkpoint import write_checkpoint
 from ..errors import UserError
+from ..events import concatenate_events
 from .compatibility import check_batchable
+from .layout import PackedSystem
 from .packing import pack_sections
 from .precision import check_precision
 from .settling import settle_packed
 from .split import split_events
 
 #: Batch checkpoint, in the first member's output directory.
-BATCH_CHECKPOINT = "batch_checkpoint.pkl"
+BATCH_CHECKPOINT = "batch_checkpoint.h5"
 #: Every member's record of its batch (members, index, checkpoint), written at the start.
 BATCH_MEMBER = "batch.json"
+
+
+def _member_state(member):
+    """A section's part of the batch checkpoint, plain data: its statistics' states, settle
+    record, event log (one array) and trajectory frames."""
+    return {"stats": member["stats"].state(), "fields": member["fields"].state(),
+            "bins": member["bins"].state(), "settle": member["settle"],
+            "events": concatenate_events(member["events"]),
+            "trajectory_frames": int(member["trajectory_frames"])}
+
+
+def _restore_member(job, system, total, dt, state):
+    """A section's member record from its :func:`_member_state` (the statistics built as the
+    batch built them, then set to their states)."""
+    from .. import job as J
+    stats, fields, bins = J.restore_statistics(job["section"], system, total, dt, job["window"],
+                                               state)
+    events = concatenate_events([state["events"]])
+    return {"stats": stats, "fields": fields, "bins": bins, "settle": state["settle"],
+            "events": [events] if len(events) else [],
+            "trajectory_frames": int(state["trajectory_frames"])}
 
 
 def _member_record(out_dirs, k, fingerprint, checkpoint):
@@ -47,9 +71,9 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     (``scene.toml``, ``results.h5``, plots, ``summary.md``, ``trajectory.h5`` when asked) with
     the provenance attributes ``batch_size``, ``batch_index``, ``batch_members`` (the output
     directories, ``;``-separated), ``batch_offset_mm``, ``batch_max_coordinate_mm`` and
-    ``batch_position_resolution_mm``; ``wall_time`` is the batch's. Instead of ``checkpoint.pkl``
+    ``batch_position_resolution_mm``; ``wall_time`` is the batch's. Instead of ``checkpoint.h5``
     each directory holds ``batch.json`` (the batch's members) and the first one the batch
-    checkpoint ``batch_checkpoint.pkl``: ``opts.resume`` continues the whole batch.
+    checkpoint ``batch_checkpoint.h5``: ``opts.resume`` continues the whole batch.
 
     Parameters
     ----------
@@ -142,16 +166,22 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             raise UserError(f"--resume: no {BATCH_CHECKPOINT} in {str(out_dirs[0])!r}; the batch "
                             "stopped before its first checkpoint: run it again without --resume "
                             "in new directories")
-        import pickle
-        with open(ckpt_path, "rb") as handle:
-            saved = pickle.load(handle)
+        saved = J.load_checkpoint(ckpt_path)
         if saved["fingerprint"] != fingerprint:
             raise UserError(f"--resume: {ckpt_path} belongs to another batch; resume with the same "
                             "scenes, order and options")
-        packed, layout = saved["system"], saved["system"].layout
-        engine = J._make_engine(packed, scheme, dt, opts)
-        engine.set_state(saved["engine"])
-        members, done, wall_before = saved["sections"], saved["steps"], saved["wall_time"]
+        try:
+            packed = PackedSystem.from_state(saved["system"])
+            layout = packed.layout
+            engine = J._make_engine(packed, scheme, dt, opts)
+            engine.set_state(saved["engine"])
+            members = [_restore_member(j, system, total, dt, m)
+                       for j, system, m in zip(jobs, layout.systems, saved["sections"], strict=True)]
+            done, wall_before = int(saved["steps"]), float(saved["wall_time"])
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+            raise UserError(f"--resume: {ckpt_path} does not hold the state of this batch "
+                            f"({type(err).__name__}: {str(err)[:120]}); run it again without "
+                            "--resume in new directories") from None
     else:
         # single precision far from the origin is refused before the settling, not after
         placed, placed_layout = pack_sections([j["section"].system for j in jobs], names=names)
@@ -197,9 +227,9 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             if traj is not None:
                 traj.flush()
                 m["trajectory_frames"] = traj.frames
-        atomic.write_pickle(ckpt_path, {
-            "fingerprint": fingerprint, "system": packed, "engine": engine.get_state(),
-            "sections": members, "steps": done,
+        write_checkpoint(ckpt_path, {
+            "fingerprint": fingerprint, "system": packed.state(), "engine": engine.get_state(),
+            "sections": [_member_state(m) for m in members], "steps": int(done),
             "wall_time": wall_before + _time.perf_counter() - wall_start, "version": __version__})
 
     def write_frames(every_ok):
@@ -246,7 +276,6 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
                         step=step)
 
     wall = wall_before + _time.perf_counter() - wall_start
-    from ..events import concatenate_events
     summaries = []
     for k, (scene, d, m) in enumerate(zip(scenes, out_dirs, members)):
         provenance = J.engine_provenance(engine, opts, scheme, dt, done, wall, m["settle"])

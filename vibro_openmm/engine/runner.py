@@ -22,13 +22,11 @@ the time), the plugin's open-contact state and the events not yet drained, so a 
 continues exactly. Units: mm, ms, g; m/s; rad/ms; mJ.
 """
 
-import os
-import pickle
-
 import numpy as np
 import openmm
 from scipy.spatial import cKDTree
 
+from ..checkpoint import read_checkpoint, write_checkpoint
 from ..errors import UserError
 from ..events import concatenate_events, events_from_flat
 from ..timestep import resolve_time_step
@@ -365,8 +363,9 @@ class OpenMMEngine:
     def get_state(self):
         """Everything needed to resume exactly: Context checkpoint, open contacts, undrained events."""
         self._collect_events()
-        contacts = list(self.force.getContactState(self.context)) if self.force is not None else None
-        return {"checkpoint": self.context.createCheckpoint(), "contacts": contacts,
+        contacts = np.array(self.force.getContactState(self.context), dtype=np.float64) \
+            if self.force is not None else None
+        return {"checkpoint": bytes(self.context.createCheckpoint()), "contacts": contacts,
                 "events": [e.copy() for e in self._pending], "dt": self.dt,
                 "integrator": self.integrator_name, "native": self.native}
 
@@ -383,19 +382,22 @@ class OpenMMEngine:
         self._evaluated = False
         if self.force is not None:
             self.force.getEvents(self.context)  # discard events of the abandoned trajectory
-            self.force.setContactState(self.context, state["contacts"])
+            self.force.setContactState(self.context,
+                                       np.asarray(state["contacts"], dtype=np.float64).tolist())
         self._pending = [e.copy() for e in state["events"]]
 
 
 def save_checkpoint(path, state):
-    """Write an engine state to ``path`` atomically (a failed write leaves the old file intact)."""
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as handle:
-        pickle.dump(state, handle, protocol=pickle.HIGHEST_PROTOCOL)
-    os.replace(tmp, path)
+    """Write an engine state (:meth:`OpenMMEngine.get_state` or the serial engine's, plain data:
+    the Context checkpoint is bytes) to ``path`` atomically, an HDF5 file of
+    :func:`vibro_openmm.checkpoint.write_checkpoint` (a failed write leaves the old file intact)."""
+    write_checkpoint(path, {"engine": state})
 
 
 def load_checkpoint(path):
-    """Read an engine state written by :func:`save_checkpoint`."""
-    with open(path, "rb") as handle:
-        return pickle.load(handle)
+    """Read an engine state written by :func:`save_checkpoint` (nothing in the file is run:
+    :func:`vibro_openmm.checkpoint.read_checkpoint`; a damaged file is a UserError)."""
+    saved = read_checkpoint(path)
+    if not isinstance(saved.get("engine"), dict):
+        raise UserError(f"{path} holds no engine state; give a file of save_checkpoint")
+    return saved["engine"]

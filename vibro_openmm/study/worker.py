@@ -59,7 +59,7 @@ def run_task(spec, device_map=None):
         One record: id, status ("done" or "failed"), error (message or ""), wall_time (s),
         steps, events, device_index (or None), worker (name or None), fingerprint.
     """
-    from ..job import CHECKPOINT, RESULTS, JobOptions, run_job
+    from ..job import CHECKPOINT, RESULTS, JobOptions, checkpoint_fingerprint, run_job
     from ..scene import parse_scene
     out = Path(spec["out_dir"])
     device = worker_device(device_map)
@@ -67,7 +67,7 @@ def run_task(spec, device_map=None):
     start = _time.perf_counter()
     try:
         resume = (out / CHECKPOINT).is_file() and not (out / RESULTS).is_file() and \
-            _checkpoint_fingerprint(out / CHECKPOINT) == spec["fingerprint"]
+            checkpoint_fingerprint(out / CHECKPOINT) == spec["fingerprint"]
         if out.exists() and not resume:
             shutil.rmtree(out)
         scene = parse_scene(tomllib.loads(spec["scene_toml"]), f"task {spec['id']}")
@@ -129,12 +129,3 @@ def run_batch_task(specs, device_map=None):
         record.update(wall_time=wall, batch=ids)
         _write_record(spec, record)
     return records
-
-
-def _checkpoint_fingerprint(path):
-    import pickle
-    try:
-        with open(path, "rb") as handle:
-            return pickle.load(handle).get("fingerprint")
-    except Exception:  # noqa: BLE001 - an unreadable checkpoint is not resumed
-        return None

@@ -45,12 +45,13 @@ def read_frames(path):
         No such file, or a file without the datasets of a vibro-openmm trajectory.
     """
     import tables
-    from .trajectory import ANGLE_DATASET, RADIUS_DATASET, SPIN_DATASET
+    from .trajectory import ANGLE_DATASET, RADIUS_DATASET, SPIN_DATASET, check_plain_attributes
     from mdtraj.formats import HDF5TrajectoryFile
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise UserError(f"no trajectory {path!r}: run the scene with --trajectory K (a frame every "
                         "K steps) to write one")
+    check_plain_attributes(path)     # before PyTables reads (and would unpickle) them
     with HDF5TrajectoryFile(path, mode="r") as f:
         top = f.topology
     media = [a.index for a in top.atoms if a.residue.name == "MED"]

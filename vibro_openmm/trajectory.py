@@ -9,6 +9,10 @@ rows: the body's velocity there). The media's rotation angles (rad) go into the 
 (frames, N), the particle radii (mm; boundary rows: the pseudo-particles'
 sphere radii) into ``/radius`` (N+M,), written once. A resumed run continues the file of the
 interrupted one.
+
+PyTables (under MDTraj) unpickles an attribute that looks like a pickle (a byte string ending in
+``.``) as soon as it reads the node: :func:`check_plain_attributes` reads every attribute with h5py
+first and refuses such a file, so a crafted trajectory runs no code when it is resumed or animated.
 """
 
 import os
@@ -17,6 +21,8 @@ import numpy as np
 import openmm.app as app
 from mdtraj.formats import HDF5TrajectoryFile
 from mdtraj.core.topology import Topology
+
+from .errors import UserError
 
 #: Name of the extra dataset with the media rotation angles.
 ANGLE_DATASET = "rotation_angle"
@@ -115,8 +121,48 @@ class TrajectoryWriter:
         self._buffer = []
 
 
+def check_plain_attributes(path):
+    """Refuse (UserError) an HDF5 file with an attribute PyTables would unpickle or could not
+    read as plain data: a byte string ending in ``.`` (a pickle's last opcode), an object,
+    opaque or variable-length byte value; numbers and other strings pass. Read with h5py, which
+    never unpickles."""
+    import h5py
+    bad = []
+
+    def check(name, obj):
+        for key in obj.attrs:
+            try:
+                value = obj.attrs[key]
+            except Exception:  # noqa: BLE001 - an attribute h5py cannot read is not plain
+                bad.append((name, key))
+                continue
+            values = value.ravel() if isinstance(value, np.ndarray) else [value]
+            if isinstance(value, np.ndarray) and value.dtype.kind not in "biufcSU":
+                bad.append((name, key))
+                continue
+            for v in values:
+                if isinstance(v, (bytes, np.bytes_)) and bytes(v).rstrip(b"\0").endswith(b"."):
+                    bad.append((name, key))
+                elif not isinstance(v, (bytes, str, np.generic, int, float)) or \
+                        isinstance(v, np.void):
+                    bad.append((name, key))
+
+    try:
+        with h5py.File(path, "r") as f:
+            check("/", f)
+            f.visititems(check)
+    except OSError as err:
+        raise UserError(f"{os.fspath(path)!r} is not a readable HDF5 file ({err})") from None
+    if bad:
+        where = ", ".join(f"{n.rstrip('/')}/@{k}" for n, k in bad[:3])
+        raise UserError(f"{os.fspath(path)!r} holds attributes that are not plain data ({where}: "
+                        "PyTables would unpickle them); it was not written by vibro-openmm: "
+                        "refused")
+
+
 def _truncate(path, frames):
     import tables
+    check_plain_attributes(path)
     with tables.open_file(path, mode="a") as handle:
         for name in ("coordinates", "time", "velocities", ANGLE_DATASET, SPIN_DATASET):
             if name in handle.root:

@@ -136,6 +136,8 @@ def check_plain_attributes(path):
             except Exception:  # noqa: BLE001 - an attribute h5py cannot read is not plain
                 bad.append((name, key))
                 continue
+            if isinstance(value, h5py.Empty):    # an empty string (PyTables' TITLE)
+                continue
             values = value.ravel() if isinstance(value, np.ndarray) else [value]
             if isinstance(value, np.ndarray) and value.dtype.kind not in "biufcSU":
                 bad.append((name, key))

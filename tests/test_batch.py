@@ -198,7 +198,7 @@ def test_batched_trajectories_equal_single_runs_on_the_gpu_kernels():
 def test_run_batched_gives_the_statistics_of_single_runs(tmp_path):
     """Each batched section's results.h5 holds the impact counts of its own run, per segment and
     per body, and the mean impact speed to 1e-9; the directory has the same files (batch.json and
-    the batch checkpoint for checkpoint.pkl) and the batch's provenance. The second section's
+    the batch checkpoint for checkpoint.h5) and the batch's provenance. The second section's
     statistics start at its technology.observe_from_ms; the others' default window falls back to
     the whole (short) run."""
     import h5py

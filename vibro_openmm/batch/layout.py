@@ -87,7 +87,8 @@ class BatchLayout:
     def state(self):
         """The layout as plain data (checkpoints): the systems' and slots' states, the grid, pitch
         and quantum; rebuild with :meth:`from_state`."""
-        return {"systems": [s.state() for s in self.systems], "slots": [s.state() for s in self.slots],
+        return {"systems": [s.state() for s in self.systems],
+                "slots": [s.state() for s in self.slots],
                 "grid": [int(g) for g in self.grid], "pitch": np.array(self.pitch),
                 "quantum": float(self.quantum)}
 

@@ -175,8 +175,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             layout = packed.layout
             engine = J._make_engine(packed, scheme, dt, opts)
             engine.set_state(saved["engine"])
-            members = [_restore_member(j, system, total, dt, m)
-                       for j, system, m in zip(jobs, layout.systems, saved["sections"], strict=True)]
+            members = [_restore_member(j, system, total, dt, m) for j, system, m in
+                       zip(jobs, layout.systems, saved["sections"], strict=True)]
             done, wall_before = int(saved["steps"]), float(saved["wall_time"])
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
             raise UserError(f"--resume: {ckpt_path} does not hold the state of this batch "

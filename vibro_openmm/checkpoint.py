@@ -25,7 +25,6 @@ dataset) is a :class:`~vibro_openmm.errors.UserError` naming the file.
 """
 
 import json
-import math
 
 import numpy as np
 
@@ -271,23 +270,3 @@ def _plain_list(value, where, path):
     if not isinstance(value, list) or not all(type(v) in _PLAIN for v in value):
         _fail(path, where, "of type 'json' is not a list of numbers, strings, booleans and None")
     return value
-
-
-def trees_equal(a, b):
-    """Whether two checkpoint trees are equal leaf by leaf: arrays by dtype, shape and
-    ``array_equal`` (NaN equal to NaN), other leaves by type and ``==`` (NaN equal to NaN)."""
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, dict):
-        return list(a) == list(b) and all(trees_equal(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(trees_equal(x, y) for x, y in zip(a, b))
-    if isinstance(a, np.ndarray):
-        if a.dtype != b.dtype or a.shape != b.shape:
-            return False
-        if a.dtype.names is not None:
-            return all(trees_equal(a[n], b[n]) for n in a.dtype.names)
-        return bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
-    if isinstance(a, (float, np.floating)) and math.isnan(a):
-        return bool(math.isnan(b))
-    return bool(a == b)

@@ -106,12 +106,12 @@ def test_packing_renumbers_and_maps_back():
         np.testing.assert_allclose(p_packed - slot.offset, s.boundary_state(0.7)[0], atol=1e-12)
     # the boxes the sections' particles stay in while the escape guard holds are farther apart
     # than the contact search's cutoff (any direction: the larger of the x and y gaps)
-    from vibro_openmm.batch.region import _cell_region
+    from vibro_openmm.batch.region import cell_region
     from vibro_openmm.engine.builder import design_overlap
     from vibro_openmm.plugin import default_cutoff
     cutoff = default_cutoff(packed, design_overlap(packed))
     boxes = [(lo + slot.offset, hi + slot.offset) for (lo, hi), slot in
-             zip(map(_cell_region, systems), layout.slots)]
+             zip(map(cell_region, systems), layout.slots)]
     for a in range(len(boxes)):
         for b in range(a + 1, len(boxes)):
             gap = np.maximum(boxes[b][0] - boxes[a][1], boxes[a][0] - boxes[b][1])
@@ -294,7 +294,7 @@ def test_packed_settling_gives_each_section_its_own_settled_state(tmp_path, monk
     same bed height; here both stop at settle_max_ms) to 1e-9; run_batched(settle="packed")
     records it."""
     from vibro_openmm.batch import settle_packed
-    from vibro_openmm.job import _settle
+    from vibro_openmm.job import settle_section
     no_plots(monkeypatch)
     scenes = [box_scene(40, 3, 0.0, duration=0.2, edit=settling),
               box_scene(40, 5, 3.0, duration=0.2, edit=settling)]
@@ -302,7 +302,7 @@ def test_packed_settling_gives_each_section_its_own_settled_state(tmp_path, monk
     sections = [build_section(scene) for scene in scenes]
     together = settle_packed(sections, opts, "abm4_pece", sections[0].dt)
     for section, (system, record) in zip(sections, together):
-        alone, alone_record = _settle(section, opts, "abm4_pece", section.dt)
+        alone, alone_record = settle_section(section, opts, "abm4_pece", section.dt)
         scale = np.abs(alone.positions).max()
         np.testing.assert_allclose(system.positions, alone.positions, rtol=0, atol=RTOL * scale)
         assert record["settle_time_ms"] == pytest.approx(alone_record["settle_time_ms"])

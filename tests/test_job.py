@@ -227,7 +227,7 @@ def test_stiffening_starts_the_settled_bed_at_rest(tmp_path, monkeypatch):
     opts = job.JobOptions(platform="CPU", progress="quiet")
     with monkeypatch.context() as patch:  # the settled state as the soft run leaves it
         patch.setattr(job, "stiffen", lambda system, *args: (system, {"stiffen_stages": 0}))
-        soft, record = job._settle(section, opts, "abm4_pece", section.dt)
+        soft, record = job.settle_section(section, opts, "abm4_pece", section.dt)
     assert record["settled"]
     factor = job.settle_softening(section.system, scene.data["run"]["settle_softening"])
     stiff, stiffened = job.stiffen(soft, factor, "abm4_pece", section.dt, opts)

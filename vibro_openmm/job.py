@@ -132,7 +132,8 @@ class JobSummary:
         return self.steps / max(self.wall_time - self.settle_wall_time, 1e-9)
 
 
-def _check_options(opts):
+def check_options(opts):
+    """Refuse (UserError, naming the option) a JobOptions value outside its range."""
     if opts.engine not in ENGINES:
         raise UserError(f"--engine {opts.engine!r}: use one of {', '.join(ENGINES)}")
     if opts.progress not in PROGRESS_MODES:
@@ -149,7 +150,9 @@ def _check_options(opts):
                         "GPU that CUDA or OpenCL sees)")
 
 
-def _make_engine(system, scheme, dt, opts):
+def make_engine(system, scheme, dt, opts):
+    """The engine of a run: the serial engine or an OpenMMEngine with the options' platform,
+    precision, device and integrator (dt in ms)."""
     if opts.engine == "serial":
         from .serial import SerialEngine
         return SerialEngine(system, scheme, dt, allow_unstable=opts.force)
@@ -159,7 +162,7 @@ def _make_engine(system, scheme, dt, opts):
                         integrator_impl=opts.integrator_impl)
 
 
-def _fingerprint(scene_toml, opts, duration, until_converged):
+def job_fingerprint(scene_toml, opts, duration, until_converged):
     """The checkpoint's key: scene, engine options and duration (a run until converged: also
     that, so a fixed-duration run keeps its key)."""
     key = json.dumps([scene_toml, opts.engine, opts.platform, opts.precision, duration,
@@ -174,7 +177,7 @@ def _part_material(scene):
         scene.data["media"]["material"])
 
 
-class _Progress:
+class RunProgress:
     """Progress reporting: a tqdm bar, nothing, or one JSON object per line on stdout."""
 
     def __init__(self, mode, total_steps, dt, done=0, convergence=None):
@@ -213,7 +216,7 @@ class _Progress:
             self.bar.close()
 
 
-def _say(opts, record, text):
+def say(opts, record, text):
     """A phase message: a line on stderr with the bar, a JSON line on stdout, nothing when quiet."""
     if opts.progress == "bar":
         print(text, file=sys.stderr, flush=True)
@@ -279,7 +282,7 @@ def settle_request(scene):
                scene.data["contact"]["stiffness_scale"])
 
 
-def _settle(section, opts, scheme, dt):
+def settle_section(section, opts, scheme, dt):
     """Settle placed media (bodies at rest); return the settled system and the settle record."""
     scene = section.scene
     run = scene.data["run"]
@@ -290,7 +293,7 @@ def _settle(section, opts, scheme, dt):
     scale = scene.data["contact"]["stiffness_scale"]
     soft = dataclasses.replace(system, table=contact.softened_table(system.table, factor))
     soft_dt = dt * np.nanmin(soft.table.contact_time) / np.nanmin(system.table.contact_time)
-    _say(opts, {"phase": "settle", "media": system.n_media, "softening": factor,
+    say(opts, {"phase": "settle", "media": system.n_media, "softening": factor,
                 "dt_ms": soft_dt, "max_ms": run["settle_max_ms"]},
          f"settling {system.n_media} media under gravity (bodies at rest, moduli x "
          f"{factor * scale:.3g}" + (f", raised from run.settle_softening = "
@@ -312,12 +315,12 @@ def _settle(section, opts, scheme, dt):
 
     try:
         result = loading.settle(soft, section.bodies,
-                                lambda s: _make_engine(s, scheme, soft_dt, opts),
+                                lambda s: make_engine(s, scheme, soft_dt, opts),
                                 max_time=run["settle_max_ms"], on_check=on_check)
     finally:
         for b in bar:
             b.close()
-    _say(opts, {"phase": "settled", "settled": bool(result.settled), "time_ms": result.time,
+    say(opts, {"phase": "settled", "settled": bool(result.settled), "time_ms": result.time,
                 "wall_s": result.wall_time, "packing_fraction": result.bed.packing_fraction},
          f"settled: {result.time:.3g} ms simulated in {result.wall_time:.0f} s, packing fraction "
          f"{result.bed.packing_fraction:.3f}" + ("" if result.settled else
@@ -393,7 +396,7 @@ def stiffen(system, softening, scheme, dt, opts):
     start = _time.perf_counter()
     n = system.n_media
     real_tc = float(np.nanmin(system.table.contact_time))
-    _say(opts, {"phase": "stiffen", "stages": len(factors)},
+    say(opts, {"phase": "stiffen", "stages": len(factors)},
          f"stiffening the settled bed to the real moduli in {len(factors)} stages...")
     positions = system.positions[:n]
     rest = loading.hold_bodies(dataclasses.replace(
@@ -407,7 +410,7 @@ def stiffen(system, softening, scheme, dt, opts):
             rest, table=table, drag_linear=system.drag_linear + drag,
             drag_angular=system.drag_angular + drag,
             positions=np.vstack([positions, rest.positions[n:]]))
-        engine = _make_engine(stage, scheme, dt * tc / real_tc, opts)
+        engine = make_engine(stage, scheme, dt * tc / real_tc, opts)
         engine.run(STIFFEN_CONTACT_TIMES * tc)
         positions = np.array(engine.positions[:n])
         bar.update(k, f"stage {k} of {len(factors)}, moduli x {factor:.3g}", stage=k,
@@ -420,7 +423,7 @@ def stiffen(system, softening, scheme, dt, opts):
     overlaps = initial_overlaps(stiff)
     overlap = overlaps[0][2] if overlaps else 0.0
     wall = _time.perf_counter() - start
-    _say(opts, {"phase": "stiffened", "wall_s": wall, "start_overlap_mm": overlap},
+    say(opts, {"phase": "stiffened", "wall_s": wall, "start_overlap_mm": overlap},
          f"stiffened in {wall:.0f} s: largest overlap {overlap:.2g} mm")
     return stiff, {"stiffen_stages": len(factors), "stiffen_wall_s": wall,
                    "start_overlap_mm": overlap}
@@ -483,7 +486,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
         :class:`~vibro_openmm.technology.convergence.ConvergenceRule`, None for a run of a fixed
         duration).
     """
-    _check_options(opts)
+    check_options(opts)
     section = build_section(scene)
     if section.system.n_media == 0:
         raise UserError("media: the scene places no media (media.count = 0, no "
@@ -510,7 +513,7 @@ def prepare_job(scene, out_dir, opts, checkpoint_name=CHECKPOINT):
     out_dir = Path(out_dir)
     check_out_dir(out_dir)
     checkpoint = out_dir / checkpoint_name
-    fingerprint = _fingerprint(scene.to_toml(), opts, duration, until)
+    fingerprint = job_fingerprint(scene.to_toml(), opts, duration, until)
     if opts.resume:
         if not checkpoint.is_file():
             raise UserError(f"--resume: no {checkpoint_name} in {str(out_dir)!r}; run without "
@@ -642,13 +645,13 @@ def run_job(scene, out_dir, opts=None):
     record_overrides(scene, opts)
     section, scheme, dt, total = job["section"], job["scheme"], job["dt"], job["total_steps"]
     if scheme in ACCURACY_WARNINGS:
-        _say(opts, {"phase": "warning", "warning": ACCURACY_WARNINGS[scheme]},
+        say(opts, {"phase": "warning", "warning": ACCURACY_WARNINGS[scheme]},
              "warning: " + ACCURACY_WARNINGS[scheme])
     threshold = impact_threshold_warning(scene)
     if threshold:
-        _say(opts, {"phase": "warning", "warning": threshold}, "warning: " + threshold)
+        say(opts, {"phase": "warning", "warning": threshold}, "warning: " + threshold)
     if job["window"].warning:
-        _say(opts, {"phase": "warning", "warning": job["window"].warning},
+        say(opts, {"phase": "warning", "warning": job["window"].warning},
              "warning: " + job["window"].warning)
     out_dir = Path(out_dir)
     ckpt_path = out_dir / CHECKPOINT
@@ -669,7 +672,7 @@ def run_job(scene, out_dir, opts=None):
                             f"({__version__}) keeps; run again without --resume")
         try:
             system = DEMSystem.from_state(saved["system"])
-            engine = _make_engine(system, scheme, dt, opts)
+            engine = make_engine(system, scheme, dt, opts)
             engine.set_state(saved["engine"])
             stats, fields, bins = restore_statistics(section, system, total, dt, job["window"],
                                                      saved)
@@ -687,8 +690,8 @@ def run_job(scene, out_dir, opts=None):
                             f"({type(err).__name__}: {str(err)[:120]}); run again without "
                             "--resume in a new directory") from None
     else:
-        system, settle_record = _settle(section, opts, scheme, dt)
-        engine = _make_engine(system, scheme, dt, opts)
+        system, settle_record = settle_section(section, opts, scheme, dt)
+        engine = make_engine(system, scheme, dt, opts)
         stats, fields, bins = job_statistics(section, system, total, dt, job["window"])
         monitor = ConvergenceMonitor(job["convergence"]) if job["convergence"] else None
         done, all_events, wall_before, traj_frames, vtk_frames = 0, [], 0.0, 0, 0
@@ -711,7 +714,7 @@ def run_job(scene, out_dir, opts=None):
     inputs = technology_inputs(scene, system)
     keep_log = scene.data["output"]["event_log"]
     interval = scene.data["output"]["checkpoint_minutes"] * 60.0
-    progress = _Progress(opts.progress, total, dt, done, convergence=monitor)
+    progress = RunProgress(opts.progress, total, dt, done, convergence=monitor)
     n = system.n_media
     scale, normal = scene.data["contact"]["stiffness_scale"], system.table.model.normal
 
@@ -823,7 +826,7 @@ def run_blocks(engine, done, total, every, record, save, progress, interval, beg
         ``record(done, events)`` after each block: statistics, fields, trajectory frames.
     save : callable
         ``save(done)``: writes the checkpoint.
-    progress : _Progress
+    progress : RunProgress
     interval : float
         Wall time between checkpoints, s.
     begin : callable, optional

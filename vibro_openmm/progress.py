@@ -4,7 +4,7 @@ One :class:`PhaseProgress` per phase: a tqdm bar on stderr (``"bar"``) with the 
 nothing (``"quiet"``), or one JSON object per update on stdout (``"jsonl"``) of the form
 ``{"progress": PHASE, "done": ..., "total": ..., "unit": ..., "eta_s": ..., ...}`` with the
 phase's own fields (the settling's kinetic energy against the rest criterion, a stiffening
-stage, a validation case). The vibration run's own progress is ``job._Progress``.
+stage, a validation case). The vibration run's own progress is ``job.RunProgress``.
 """
 
 import sys

@@ -533,13 +533,13 @@ def load_scene(path_or_name):
 def scene_reference():
     """The scene key reference (Markdown), as kept in ``docs/scene.md``: the schema's keys, then
     the keys of each ``bodies.shape`` type (``vibro_openmm.section``)."""
-    from .section import FILE_SHAPE_KEYS, SHAPES, _builtin_parameters
+    from .section import FILE_SHAPE_KEYS, SHAPES, builtin_parameters
     lines = ["## `bodies.shape` types", "",
              "`shape = {type = NAME, ...}`; the built-in shapes' parameters are mm (`_mm`) or "
              "degrees (`_deg`), their defaults those of docs/geometry.md.", "",
              "| type | keys |", "| --- | --- |"]
     for kind in SHAPES:
-        keys = [k for k, (name, sort, _) in _builtin_parameters(kind).items()
+        keys = [k for k, (name, sort, _) in builtin_parameters(kind).items()
                 if k.endswith(("_mm", "_deg")) or sort != "float"]
         lines.append(f"| `{kind}` | " + ", ".join(f"`{k}`" for k in keys) + " |")
     for kind, keys in FILE_SHAPE_KEYS.items():

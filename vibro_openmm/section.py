@@ -99,7 +99,7 @@ def _unknown(where, key, kind, known):
                     + (f"; did you mean {near[0]!r}?" if near else ""))
 
 
-def _builtin_parameters(kind):
+def builtin_parameters(kind):
     """The shape table's keys of a built-in shape: key -> (function parameter, kind, radians)."""
     out = {}
     for name, p in inspect.signature(SHAPES[kind]).parameters.items():
@@ -154,7 +154,7 @@ def check_shape(spec, where):
         if kind == "stl" and not any(spec["normal"]):
             raise UserError(f"{where}.shape.normal = {spec['normal']!r}: give a non-zero 3-vector")
         return
-    params = _builtin_parameters(kind)
+    params = builtin_parameters(kind)
     seen = {}
     for key, value in spec.items():
         if key == "type":
@@ -191,7 +191,7 @@ def _shape_contours(spec, where):
     if kind == "stl":
         return section_stl(spec["file"], spec["origin_mm"], spec["normal"], spec.get("u_axis"),
                            float(spec.get("scale", 1.0)))
-    params = _builtin_parameters(kind)
+    params = builtin_parameters(kind)
     kwargs = {}
     for key, value in spec.items():
         name, _, degrees = params[key]

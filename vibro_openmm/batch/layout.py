@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 
 from ..system import DEMSystem
-from .region import _cell_region
+from .region import cell_region
 
 
 @dataclasses.dataclass
@@ -108,7 +108,7 @@ class BatchLayout:
     @property
     def max_coordinate(self):
         """Largest |coordinate| a packed section reaches while its guard holds, mm."""
-        return float(max(np.max(np.abs(_cell_region(s)[k] + slot.offset))
+        return float(max(np.max(np.abs(cell_region(s)[k] + slot.offset))
                          for s, slot in zip(self.systems, self.slots) for k in (0, 1)))
 
     def section_of_media(self, particle):

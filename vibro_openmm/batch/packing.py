@@ -1,7 +1,7 @@
 """Placement: :func:`pack_sections` packs sections of one regime side by side into one
 :class:`vibro_openmm.batch.layout.PackedSystem`, far enough apart never to interact.
 
-Each section occupies a cell: its region (:func:`vibro_openmm.batch.region._cell_region`: its
+Each section occupies a cell: its region (:func:`vibro_openmm.batch.region.cell_region`: its
 walls' bounding box swept by the body motions, plus the escape guard's margin) plus the largest
 cutoff of the contact search; cells touch, so two sections' particles are always more than a
 cutoff apart while the guard holds. Cells lie on a grid centred on the origin, nearly square in
@@ -20,7 +20,7 @@ import numpy as np
 
 from .compatibility import check_batchable
 from .layout import BatchLayout, PackedSystem, SectionSlot
-from .region import _cell_region
+from .region import cell_region
 from .tables import merge_tables
 
 #: Cell sizes are rounded up to a multiple of 2^k with 2^k at most 1/QUANTUM_DIVISIONS of the cell.
@@ -77,7 +77,7 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
     check_batchable(systems, dt, scheme, names)
     r_max = max(float(s.radius[:s.n_media].max()) for s in systems)
     reach = max(_search_reach(s, r_max) for s in systems)
-    regions = [_cell_region(s) for s in systems]
+    regions = [cell_region(s) for s in systems]
     size = np.max([hi - lo for lo, hi in regions], axis=0) + reach
     quantum = 2.0 ** math.floor(math.log2(float(size.max()) / QUANTUM_DIVISIONS))
     # a region's centre is rounded to the quantum: up to half a quantum off its cell's centre

@@ -32,7 +32,7 @@ def _walls_box(system):
     return lo, hi
 
 
-def _cell_region(system):
+def cell_region(system):
     """Box a section's particles stay in while the escape guard holds, mm: (lo, hi)."""
     n = system.n_media
     lo, hi = _walls_box(system)

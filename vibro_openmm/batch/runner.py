@@ -139,7 +139,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
                             "duration (or give --duration)")
     for k, j in enumerate(jobs):
         if j["window"].warning:
-            J._say(opts, {"phase": "warning", "section": k, "warning": j["window"].warning},
+            J.say(opts, {"phase": "warning", "section": k, "warning": j["window"].warning},
                    f"warning: {names[k]}: {j['window'].warning}")
     scheme, dt, total = jobs[0]["scheme"], jobs[0]["dt"], jobs[0]["total_steps"]
     if opts.engine == "serial":
@@ -173,7 +173,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         try:
             packed = PackedSystem.from_state(saved["system"])
             layout = packed.layout
-            engine = J._make_engine(packed, scheme, dt, opts)
+            engine = J.make_engine(packed, scheme, dt, opts)
             engine.set_state(saved["engine"])
             members = [_restore_member(j, system, total, dt, m) for j, system, m in
                        zip(jobs, layout.systems, saved["sections"], strict=True)]
@@ -189,10 +189,10 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         if settle == "packed":
             settled = settle_packed([j["section"] for j in jobs], opts, scheme, dt, names)
         else:
-            settled = [J._settle(j["section"], opts, scheme, dt) for j in jobs]
+            settled = [J.settle_section(j["section"], opts, scheme, dt) for j in jobs]
         packed, layout = pack_sections([s for s, _ in settled], dt=[dt] * len(jobs),
                                        scheme=[scheme] * len(jobs), names=names)
-        engine = J._make_engine(packed, scheme, dt, opts)
+        engine = J.make_engine(packed, scheme, dt, opts)
         members = []
         for j, (system, settle_record) in zip(jobs, settled):
             stats, fields, bins = J.job_statistics(j["section"], system, total, dt, j["window"])
@@ -207,7 +207,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             atomic.write_text(d / BATCH_MEMBER,
                            json.dumps(_member_record(out_dirs, k, fingerprint, ckpt_path),
                                       indent=2))
-    J._say(opts, {"phase": "batch", "sections": layout.n_sections, "grid": list(layout.grid),
+    J.say(opts, {"phase": "batch", "sections": layout.n_sections, "grid": list(layout.grid),
                   "pitch_mm": layout.pitch.tolist(), "max_coordinate_mm": coordinate,
                   "position_resolution_mm": resolution},
            f"batch of {layout.n_sections} sections in one engine: grid {layout.grid[0]} x "
@@ -219,7 +219,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         trajs.append(TrajectoryWriter(d / "trajectory.h5", systems[k],
                                       keep_frames=members[k]["trajectory_frames"]
                                       if opts.resume else None) if every else None)
-    progress = J._Progress(opts.progress, total, dt, done)
+    progress = J.RunProgress(opts.progress, total, dt, done)
     scales = [scene.data["contact"]["stiffness_scale"] for scene in scenes]
 
     def save(done):

@@ -25,14 +25,14 @@ def _needs_settling(section):
 def settle_packed(sections, opts, scheme, dt, names=None):
     """Settle sections together in one engine, each stopped by its own rest criterion.
 
-    The settling of :func:`vibro_openmm.job.run_job` (``job._settle``: moduli softened by
+    The settling of :func:`vibro_openmm.job.run_job` (``job.settle_section``: moduli softened by
     ``run.settle_softening``, the time step scaled with the contact time, bodies at rest, media
     under gravity; :func:`vibro_openmm.loading.settle`'s criterion) for packed sections: the checks
     come every twentieth of the shortest free-fall time over the beds; a section is settled, and
     its state taken, when its media kinetic energy was below ``KE_FRACTION`` sum(m |g| R) at two
     consecutive checks and its own free-fall time has passed, or at its ``run.settle_max_ms``
     (default 30 free-fall times); each is then stiffened to the real moduli on its own
-    (:func:`vibro_openmm.job.stiffen`, as ``job._settle`` does). Sections that do not settle
+    (:func:`vibro_openmm.job.stiffen`, as ``job.settle_section`` does). Sections that do not settle
     (``run.settle`` false, explicit media) are returned as they are.
 
     Parameters
@@ -48,7 +48,8 @@ def settle_packed(sections, opts, scheme, dt, names=None):
     Returns
     -------
     list of (DEMSystem, dict or None)
-        Each section's settled system (time 0) and its settle record, as ``job._settle`` returns.
+        Each section's settled system (time 0) and its settle record, as ``job.settle_section``
+        returns.
     """
     from .. import job as J
     from ..loading import KE_FRACTION, hold_bodies, measure_bed
@@ -86,11 +87,11 @@ def settle_packed(sections, opts, scheme, dt, names=None):
         max_time.append(30.0 * t_fall[-1] if run["settle_max_ms"] is None
                         else float(run["settle_max_ms"]))
     check = min(t_fall) / 20.0
-    J._say(opts, {"phase": "settle", "sections": len(todo), "softening": softening,
+    J.say(opts, {"phase": "settle", "sections": len(todo), "softening": softening,
                   "dt_ms": soft_dt, "max_ms": max(max_time)},
            f"settling {len(todo)} sections together ({n} media under gravity, bodies at rest, "
            f"moduli x {softening:g}, dt {soft_dt * 1e3:.3g} us)...")
-    engine = J._make_engine(rest, scheme, soft_dt, opts)
+    engine = J.make_engine(rest, scheme, soft_dt, opts)
     below = [0] * len(todo)
     taken = [None] * len(todo)
     while any(t is None for t in taken):
@@ -130,7 +131,7 @@ def settle_packed(sections, opts, scheme, dt, names=None):
         system, stiffen_record = J.stiffen(system, softening, scheme, dt, opts)
         record.update(stiffen_record)
         out[k] = (system, record)
-    J._say(opts, {"phase": "settled", "sections": len(todo), "wall_s": wall,
+    J.say(opts, {"phase": "settled", "sections": len(todo), "wall_s": wall,
                   "settled": [out[k][1]["settled"] for k in todo],
                   "time_ms": [out[k][1]["settle_time_ms"] for k in todo]},
            f"settled {len(todo)} sections in {wall:.0f} s: "

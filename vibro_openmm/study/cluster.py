@@ -75,14 +75,15 @@ def worker_device(device_map=None):
     variable (for workers started by hand on a cluster, one per GPU), else None (the platform's
     choice; with ``CUDA_VISIBLE_DEVICES`` naming one GPU per worker, that one).
     """
-    name = _worker_name()
+    name = worker_name()
     if device_map and name in device_map:
         return device_map[name]
     env = os.environ.get("VIBRO_DEVICE_INDEX")
     return int(env) if env not in (None, "") else None
 
 
-def _worker_name():
+def worker_name():
+    """The name of the dask worker running the caller, None outside one (or without dask)."""
     try:
         from distributed import get_worker
         return get_worker().name
@@ -90,7 +91,8 @@ def _worker_name():
         return None
 
 
-def _dask():
+def distributed_module():
+    """The ``distributed`` module, or a UserError saying how to install it."""
     try:
         import distributed
     except ImportError:
@@ -118,7 +120,7 @@ def start_cluster(workers=0, devices=None, platform=None):
     device_map : dict
         Worker name -> device index (empty without devices).
     """
-    distributed = _dask()
+    distributed = distributed_module()
     import logging
     devices = discover_devices(platform) if devices is None else [int(d) for d in devices]
     cores = os.cpu_count() or 1

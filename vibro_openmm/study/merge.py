@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .parsing import _part_index
+from .parsing import part_index
 from .summary import plot_comparison, summary_markdown
-from .tasks import _regimes, _slug
+from .tasks import study_regimes, slug
 from ..atomic import h5_file, write_text
 
 
@@ -164,7 +164,7 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
     from ..technology.sections import surface_maps
     from ..technology.surface_mesh import surface_columns
     out = Path(out_dir)
-    body = _part_index(study)
+    body = part_index(study)
     results = {t.id: read_results(out / "tasks" / t.id / "results.h5")
                for t, r in zip(tasks, records) if r["status"] in ("done", "skipped")}
     labels = list(dict.fromkeys(t.regime for t in tasks))
@@ -222,7 +222,7 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
                 for key, value in src.attrs.items():
                     dst.attrs[key] = value
         reg = f.create_group("regimes")
-        for label, values in [(lbl, v) for lbl, v in _regimes(study) if lbl in labels]:
+        for label, values in [(lbl, v) for lbl, v in study_regimes(study) if lbl in labels]:
             r = reg.create_group(label)
             for key, value in values.items():
                 r.attrs[key] = value
@@ -242,10 +242,10 @@ def merge_study(study, tasks, records, out_dir, wall_time=0.0):
     for label, maps in surfaces.items():
         for c in ("coverage", "intensity", "residual_stress"):
             if c in maps[0]:
-                plots.append(plot_surface_3d(maps, c, out / f"surface_{_slug(label)}_{c}.png",
+                plots.append(plot_surface_3d(maps, c, out / f"surface_{slug(label)}_{c}.png",
                                              f"regime {label}"))
         files, view = part_surface_files(maps, ex["surface_rows"],
-                                         out / f"part_surface_{_slug(label)}", f"regime {label}")
+                                         out / f"part_surface_{slug(label)}", f"regime {label}")
         meshes += files
         plots += [view] if view is not None else []
     summary = out / "summary.md"

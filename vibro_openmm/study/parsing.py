@@ -64,15 +64,15 @@ def parse_study(doc, source="<dict>", root="."):
                             "part's mesh, [part] stl = 'PART.stl'")
         if not np.linalg.norm(s["normal"]) > 0:
             raise UserError(f"sections[{k}].normal = {s['normal']!r}: give a non-zero 3-vector")
-    data["execution"]["platform"] = _canonical_platform(data["execution"]["platform"],
+    data["execution"]["platform"] = canonical_platform(data["execution"]["platform"],
                                                         "execution.platform")
     study = Study(data, scene, source, root)
-    _part_index(study)
-    _driven_index(study)
+    part_index(study)
+    driven_index(study)
     return study
 
 
-def _canonical_platform(name, where):
+def canonical_platform(name, where):
     """The platform's name as OpenMM spells it (None stays None)."""
     if name is None:
         return None
@@ -104,7 +104,9 @@ def _named_body(study, key):
     return names.index(want)
 
 
-def _part_index(study):
+def part_index(study):
+    """Index of the base scene's body that the sections replace: ``study.part_body``, else the
+    first body with role "part"."""
     named = _named_body(study, "part_body")
     if named is not None:
         return named
@@ -116,13 +118,15 @@ def _part_index(study):
     return parts[0]
 
 
-def _driven_index(study):
+def driven_index(study):
+    """Index of the base scene's body whose motion the regimes set: ``study.driven_body``, else
+    the body the part moves with (``same_as``), else the moving body."""
     named = _named_body(study, "driven_body")
     if named is not None:
         return named
     bodies = study.base.data["bodies"]
     names = [b["name"] for b in bodies]
-    same = bodies[_part_index(study)]["motion"]["same_as"]
+    same = bodies[part_index(study)]["motion"]["same_as"]
     if same in names:
         return names.index(same)
     moving = [k for k, b in enumerate(bodies) if b["motion"]["harmonics"]]

@@ -16,11 +16,11 @@ from pathlib import Path
 
 from ..atomic import write_text
 from ..errors import UserError
-from .cluster import _dask, start_cluster
+from .cluster import distributed_module, start_cluster
 from .merge import merge_study
-from .parsing import _canonical_platform
+from .parsing import canonical_platform
 from .tasks import expand_study
-from .worker import (_new_record, _record_failure, _write_record, run_batch_task,
+from .worker import (new_record, record_failure, write_record, run_batch_task,
                      run_task)
 
 
@@ -37,10 +37,10 @@ def task_options(study, platform=None, precision=None, engine=None):
 def task_fingerprint(task, options):
     """The main job's fingerprint of a task: its scene, engine, platform, precision, duration (a
     run until converged: its maximum duration, as ``prepare_job`` takes it)."""
-    from ..job import JobOptions, _fingerprint, run_duration
+    from ..job import JobOptions, job_fingerprint, run_duration
     run = tomllib.loads(task.scene_toml)["run"]
     until = bool(run.get("until_converged", False))
-    return _fingerprint(task.scene_toml, JobOptions(**options), run_duration(run, None, until)[1],
+    return job_fingerprint(task.scene_toml, JobOptions(**options), run_duration(run, None, until)[1],
                         until)
 
 
@@ -99,9 +99,9 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
     workers = ex["workers"] if workers is None else workers
     if workers < 0:
         raise UserError(f"--workers {workers}: give a number of workers >= 0 (0: automatic)")
-    options = task_options(study, _canonical_platform(platform, "--platform"), precision, engine)
-    from ..job import JobOptions, _check_options
-    _check_options(JobOptions(**options))
+    options = task_options(study, canonical_platform(platform, "--platform"), precision, engine)
+    from ..job import JobOptions, check_options
+    check_options(JobOptions(**options))
     if options["engine"] == "openmm":
         from ..engine.platforms import choose_platform, default_platform
         if options["platform"] is None and not scheduler:
@@ -152,7 +152,7 @@ def run_study(study, out_dir, scheduler=None, workers=None, devices=None, platfo
 
 def _run_tasks(units, scheduler, workers, devices, options, log, progress):
     """Run units of tasks (one task, or one regime's sections batched) on a dask cluster."""
-    distributed = _dask()
+    distributed = distributed_module()
     cluster, device_map = None, {}
     if scheduler:
         try:
@@ -185,11 +185,11 @@ def _run_tasks(units, scheduler, workers, devices, options, log, progress):
             except Exception as err:  # noqa: BLE001 - a lost worker fails its tasks only
                 recs = []
                 for spec in unit:
-                    rec = _new_record(spec, None)
+                    rec = new_record(spec, None)
                     rec["worker"] = None
-                    _record_failure(spec, rec, f"{type(err).__name__}: {err} (the worker running "
+                    record_failure(spec, rec, f"{type(err).__name__}: {err} (the worker running "
                                                "it was lost)")
-                    _write_record(spec, rec)
+                    write_record(spec, rec)
                     recs.append(rec)
             for rec in recs:
                 records[rec["id"]] = rec

@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 from ..errors import UserError
-from .parsing import _driven_index, _part_index
+from .parsing import driven_index, part_index
 from .schema import TRAJECTORIES
 
 
@@ -73,7 +73,7 @@ def _merge(base, extra, where):
     return out
 
 
-def _regimes(study):
+def study_regimes(study):
     """(label, values) of every regime of the grid, in grid order."""
     reg = study.data["regimes"]
     axes = [(name, unit, reg[name]) for name, unit in REGIME_AXES if reg[name] is not None]
@@ -124,9 +124,9 @@ def restrict_study(study, duration_ms=None, sections=None, regimes=None):
     if regimes:
         def strip(values):
             return {k: v for k, v in values.items() if k != "duration_ms"}
-        full = _regimes(dataclasses.replace(study, regimes_only=None))
+        full = study_regimes(dataclasses.replace(study, regimes_only=None))
         reg = dict(study.data["regimes"], duration_ms=None)
-        short = _regimes(dataclasses.replace(study, regimes_only=None,
+        short = study_regimes(dataclasses.replace(study, regimes_only=None,
                                              data={**study.data, "regimes": reg}))
         labels = [label for label, _ in full] + [label for label, _ in short
                                                  if label not in dict(full)]
@@ -147,7 +147,7 @@ def restrict_study(study, duration_ms=None, sections=None, regimes=None):
 
 def _apply_regime(doc, study, values):
     bodies = doc["bodies"]
-    k = _driven_index(study)
+    k = driven_index(study)
     motion_keys = ("frequency_hz", "amplitude_mm", "trajectory")
     if k is not None and any(key in values for key in motion_keys):
         motion = bodies[k].setdefault("motion", {})
@@ -217,7 +217,9 @@ def _section_shape(study, section):
     return shape
 
 
-def _slug(text):
+def slug(text):
+    """``text`` as a file-name part: runs of other characters than letters, digits and ``_.-``
+    become ``-`` ("x" where nothing is left)."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-.") or "x"
 
 
@@ -238,13 +240,13 @@ def expand_study(study):
     base = tomllib.loads(study.base.to_toml())
     if study.data["overrides"] is not None:
         base = _merge(base, study.data["overrides"], "overrides")
-    k_part = _part_index(study)
+    k_part = part_index(study)
     sections = study.data["sections"] or [{"name": "base", "origin_mm": [0.0, 0.0, 0.0],
                                           "normal": [0.0, 0.0, 1.0], "u_axis": None,
                                           "shape": None}]
     tasks = []
     for section in sections:
-        for label, values in _regimes(study):
+        for label, values in study_regimes(study):
             doc = copy.deepcopy(base)
             if study.data["sections"]:
                 doc["bodies"][k_part]["shape"] = _section_shape(study, section)
@@ -259,7 +261,7 @@ def expand_study(study):
                 raise UserError(f"{where}: {err}") from None
             text = scene.to_toml()
             digest = hashlib.sha256(text.encode()).hexdigest()[:10]
-            tasks.append(Task(f"{_slug(section['name'])}.{_slug(label)}.{digest}",
+            tasks.append(Task(f"{slug(section['name'])}.{slug(label)}.{digest}",
                               section["name"], label, text, section_plane(scene, k_part),
                               values))
     return tasks

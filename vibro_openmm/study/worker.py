@@ -16,12 +16,14 @@ from pathlib import Path
 
 from ..atomic import write_text
 from ..errors import UserError
-from .cluster import _worker_name, worker_device
+from .cluster import worker_name, worker_device
 
 
-def _new_record(spec, device):
+def new_record(spec, device):
+    """A task's record before it runs (status "failed" until it ends): id, error, wall time (s),
+    steps, events, device index, worker and fingerprint."""
     return {"id": spec["id"], "status": "failed", "error": "", "wall_time": 0.0, "steps": 0,
-            "events": 0, "device_index": device, "worker": _worker_name(),
+            "events": 0, "device_index": device, "worker": worker_name(),
             "fingerprint": spec["fingerprint"]}
 
 
@@ -29,7 +31,9 @@ def _message(err):
     return str(err) if isinstance(err, UserError) else f"{type(err).__name__}: {err}"
 
 
-def _record_failure(spec, record, message):
+def record_failure(spec, record, message):
+    """Write a failed task's ``error.txt`` (the message and the traceback) and its scene into its
+    directory, and put the message into its record."""
     out = Path(spec["out_dir"])
     record["error"] = message
     out.mkdir(parents=True, exist_ok=True)
@@ -38,7 +42,8 @@ def _record_failure(spec, record, message):
     write_text(out / "error.txt", message + "\n\n" + traceback.format_exc())
 
 
-def _write_record(spec, record):
+def write_record(spec, record):
+    """Write a task's record as ``task.json`` in its directory (atomically)."""
     write_text(Path(spec["out_dir"]) / "task.json",
                  json.dumps(record, indent=1, default=str) + "\n")
 
@@ -63,7 +68,7 @@ def run_task(spec, device_map=None):
     from ..scene import parse_scene
     out = Path(spec["out_dir"])
     device = worker_device(device_map)
-    record = _new_record(spec, device)
+    record = new_record(spec, device)
     start = _time.perf_counter()
     try:
         resume = (out / CHECKPOINT).is_file() and not (out / RESULTS).is_file() and \
@@ -77,9 +82,9 @@ def run_task(spec, device_map=None):
         record.update(status="done", steps=summary.steps, events=summary.events,
                       headline=summary.headline, resumed=resume)
     except Exception as err:  # noqa: BLE001 - a failed task is reported, the study goes on
-        _record_failure(spec, record, _message(err))
+        record_failure(spec, record, _message(err))
     record["wall_time"] = _time.perf_counter() - start
-    _write_record(spec, record)
+    write_record(spec, record)
     return [record]
 
 
@@ -106,7 +111,7 @@ def run_batch_task(specs, device_map=None):
     from ..job import JobOptions
     from ..scene import parse_scene
     device = worker_device(device_map)
-    records = [_new_record(spec, device) for spec in specs]
+    records = [new_record(spec, device) for spec in specs]
     ids = [spec["id"] for spec in specs]
     start = _time.perf_counter()
     try:
@@ -123,9 +128,9 @@ def run_batch_task(specs, device_map=None):
     except Exception as err:  # noqa: BLE001 - a failed batch is reported, the study goes on
         message = f"batch of {len(specs)} sections: {_message(err)}"
         for spec, record in zip(specs, records):
-            _record_failure(spec, record, message)
+            record_failure(spec, record, message)
     wall = _time.perf_counter() - start
     for spec, record in zip(specs, records):
         record.update(wall_time=wall, batch=ids)
-        _write_record(spec, record)
+        write_record(spec, record)
     return records

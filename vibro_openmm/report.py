@@ -507,6 +507,23 @@ def plot_time_series(res, path):
     return path
 
 
+def _full_range(values):
+    """A colour scale over the whole range of the finite ``values`` ((0, 1) where none is)."""
+    finite = np.asarray(values, float)
+    finite = finite[np.isfinite(finite)]
+    return Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+
+
+def _finish_3d(fig, ax, span, norm, cmap, bar_label):
+    """The part's true proportions (``span``: its extent in x, y, z, mm), the colour bar and
+    the axis labels of a 3-D view."""
+    ax.set_box_aspect(np.maximum(span, 0.05 * span.max()))
+    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=bar_label, shrink=0.7, pad=0.12)
+    ax.set_xlabel("x, mm")
+    ax.set_ylabel("y, mm")
+    ax.set_zlabel("z, mm")
+
+
 def plot_surface_3d(maps, column, path, title):
     """``column`` on the part's surface between the section planes, every contour in one axes.
 
@@ -526,9 +543,7 @@ def plot_surface_3d(maps, column, path, title):
     path
     """
     label, factor, unit = DISPLAY.get(column, (column, 1.0, ""))
-    finite = np.concatenate([factor * np.ravel(m[column]) for m in maps])
-    finite = finite[np.isfinite(finite)]
-    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+    norm = _full_range(np.concatenate([factor * np.ravel(m[column]) for m in maps]))
     cmap = colormaps["viridis"]
     fig = Figure(figsize=(8, 7), dpi=100)
     ax = fig.add_subplot(projection="3d")
@@ -542,13 +557,8 @@ def plot_surface_3d(maps, column, path, title):
         ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2],
                         facecolors=cmap(norm(face), alpha=alpha), shade=False, rstride=1,
                         cstride=1, linewidth=0)
-    span = np.ptp(np.concatenate([m["points"].reshape(-1, 3) for m in maps]), axis=0)
-    ax.set_box_aspect(np.maximum(span, 0.05 * span.max()))      # true proportions of the part
-    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7,
-                 pad=0.12)
-    ax.set_xlabel("x, mm")
-    ax.set_ylabel("y, mm")
-    ax.set_zlabel("z, mm")
+    _finish_3d(fig, ax, np.ptp(np.concatenate([m["points"].reshape(-1, 3) for m in maps]), axis=0),
+               norm, cmap, f"{label}, {unit}")
     ax.set_title(f"{label}, {title}")
     fig.savefig(path, dpi=fig.dpi)
     return path
@@ -580,8 +590,7 @@ def plot_part_surface(mesh, column, path, title):
     tri = mesh.cells_dict["triangle"]
     val = factor * np.asarray(mesh.point_data[column], float)
     face = val[tri].mean(axis=1)
-    finite = face[np.isfinite(face)]
-    norm = Normalize(*(finite.min(), finite.max()) if finite.size else (0, 1))
+    norm = _full_range(face)
     cmap = colormaps["viridis"].with_extremes(bad="0.75")
     fig = Figure(figsize=(8, 7), dpi=100)
     FigureCanvasAgg(fig)
@@ -592,13 +601,7 @@ def plot_part_surface(mesh, column, path, title):
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    span = hi - lo
-    ax.set_box_aspect(np.maximum(span, 0.05 * span.max()))      # true proportions of the part
-    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=f"{label}, {unit}", shrink=0.7,
-                 pad=0.12)
-    ax.set_xlabel("x, mm")
-    ax.set_ylabel("y, mm")
-    ax.set_zlabel("z, mm")
+    _finish_3d(fig, ax, hi - lo, norm, cmap, f"{label}, {unit}")
     ax.set_title(f"{label} on the part's surface, {title}\n"
                  f"{len(pts)} vertices, {len(tri)} triangles")
     return atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=fig.dpi, format="png"))

@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 from . import contact, units
-from .errors import UserError
+from .errors import UserError, read_user_text
 from .motion import Harmonic, MotionLaw, RotationHarmonic
 from .schema import REQUIRED, Key, Table, check, reference_markdown
 from .technology import convergence
@@ -488,15 +488,7 @@ BUILTIN_SCENES = ("demo",)
 def read_toml(path, what="scene file"):
     """The parsed TOML document of a user's file; any unreadable, non-UTF-8, invalid or absurdly
     nested file is a :class:`UserError` naming it."""
-    path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise UserError(f"{what} {str(path)!r} is not UTF-8 text (byte {err.start}: "
-                        f"{err.reason}); save it as a UTF-8 TOML file") from None
-    except OSError as err:
-        raise UserError(f"{what} {str(path)!r} cannot be read ({err.strerror or err}); give a "
-                        "readable .toml file") from None
+    text = read_user_text(path, what, "save it as a UTF-8 TOML file", "give a readable .toml file")
     return parse_toml(text, str(path))
 
 

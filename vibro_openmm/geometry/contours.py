@@ -20,7 +20,7 @@ import numpy as np
 from matplotlib.path import Path as MplPath
 from scipy.spatial import cKDTree
 
-from ..errors import UserError
+from ..errors import UserError, read_user_text
 
 FREE_SIDES = ("left", "right", "inside", "outside")
 #: Farthest a contour point may lie from the origin, mm (10 km: beyond any machine; float32
@@ -409,14 +409,7 @@ def read_contours(path, closed=None, free=None, scale=1.0):
     if suffix not in (".csv", ".json"):
         raise UserError(f"contour file {str(path)!r}: suffix {suffix!r} is not supported; "
                         "use .csv or .json")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise UserError(f"contour file {str(path)!r} is not UTF-8 text (byte {err.start}: "
-                        f"{err.reason}); give a text point list") from None
-    except OSError as err:
-        raise UserError(f"contour file {str(path)!r} cannot be read ({err.strerror or err})") \
-            from None
+    text = read_user_text(path, "contour file", "give a text point list")
     if suffix == ".csv":
         rows = []
         for k, line in enumerate(text.splitlines()):

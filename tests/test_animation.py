@@ -31,6 +31,7 @@ def _frames(path, n_frames=3):
         vel[2:] = (0.0, 0.1)          # the container moves
         writer.write(0.5 * k, pos, np.full(2, 0.1 * k), vel, np.array([0.01, -0.02 * k]))
     writer.flush()
+    writer.close()
     return read_frames(path)
 
 

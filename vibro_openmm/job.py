@@ -758,10 +758,14 @@ def run_job(scene, out_dir, opts=None):
         if vtk is not None and done % vtk_every == 0:
             write_vtk()
 
-    done = run_blocks(engine, done, total, [field_every, traj_every, vtk_every], record, save,
-                      progress, interval, begin=begin if done == 0 else None,
-                      next_stop=monitor.next_stop if monitor else None,
-                      stop=(lambda done: monitor.check(bins)) if monitor else None)
+    try:
+        done = run_blocks(engine, done, total, [field_every, traj_every, vtk_every], record, save,
+                          progress, interval, begin=begin if done == 0 else None,
+                          next_stop=monitor.next_stop if monitor else None,
+                          stop=(lambda done: monitor.check(bins)) if monitor else None)
+    finally:
+        if traj is not None:
+            traj.close()
 
     wall = wall_before + _time.perf_counter() - wall_start
     provenance = engine_provenance(engine, opts, scheme, dt, done, wall, settle_record)

@@ -11,9 +11,15 @@ rows: the body's velocity there). The media's rotation angles (rad) go into the 
 sphere radii) into ``/radius`` (N+M,), written once. A resumed run continues the file of the
 interrupted one.
 
+The writer keeps the file open with HDF5 file locking off (:class:`TrajectoryWriter`), so a reader
+holding it open never stops the run; such a reader opens it with
+``h5py.File(path, "r", locking=False)`` (required in the run's own process) and opens it again to
+see the frames of later flushes.
+
 PyTables (under MDTraj) unpickles an attribute that looks like a pickle (a byte string ending in
 ``.``) as soon as it reads the node: :func:`check_plain_attributes` reads every attribute with h5py
-first and refuses such a file, so a crafted trajectory runs no code when it is resumed or animated.
+first and refuses such a file, so a crafted trajectory runs no code when it is animated; a resume
+checks the file it continues the same way.
 """
 
 import os
@@ -53,8 +59,13 @@ def section_topology(system):
 class TrajectoryWriter:
     """Collect frames of a section and append them to an MDTraj HDF5 file on :meth:`flush`.
 
-    The file is open only while :meth:`flush` writes, so a run killed between flushes leaves it
-    complete up to the last flush (the job flushes before every checkpoint).
+    The first :meth:`flush` creates the file with MDTraj (topology, title, the first frames, the
+    extra datasets) and opens it again with h5py, HDF5 file locking off, for the writer's life:
+    later flushes append to that handle and flush it to disk. Frames reach the file only at a
+    flush (the job flushes before every checkpoint), so between flushes the file on disk is
+    complete up to the last flush, and a run killed there leaves it so. With locking off, a reader
+    holding the file open in another process, or in this one with ``locking=False``, never stops
+    a flush (docs/results.md, "Reading a running trajectory"). :meth:`close` closes the file.
 
     Parameters
     ----------
@@ -64,6 +75,13 @@ class TrajectoryWriter:
     keep_frames : int, optional
         Continue an existing file (a resumed run), dropping its frames after the first
         ``keep_frames`` (those the checkpoint knew of); None starts a new file.
+
+    Raises
+    ------
+    UserError
+        ``keep_frames`` given and the existing file holds attributes that are not plain data
+        (:func:`check_plain_attributes`), or cannot be opened for writing (not HDF5, or held
+        open read-only by h5py in this process).
     """
 
     def __init__(self, path, system, keep_frames=None):
@@ -71,13 +89,18 @@ class TrajectoryWriter:
         self.n_media = system.n_media
         self._radius = np.asarray(system.radius, dtype=np.float32)
         self._topology = section_topology(system)
+        self._file = None
         if keep_frames is not None and os.path.exists(self.path):
-            _truncate(self.path, keep_frames)
+            self._file = _open_for_append(self.path)
+            try:
+                _refuse_unplain(self.path, self._file)
+                _truncate(self._file, keep_frames)
+            except BaseException:
+                self.close()
+                raise
             self.frames = int(keep_frames)
-            self._created = True
         else:
             self.frames = 0
-            self._created = False
         self._buffer = []
 
     def write(self, time, positions, angles, velocities, omega):
@@ -92,35 +115,55 @@ class TrajectoryWriter:
         self.frames += 1
 
     def flush(self):
-        """Append the collected frames, rotation angles and angular velocities to the file."""
-        if not self._buffer and self._created:
-            return
-        f = HDF5TrajectoryFile(self.path, mode="a" if self._created else "w")
+        """Append the collected frames, rotation angles and angular velocities to the file (the
+        first call creates it) and flush the file to disk."""
+        if self._file is None:
+            self._create()
+            self._file = _open_for_append(self.path)
+        elif self._buffer:
+            for name, block in self._blocks().items():
+                ds = self._file[name]
+                start = ds.shape[0]
+                ds.resize(start + len(block), axis=0)
+                ds[start:] = block
+            self._file.flush()
+        self._buffer = []
+
+    def close(self):
+        """Close the file; frames written since the last :meth:`flush` are dropped, so the file
+        ends at the last flush (the state the last checkpoint knows of)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def _blocks(self):
+        """The collected frames as one block per dataset (zero frames where none)."""
+        n, b = len(self._radius), self._buffer
+        xyz = np.stack([f[1] for f in b]) if b else np.zeros((0, 2, n, 3), dtype=np.float32)
+        return {"coordinates": xyz[:, 0], "time": np.array([f[0] for f in b], dtype=np.float32),
+                "velocities": xyz[:, 1],
+                ANGLE_DATASET: np.array([f[2] for f in b], dtype=np.float32).reshape(
+                    len(b), self.n_media),
+                SPIN_DATASET: np.array([f[3] for f in b], dtype=np.float32).reshape(
+                    len(b), self.n_media)}
+
+    def _create(self):
+        blocks = self._blocks()
+        f = HDF5TrajectoryFile(self.path, mode="w")
         try:
-            if not self._created:
-                f.topology = self._topology
-                f.title = "vibro-openmm section (coordinates in mm, time in ms)"
-            if self._buffer:
-                f.write(coordinates=np.stack([b[1][0] for b in self._buffer]),
-                        time=np.array([b[0] for b in self._buffer], dtype=np.float32),
-                        velocities=np.stack([b[1][1] for b in self._buffer]))
-                handle = f._handle
-                _label_true_units(handle)
-                if RADIUS_DATASET not in handle.root:
-                    node = handle.create_array("/", RADIUS_DATASET, obj=self._radius)
-                    node.attrs.units = "millimetres"
-                for name, k, unit in ((ANGLE_DATASET, 2, "radians"),
-                                      (SPIN_DATASET, 3, "radians/millisecond")):
-                    block = np.stack([b[k] for b in self._buffer])
-                    if name in handle.root:
-                        handle.get_node("/", name).append(block)
-                    else:
-                        node = handle.create_earray("/", name, obj=block)
-                        node.attrs.units = unit
+            f.topology = self._topology
+            f.title = "vibro-openmm section (coordinates in mm, time in ms)"
+            f.write(coordinates=blocks["coordinates"], time=blocks["time"],
+                    velocities=blocks["velocities"])
+            handle = f._handle
+            _label_true_units(handle)
+            node = handle.create_array("/", RADIUS_DATASET, obj=self._radius)
+            node.attrs.units = "millimetres"
+            for name, unit in ((ANGLE_DATASET, "radians"), (SPIN_DATASET, "radians/millisecond")):
+                node = handle.create_earray("/", name, obj=blocks[name])
+                node.attrs.units = unit
         finally:
             f.close()
-        self._created = True
-        self._buffer = []
 
 
 #: The units of MDTraj's datasets as written: MDTraj's own ``units`` attributes must stay
@@ -142,7 +185,16 @@ def check_plain_attributes(path):
     """Refuse (UserError) an HDF5 file with an attribute PyTables would unpickle or could not
     read as plain data: a byte string ending in ``.`` (a pickle's last opcode), an object,
     opaque or variable-length byte value; numbers and other strings pass. Read with h5py, which
-    never unpickles."""
+    never unpickles, with HDF5 file locking off (as a reader of a running file opens it)."""
+    import h5py
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            _refuse_unplain(path, f)
+    except OSError as err:
+        raise UserError(f"{os.fspath(path)!r} is not a readable HDF5 file ({err})") from None
+
+
+def _refuse_unplain(path, f):
     import h5py
     bad = []
 
@@ -166,12 +218,8 @@ def check_plain_attributes(path):
                         isinstance(v, np.void):
                     bad.append((name, key))
 
-    try:
-        with h5py.File(path, "r") as f:
-            check("/", f)
-            f.visititems(check)
-    except OSError as err:
-        raise UserError(f"{os.fspath(path)!r} is not a readable HDF5 file ({err})") from None
+    check("/", f)
+    f.visititems(check)
     if bad:
         where = ", ".join(f"{n.rstrip('/')}/@{k}" for n, k in bad[:3])
         raise UserError(f"{os.fspath(path)!r} holds attributes that are not plain data ({where}: "
@@ -179,12 +227,18 @@ def check_plain_attributes(path):
                         "refused")
 
 
-def _truncate(path, frames):
-    import tables
-    check_plain_attributes(path)
-    with tables.open_file(path, mode="a") as handle:
-        for name in ("coordinates", "time", "velocities", ANGLE_DATASET, SPIN_DATASET):
-            if name in handle.root:
-                node = handle.get_node("/", name)
-                if node.nrows > frames:
-                    node.truncate(frames)
+def _open_for_append(path):
+    """The trajectory ``path`` open for writing with h5py, HDF5 file locking off."""
+    import h5py
+    try:
+        return h5py.File(path, "r+", locking=False)
+    except OSError as err:
+        raise UserError(f"trajectory {os.fspath(path)!r} cannot be opened for writing ({err}); "
+                        "it is not an HDF5 file, or h5py holds it open read-only in this process: "
+                        "close it there before the run continues the file") from None
+
+
+def _truncate(f, frames):
+    for name in ("coordinates", "time", "velocities", ANGLE_DATASET, SPIN_DATASET):
+        if name in f and f[name].shape[0] > frames:
+            f[name].resize(frames, axis=0)

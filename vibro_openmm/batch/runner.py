@@ -270,10 +270,15 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         if any(t and done % t == 0 for t in traj_every):
             write_frames(lambda k: traj_every[k] and done % traj_every[k] == 0)
 
-    done = J.run_blocks(engine, done, total, field_every + traj_every, record, save, progress,
-                        interval,
-                        begin=(lambda: write_frames(lambda k: True)) if done == 0 else None,
-                        step=step)
+    try:
+        done = J.run_blocks(engine, done, total, field_every + traj_every, record, save, progress,
+                            interval,
+                            begin=(lambda: write_frames(lambda k: True)) if done == 0 else None,
+                            step=step)
+    finally:
+        for traj in trajs:
+            if traj is not None:
+                traj.close()
 
     wall = wall_before + _time.perf_counter() - wall_start
     summaries = []

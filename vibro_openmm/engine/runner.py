@@ -206,9 +206,15 @@ class OpenMMEngine:
     def step(self, n=1):
         """Advance ``n`` steps of dt; raise :class:`GuardError` if the state went bad.
 
+        On the Reference and CPU platforms the plugin's Verlet list is rebuilt from the state the
+        call starts at, as a restored Context builds it (its cell order, and on CPU the threads'
+        row ranges, set the order of the force sums): a run restored between two calls
+        (:meth:`set_state`) goes on bit for bit as the run that made the calls straight through.
         On a guard the engine is left at the failed state; :meth:`run_blocks` restores the last
         good one.
         """
+        if int(n) > 0 and self.force is not None and self.platform_name in ("Reference", "CPU"):
+            self.force.updateParametersInContext(self.context)   # the list is rebuilt from here
         try:
             self.integrator.step(int(n))
             self._evaluated = self._evaluated or int(n) > 0

@@ -8,6 +8,8 @@ allow 1e-9 relative. The GPU kernels (OpenCL here; ``VIBRO_GPU_PLATFORM=CUDA`` o
 checked in mixed precision to 1e-6.
 """
 
+import dataclasses
+import json
 import os
 import tomllib
 
@@ -17,8 +19,11 @@ import pytest
 from scipy.spatial import cKDTree
 
 from test_job import BOX
+from test_resume import contents, same
+from vibro_openmm import __version__
 from vibro_openmm.batch import (BATCH_CHECKPOINT, BATCH_MEMBER, check_precision, pack_sections,
                                 position_resolution, run_batched, split_events, split_systems)
+from vibro_openmm.checkpoint import read_checkpoint, write_checkpoint
 from vibro_openmm.errors import UserError
 from vibro_openmm.job import CHECKPOINT, JobOptions, run_job
 from vibro_openmm.results import read_results
@@ -250,11 +255,16 @@ def no_plots(monkeypatch):
 
 
 def test_resume_of_an_interrupted_batch_equals_the_uninterrupted_one(tmp_path, monkeypatch):
+    """Interrupted in its third block and resumed, a batch with event logs and trajectories ends
+    with each section's results.h5 and trajectory.h5 those of the uninterrupted batch, every
+    dataset and attribute bit for bit (the provenance's wall times and directories aside)."""
     from vibro_openmm.engine.runner import OpenMMEngine
     no_plots(monkeypatch)
-    scenes = [box_scene(*args, duration=1.0, edit=_edit(["output", "field_interval_ms"], 0.25))
-              for args in SECTIONS[:2]]  # four blocks
-    opts = JobOptions(platform="Reference", progress="quiet")
+
+    def output(doc):
+        doc["output"].update(field_interval_ms=0.25, event_log=True)
+    scenes = [box_scene(*args, duration=1.0, edit=output) for args in SECTIONS[:2]]  # 4+ blocks
+    opts = JobOptions(platform="Reference", progress="quiet", trajectory_interval=50)
     whole = run_batched(scenes, [tmp_path / f"whole{k}" for k in range(2)], opts)
     step = OpenMMEngine.step
     calls = {"n": 0}
@@ -272,16 +282,63 @@ def test_resume_of_an_interrupted_batch_equals_the_uninterrupted_one(tmp_path, m
     monkeypatch.setattr(OpenMMEngine, "step", step)
     with pytest.raises(UserError, match="not empty"):
         run_batched(scenes, dirs, opts)
-    resumed = run_batched(scenes, dirs, JobOptions(platform="Reference", progress="quiet",
-                                                   resume=True))
-    for a, b in zip(whole, resumed):
-        ra, rb = read_results(a.results), read_results(b.results)
-        np.testing.assert_array_equal(ra.segments["count"], rb.segments["count"])
-        np.testing.assert_array_equal(ra.segments["mean_v_n"], rb.segments["mean_v_n"])
+    resumed = run_batched(scenes, dirs, dataclasses.replace(opts, resume=True))
+    for a, b in zip(whole, resumed):   # every dataset and attribute, the trajectory's too
         assert a.steps == b.steps
+        for name in ("results.h5", "trajectory.h5"):
+            ca, cb = contents(a.out_dir / name), contents(b.out_dir / name)
+            assert sorted(ca) == sorted(cb)
+            assert name == "trajectory.h5" or len(ca["events"]) > 0
+            for key in ca:
+                if key != "provenance@batch_members":      # the directories
+                    assert same(ca[key], cb[key]), (name, key)
     with pytest.raises(UserError, match="another batch"):
-        run_batched(scenes[::-1], dirs, JobOptions(platform="Reference", progress="quiet",
-                                                   resume=True))
+        run_batched(scenes[::-1], dirs, dataclasses.replace(opts, resume=True))
+
+
+def test_a_batch_resume_refuses_another_version_or_another_scene(tmp_path, monkeypatch):
+    """A batch checkpoint or batch.json written by another vibro-openmm version, or by a batch whose
+    second scene differs or that ran another number of sections, is refused with a UserError (exit
+    code 2 on the command line) naming the file, what differs and what to do; the batch's own files
+    resume."""
+    no_plots(monkeypatch)
+    scenes = [box_scene(*args, duration=0.2) for args in SECTIONS[:2]]
+    dirs = [tmp_path / f"batch{k}" for k in range(2)]
+    opts = JobOptions(platform="Reference", progress="quiet")
+    done = run_batched(scenes, dirs, opts)
+    resume = dataclasses.replace(opts, resume=True)
+
+    def refused(*words, scenes=scenes, dirs=dirs):
+        with pytest.raises(UserError) as err:
+            run_batched(scenes, dirs, resume)
+        for word in words:
+            assert word in str(err.value), (word, str(err.value))
+
+    checkpoint = dirs[0] / BATCH_CHECKPOINT
+    saved = read_checkpoint(checkpoint)
+    write_checkpoint(checkpoint, {**saved, "version": "0.0.1"})
+    refused(str(checkpoint), "vibro-openmm 0.0.1", f"this version ({__version__})",
+            "without --resume in new directories")
+    other = [saved["member_fingerprints"][0], "another scene"]
+    write_checkpoint(checkpoint, {**saved, "fingerprint": "another batch",
+                                  "member_fingerprints": other})
+    refused(str(checkpoint), "another batch: scene 1 ('soft box') differs", "without --resume")
+    write_checkpoint(checkpoint, saved)
+
+    member = dirs[1] / BATCH_MEMBER
+    record = member.read_text()
+    member.write_text(json.dumps({**json.loads(record), "version": "0.0.1"}))
+    refused(str(member), "vibro-openmm 0.0.1")
+    member.write_text("{not json")
+    refused(str(member), "is not a batch record")
+    member.write_text(record)
+
+    changed = [scenes[0], box_scene(SECTIONS[1][0] + 1, *SECTIONS[1][1:], duration=0.2)]
+    refused(str(dirs[0] / BATCH_MEMBER), "scene 1 ('soft box') differs", "in its order",
+            scenes=changed)
+    refused("it ran 2 sections, not 1", scenes=scenes[:1], dirs=dirs[:1])
+    again = run_batched(scenes, dirs, resume)
+    assert [s.steps for s in again] == [s.steps for s in done]
 
 
 def settling(doc):

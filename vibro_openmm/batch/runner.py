@@ -48,11 +48,67 @@ def _restore_member(job, system, total, dt, state):
             "trajectory_frames": int(state["trajectory_frames"])}
 
 
-def _member_record(out_dirs, k, fingerprint, checkpoint):
+def _member_record(out_dirs, k, fingerprint, member_fingerprints, checkpoint):
     """Member ``k``'s :data:`BATCH_MEMBER` record: the batch's directories, its index, the batch's
-    fingerprint and checkpoint path, the package version."""
+    fingerprint, its sections' fingerprints and checkpoint path, the package version."""
     return {"members": [str(d) for d in out_dirs], "index": k, "fingerprint": fingerprint,
-            "checkpoint": str(checkpoint), "version": __version__}
+            "member_fingerprints": list(member_fingerprints), "checkpoint": str(checkpoint),
+            "version": __version__}
+
+
+def _check_resumable(path, saved, fingerprint, member_fingerprints, names):
+    """Refuse (UserError) to resume a batch from ``saved``, the batch checkpoint or a member's
+    :data:`BATCH_MEMBER` record read from ``path``, where another version of vibro-openmm wrote
+    it or it belongs to another batch; the message names the file, what differs and what to do.
+
+    Parameters
+    ----------
+    path : Path
+    saved : dict
+        Its ``version``, ``fingerprint`` and ``member_fingerprints`` are read.
+    fingerprint : str
+        This batch's fingerprint.
+    member_fingerprints : list of str
+        Its sections' (``prepare_job``'s fingerprints: scene, engine options, duration).
+    names : list of str
+        Its sections' names, for the message.
+    """
+    version = saved.get("version")
+    if version != __version__:
+        raise UserError(f"--resume: {path} was written by vibro-openmm "
+                        f"{version if isinstance(version, str) else '(unknown version)'}, not by "
+                        f"this version ({__version__}): a batch resumes only a checkpoint of its "
+                        "own version; run the batch again without --resume in new directories")
+    if saved.get("fingerprint") == fingerprint:
+        return
+    stored = saved.get("member_fingerprints")
+    if not isinstance(stored, list):
+        what = "other scenes, their order or options"
+    elif len(stored) != len(member_fingerprints):
+        what = f"it ran {len(stored)} sections, not {len(member_fingerprints)}"
+    else:
+        differ = [names[k] for k, (a, b) in enumerate(zip(stored, member_fingerprints)) if a != b]
+        what = (", ".join(differ) + (" differs" if len(differ) == 1 else " differ") +
+                " from the section the batch ran in that place (scene, engine options or "
+                "duration)") if differ else "other options"
+    raise UserError(f"--resume: {path} belongs to another batch: {what}; resume with the batch's "
+                    "scenes in its order and its options, or run them again without --resume in "
+                    "new directories")
+
+def _read_member_record(path):
+    """The :data:`BATCH_MEMBER` record at ``path`` (a dict); a file that is not one is a
+    UserError."""
+    try:
+        record = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise UserError(f"--resume: {path} is not a batch record ({type(err).__name__}: "
+                        f"{str(err)[:120]}); run the batch again without --resume in new "
+                        "directories") from None
+    if not isinstance(record, dict):
+        raise UserError(f"--resume: {path} is not a batch record (no JSON object); run the batch "
+                        "again without --resume in new directories")
+    return record
+
 
 #: How :func:`run_batched` settles: each section alone (as its own run), or packed together.
 SETTLE_MODES = ("each", "packed")
@@ -147,7 +203,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     else:
         from ..engine.platforms import choose_platform
         precision = choose_platform(opts.platform, opts.precision)[2]
-    fingerprint = hashlib.sha256(json.dumps([j["fingerprint"] for j in jobs]).encode()).hexdigest()
+    member_fingerprints = [j["fingerprint"] for j in jobs]
+    fingerprint = hashlib.sha256(json.dumps(member_fingerprints).encode()).hexdigest()
     ckpt_path = out_dirs[0] / BATCH_CHECKPOINT
     traj_every = [opts.trajectory_interval if opts.trajectory_interval is not None else
                   s.data["output"]["trajectory_interval_steps"] for s in scenes]
@@ -158,18 +215,18 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
 
     if opts.resume:
         for k, d in enumerate(out_dirs):
-            record = json.loads((d / BATCH_MEMBER).read_text())
-            if record["fingerprint"] != fingerprint or record["index"] != k:
-                raise UserError(f"--resume: {d / BATCH_MEMBER} belongs to another batch (other "
-                                "scenes, their order or options); resume with the same ones")
+            record = _read_member_record(d / BATCH_MEMBER)
+            _check_resumable(d / BATCH_MEMBER, record, fingerprint, member_fingerprints, names)
+            if record.get("index") != k:
+                raise UserError(f"--resume: {d / BATCH_MEMBER} is member {record.get('index')!r} "
+                                f"of its batch, given as member {k}; give the directories in the "
+                                "batch's order")
         if not ckpt_path.is_file():
             raise UserError(f"--resume: no {BATCH_CHECKPOINT} in {str(out_dirs[0])!r}; the batch "
                             "stopped before its first checkpoint: run it again without --resume "
                             "in new directories")
         saved = J.load_checkpoint(ckpt_path)
-        if saved["fingerprint"] != fingerprint:
-            raise UserError(f"--resume: {ckpt_path} belongs to another batch; resume with the same "
-                            "scenes, order and options")
+        _check_resumable(ckpt_path, saved, fingerprint, member_fingerprints, names)
         try:
             packed = PackedSystem.from_state(saved["system"])
             layout = packed.layout
@@ -205,8 +262,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             d.mkdir(parents=True, exist_ok=True)
             atomic.write_text(d / "scene.toml", scene.to_toml())
             atomic.write_text(d / BATCH_MEMBER,
-                           json.dumps(_member_record(out_dirs, k, fingerprint, ckpt_path),
-                                      indent=2))
+                              json.dumps(_member_record(out_dirs, k, fingerprint,
+                                                        member_fingerprints, ckpt_path), indent=2))
     J.say(opts, {"phase": "batch", "sections": layout.n_sections, "grid": list(layout.grid),
                   "pitch_mm": layout.pitch.tolist(), "max_coordinate_mm": coordinate,
                   "position_resolution_mm": resolution},
@@ -229,6 +286,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
                 m["trajectory_frames"] = traj.frames
         write_checkpoint(ckpt_path, {
             "fingerprint": fingerprint, "system": packed.state(), "engine": engine.get_state(),
+            "member_fingerprints": member_fingerprints,
             "sections": [_member_state(m) for m in members], "steps": int(done),
             "wall_time": wall_before + _time.perf_counter() - wall_start, "version": __version__})
 

@@ -663,13 +663,13 @@ def run_job(scene, out_dir, opts=None):
 
     if opts.resume:
         saved = load_checkpoint(ckpt_path)
-        if saved["fingerprint"] != job["fingerprint"]:
-            raise UserError(f"--resume: {ckpt_path} belongs to another scene or other options "
-                            "(engine, platform, precision, duration); resume with the same ones")
         if saved.get("version") != __version__ or "bins" not in saved:
             raise UserError(f"--resume: {ckpt_path} was written by vibro-openmm "
                             f"{saved.get('version', '(unknown)')} without the state this version "
                             f"({__version__}) keeps; run again without --resume")
+        if saved["fingerprint"] != job["fingerprint"]:
+            raise UserError(f"--resume: {ckpt_path} belongs to another scene or other options "
+                            "(engine, platform, precision, duration); resume with the same ones")
         try:
             system = DEMSystem.from_state(saved["system"])
             engine = make_engine(system, scheme, dt, opts)

@@ -431,8 +431,8 @@ def test_guard_overlap_is_the_largest_overlap(sizes, platform):
     media with no contact, one media pair pressed to 0.4% of its smaller radius and one medium
     pressed into a wall of pseudo-particles by 0.6% (a boundary contact is the larger); one media
     size (the host search's closest pair decides) and three. Both ways the engine measures it:
-    the plugin force's maximum of its last evaluation (single precision on GPUs) and the host
-    search of the initial check."""
+    the plugin force's overlap record (single precision on GPUs) and the host search of the
+    initial check."""
     from vibro_openmm.validation import box_walls, make_system
     rng = np.random.default_rng(4)
     r_max = max(sizes)
@@ -464,10 +464,9 @@ def test_guard_overlap_is_the_largest_overlap(sizes, platform):
     assert engine.max_overlap_fraction(search=True) == pytest.approx(wall, rel=1e-9)
     assert engine.max_overlap_fraction() == pytest.approx(wall, rel=1e-9)  # no step yet: searched
     engine.context.getState(getForces=True)                     # one force evaluation
-    assert engine.force.getMaxOverlapFraction(engine.context) == pytest.approx(wall, rel=1e-5)
-    engine.step(1)                                              # the guard now reads the force's
-    assert engine.max_overlap_fraction() == pytest.approx(engine.max_overlap_fraction(search=True),
-                                                          rel=1e-5)
+    record = engine.force.getStepMaxOverlapFractions(engine.context)
+    assert record == [pytest.approx(wall, rel=1e-5)]
+    assert engine.force.getStepMaxOverlapFractions(engine.context) == []  # read, so cleared
 
 
 def test_a_still_bed_is_searched_for_the_free_fall_landing():

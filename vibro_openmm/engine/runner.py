@@ -235,14 +235,16 @@ class OpenMMEngine:
     def max_overlap_fraction(self, search=False):
         """Largest contact overlap over the smaller radius of its pair, at the current state.
 
-        Where the System has the plugin force it is the force's measure of its last evaluation
-        (``DEMContactForce.getMaxOverlapFraction``: the pair kernel keeps the maximum, one number
-        is read; single precision on CUDA and OpenCL), which the integrator took at the state it
-        ended on. Otherwise -- no plugin force, no :meth:`step` since the state was set (the
-        initial state, a restored one), or ``search`` -- the pairs are searched on the host.
+        Where the System has the plugin force it is the largest overlap of the force evaluations
+        of the last step, as the plugin force records it (the last element of
+        ``DEMContactForce.getStepMaxOverlapFractions``, which this read clears: 0 where no step
+        ran since the last read; single precision on CUDA and OpenCL). Otherwise -- no plugin
+        force, no :meth:`step` since the state was set (the initial state, a restored one), or
+        ``search`` -- the pairs are searched on the host.
         """
         if self.force is not None and self._evaluated and not search:
-            return float(self.force.getMaxOverlapFraction(self.context))
+            record = self.force.getStepMaxOverlapFractions(self.context)
+            return float(record[-1]) if record else 0.0
         s = self.system
         x = self.positions
         n = s.n_media
@@ -381,7 +383,9 @@ class OpenMMEngine:
         self.context.loadCheckpoint(state["checkpoint"])
         self._evaluated = False
         if self.force is not None:
-            self.force.getEvents(self.context)  # discard events of the abandoned trajectory
+            # discard the events and the overlap record of the abandoned trajectory
+            self.force.getEvents(self.context)
+            self.force.getStepMaxOverlapFractions(self.context)
             self.force.setContactState(self.context,
                                        np.asarray(state["contacts"], dtype=np.float64).tolist())
         self._pending = [e.copy() for e in state["events"]]

@@ -89,6 +89,8 @@ public:
     static const int NumContactStateFields = 10;
     /** Number of doubles of the header of getContactState(). */
     static const int NumContactStateHeader = 2;
+    /** Most elements of getStepMaxOverlapFractions() (steps between two calls). */
+    static const int MaxOverlapRecordSteps = 1 << 20;
     /**
      * Create a DEMContactForce.
      *
@@ -216,12 +218,25 @@ public:
     /** Replace the open-contact state of a context by one from getContactState(). */
     void setContactState(OpenMM::Context& context, const std::vector<double>& state);
     /**
-     * The largest overlap among the contacts of the context's last force evaluation, as a fraction
-     * of the smaller radius of its pair (media pairs and boundary contacts alike; 0 without a
-     * contact or before the first evaluation). On CUDA and OpenCL it is kept in single precision.
-     * The engine's guard reads it once per block instead of searching the pairs on the host.
+     * Return and clear the overlap record of a context: the largest overlap of each step since the
+     * previous call, for a run's overlap guard, which reads it once per block and so sees every
+     * evaluation of every step without a download per step.
+     *
+     * Element k is the largest overlap delta = R_i + R_j - d (a boundary contact's d measured from
+     * its sphere centre c_j) over the smaller radius of its pair, a dimensionless fraction (media
+     * pairs and boundary contacts alike; 0 where no pair touched), among the contacts of every
+     * evaluation that computed forces while the context's step count (Context::getStepCount) was
+     * c + k, c being the step count at the previous call (0 before the first call). An integrator
+     * that advances the step count after each step's evaluations, as DEMAdamsIntegrator and
+     * OpenMM's CustomIntegrator do, so puts every evaluation of its (k + 1)-th step after the call
+     * into element k: the start-up stages, predictor and corrector alike. Evaluations at a step
+     * count below c (a checkpoint of an earlier state loaded since) go to element 0, those from
+     * c + MaxOverlapRecordSteps - 1 on to the last element; evaluations of the energy alone
+     * (getState with energy and without forces) are not recorded. The vector ends at the last step
+     * evaluated (empty when nothing was). On CUDA and OpenCL the record is kept in single precision
+     * on the device and downloaded only here.
      */
-    double getMaxOverlapFraction(OpenMM::Context& context);
+    std::vector<double> getStepMaxOverlapFractions(OpenMM::Context& context);
     /** Always false: DEM sections are not periodic. */
     bool usesPeriodicBoundaryConditions() const {
         return false;

@@ -35,6 +35,10 @@ namespace VibroOpenMM {
  *   medium particle) within one sample, samples in time order.
  * - All indices crossing this interface (events, contact state) are System particle indices, whatever
  *   order the platform keeps its atoms in.
+ * - Overlap record: execute() with includeForces folds the largest overlap fraction of its contacts
+ *   into the record's element for the context's step count (ContextImpl::getStepCount) less the
+ *   record's origin, by a maximum; the record lives with the kernel (on the device for GPU
+ *   platforms) and is only copied to the host by getStepMaxOverlapFractions().
  */
 class CalcDEMContactForceKernel : public OpenMM::KernelImpl {
 public:
@@ -73,8 +77,11 @@ public:
     virtual void getContactState(OpenMM::ContextImpl& context, std::vector<double>& state) = 0;
     /** Replace the open-contact state (layout: DEMContactForce::getContactState). */
     virtual void setContactState(OpenMM::ContextImpl& context, const std::vector<double>& state) = 0;
-    /** The largest overlap of the last evaluation (DEMContactForce::getMaxOverlapFraction). */
-    virtual double getMaxOverlapFraction(OpenMM::ContextImpl& context) = 0;
+    /**
+     * Move the overlap record into fractions (replaced) and clear it; the step count of the context
+     * now becomes the record's origin (layout: DEMContactForce::getStepMaxOverlapFractions).
+     */
+    virtual void getStepMaxOverlapFractions(OpenMM::ContextImpl& context, std::vector<double>& fractions) = 0;
 };
 
 /**
@@ -83,9 +90,10 @@ public:
  *
  * Contract: execute() takes exactly the stages of the CustomIntegrator of
  * vibro_openmm/engine/integrators.py (scheme abm4_pece / abm4_pec) and evaluates the forces through
- * ContextImpl::calcForcesAndEnergy at the same states. The Adams history and the accumulated angles
- * live with the kernel, indexed like the System's particles wherever the platform keeps its atoms,
- * and go into checkpoints.
+ * ContextImpl::calcForcesAndEnergy at the same states, then advances the context's step count by one
+ * (as OpenMM's integrators do; DEMContactForce's overlap record counts steps by it). The Adams
+ * history and the accumulated angles live with the kernel, indexed like the System's particles
+ * wherever the platform keeps its atoms, and go into checkpoints.
  */
 class IntegrateDEMAdamsStepKernel : public OpenMM::KernelImpl {
 public:

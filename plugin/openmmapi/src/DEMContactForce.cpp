@@ -151,6 +151,9 @@ void DEMContactForce::setContactState(Context& context, const vector<double>& st
     dynamic_cast<DEMContactForceImpl&>(getImplInContext(context)).setContactState(getContextImpl(context), state);
 }
 
-double DEMContactForce::getMaxOverlapFraction(Context& context) {
-    return dynamic_cast<DEMContactForceImpl&>(getImplInContext(context)).getMaxOverlapFraction(getContextImpl(context));
+vector<double> DEMContactForce::getStepMaxOverlapFractions(Context& context) {
+    vector<double> fractions;
+    dynamic_cast<DEMContactForceImpl&>(getImplInContext(context)).getStepMaxOverlapFractions(getContextImpl(context),
+                                                                                           fractions);
+    return fractions;
 }

@@ -69,8 +69,8 @@ void DEMContactForceImpl::setContactState(ContextImpl& context, const vector<dou
     kernel.getAs<CalcDEMContactForceKernel>().setContactState(context, state);
 }
 
-double DEMContactForceImpl::getMaxOverlapFraction(ContextImpl& context) {
-    return kernel.getAs<CalcDEMContactForceKernel>().getMaxOverlapFraction(context);
+void DEMContactForceImpl::getStepMaxOverlapFractions(ContextImpl& context, vector<double>& fractions) {
+    kernel.getAs<CalcDEMContactForceKernel>().getStepMaxOverlapFractions(context, fractions);
 }
 
 void DEMContactForceImpl::getParticleArrays(const DEMContactForce& force, vector<double>& radius, vector<int>& type,

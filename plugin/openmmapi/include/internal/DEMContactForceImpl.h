@@ -31,7 +31,7 @@ public:
     void drainEvents(OpenMM::ContextImpl& context, std::vector<double>& events);
     void getContactState(OpenMM::ContextImpl& context, std::vector<double>& state);
     void setContactState(OpenMM::ContextImpl& context, const std::vector<double>& state);
-    double getMaxOverlapFraction(OpenMM::ContextImpl& context);
+    void getStepMaxOverlapFractions(OpenMM::ContextImpl& context, std::vector<double>& fractions);
     /**
      * The particle parameters of a force as plain arrays in System order, for the kernels of every
      * platform (each resized to the force's particle count): radius (mm), type, role, body, segment,

@@ -43,6 +43,9 @@ public:
     static const int SplitTarget = 65536;
     /** Cells of an atom's half shell (the pair kernel's DEM_CELLS): at most this many work items per atom. */
     static const int CellsPerAtom = 5;
+    /** Steps the overlap record holds before it grows (it doubles, up to
+     * DEMContactForce::MaxOverlapRecordSteps). */
+    static const int OverlapRecordCapacity = 4096;
     CommonCalcDEMContactForceKernel(std::string name, const OpenMM::Platform& platform, OpenMM::ComputeContext& cc);
     ~CommonCalcDEMContactForceKernel();
     void initialize(const OpenMM::System& system, const DEMContactForce& force);
@@ -51,7 +54,7 @@ public:
     void drainEvents(OpenMM::ContextImpl& context, std::vector<double>& events);
     void getContactState(OpenMM::ContextImpl& context, std::vector<double>& state);
     void setContactState(OpenMM::ContextImpl& context, const std::vector<double>& state);
-    double getMaxOverlapFraction(OpenMM::ContextImpl& context);
+    void getStepMaxOverlapFractions(OpenMM::ContextImpl& context, std::vector<double>& fractions);
 private:
     class ForceInfo;
     class ReorderListener;
@@ -59,6 +62,9 @@ private:
     void uploadParticles();
     void uploadPairTable(const DEMContactForce& force);
     void createKernels(OpenMM::ContextImpl& context);
+    /** The overlap record's element of an evaluation at the context's step count now (the record
+     * grown to hold it, its length raised to include it). */
+    int overlapRecordStep(OpenMM::ContextImpl& context);
     /** Size the torus of cell lists from the atoms' extent now (numCells, cellHead; docs/gpu.md);
      * returns log2 of its columns. */
     int layCellLists();
@@ -84,12 +90,18 @@ private:
     double lastSampleTime;
     bool hasSampled;
     int samples;
+    // The overlap record's origin (the context's step count at the last read) and its length (the
+    // last element an evaluation wrote + 1), on the host.
+    long long overlapOrigin;
+    int overlapSteps;
     OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams;
     OpenMM::ComputeArray boundaryBody; // body of each System particle (-1 for media)
     OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose; // open contacts with body surfaces
     OpenMM::ComputeArray touchCount, touchPartner, touchA, touchB, lostCount; // the boundary pairs of a sample
     OpenMM::ComputeArray eventCount, eventIds, eventA, eventB;
-    OpenMM::ComputeArray maxOverlap; // float bits of the largest overlap / smaller radius (an int)
+    // the overlap record: per step since the last read, the float bits (as an int) of the largest
+    // overlap / smaller radius; zeroed at the read, not before each evaluation
+    OpenMM::ComputeArray stepOverlap;
     OpenMM::ComputeArray cellHead, cellNext; // cell lists: first atom + 1 of each, next atom + 1 (0: end of the list)
     OpenMM::ComputeArray nextChunk; // the pair kernel's chunks handed out beyond its launch's work groups
     OpenMM::ComputeKernel linkCellsKernel, pairKernel, closeKernel, rotationKernel;

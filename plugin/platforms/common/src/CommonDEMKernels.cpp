@@ -65,7 +65,8 @@ CommonCalcDEMContactForceKernel::CommonCalcDEMContactForceKernel(string name, co
     : CalcDEMContactForceKernel(name, platform), cc(cc), hasInitializedKernels(false), useDouble(false),
       includeElastic(true), numParticles(0), numTypes(0), normalLaw(0), tangentialLaw(0), rollingLaw(0),
       eventCapacity(0), threads(0), energyThreads(0), blockSize(0), split(1), numCells(0), cutoff(0),
-      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), samples(0) {
+      candidateReach(0), cellSize(0), lastSampleTime(-1.0), hasSampled(false), samples(0), overlapOrigin(0),
+      overlapSteps(0) {
 }
 
 CommonCalcDEMContactForceKernel::~CommonCalcDEMContactForceKernel() {
@@ -178,7 +179,7 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     touchB.initialize(cc, slots, 4 * mixedSize, "demTouchB");
     lostCount.initialize<int>(cc, 1, "demLostCount");
     eventCount.initialize<int>(cc, 1, "demEventCount");
-    maxOverlap.initialize<int>(cc, 1, "demMaxOverlap");
+    stepOverlap.initialize<int>(cc, OverlapRecordCapacity, "demStepOverlap");
     nextChunk.initialize<int>(cc, 1, "demNextChunk");
     eventIds.initialize<mm_int4>(cc, eventCapacity, "demEventIds");
     eventA.initialize(cc, eventCapacity, 4 * mixedSize, "demEventA");
@@ -186,7 +187,6 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     cellNext.initialize<int>(cc, padded, "demCellNext");
     // zeroed by the context before every evaluation, in the launch that clears its force buffers
     // (the cell lists too, from the first evaluation: layCellLists)
-    cc.addAutoclearBuffer(maxOverlap);
     cc.addAutoclearBuffer(nextChunk);
 
     uploadParticles();
@@ -205,7 +205,7 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     touchCount.upload(vector<int>(touchCount.getSize(), 0));
     lostCount.upload(vector<int>(1, 0));
     eventCount.upload(vector<int>(1, 0));
-    maxOverlap.upload(vector<int>(1, 0));
+    stepOverlap.upload(vector<int>(OverlapRecordCapacity, 0));
     nextChunk.upload(vector<int>(1, 0));
     cc.addReorderListener(new ReorderListener(*this));
 }
@@ -358,7 +358,8 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(); // 23: invCellSize
     pairKernel->addArg(radiusRole);
     pairKernel->addArg(); // 25: checkSquared
-    pairKernel->addArg(maxOverlap);
+    pairKernel->addArg(stepOverlap);
+    pairKernel->addArg(); // 27: overlapStep
     pairKernel->addArg(split);
     pairKernel->addArg(nextChunk);
 
@@ -444,6 +445,7 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
         pairKernel->setArg(25, (float) check);
     setMixedArg(linkCellsKernel, 2, 1.0 / cellSize);
     setMixedArg(pairKernel, 23, 1.0 / cellSize);
+    pairKernel->setArg(27, includeForces ? overlapRecordStep(context) : -1);
     linkCellsKernel->execute(numParticles);
     pairKernel->execute(includeEnergy ? energyThreads : threads, blockSize);
     if (requestSample) {
@@ -456,16 +458,40 @@ double CommonCalcDEMContactForceKernel::execute(ContextImpl& context, bool inclu
     return 0.0;
 }
 
-double CommonCalcDEMContactForceKernel::getMaxOverlapFraction(ContextImpl& context) {
-    if (numParticles == 0)
-        return 0.0;
-    ContextSelector selector(cc);
-    // the pair kernel keeps the float's bits as an int: non-negative floats order as their bits
-    int bits = 0;
-    maxOverlap.download(&bits);
-    float fraction;
-    memcpy(&fraction, &bits, sizeof(float));
-    return fraction;
+int CommonCalcDEMContactForceKernel::overlapRecordStep(ContextImpl& context) {
+    const int step = (int) min((long long) DEMContactForce::MaxOverlapRecordSteps - 1,
+                               max(0LL, context.getStepCount() - overlapOrigin));
+    if (step >= (int) stepOverlap.getSize()) {
+        // rare (a read at least every OverlapRecordCapacity steps never gets here): keep what the
+        // record holds in an array twice as long, or as long as the step needs
+        vector<int> kept;
+        stepOverlap.download(kept);
+        const int size = min(DEMContactForce::MaxOverlapRecordSteps, max(2 * (int) kept.size(), step + 1));
+        kept.resize(size, 0);
+        stepOverlap.resize(size);
+        stepOverlap.upload(kept);
+        pairKernel->setArg(26, stepOverlap);
+    }
+    overlapSteps = max(overlapSteps, step + 1);
+    return step;
+}
+
+void CommonCalcDEMContactForceKernel::getStepMaxOverlapFractions(ContextImpl& context, vector<double>& fractions) {
+    fractions.assign(overlapSteps, 0.0);
+    if (overlapSteps > 0) {
+        ContextSelector selector(cc);
+        // the pair kernel keeps the floats' bits as ints: non-negative floats order as their bits
+        vector<int> bits;
+        stepOverlap.download(bits);
+        for (int k = 0; k < overlapSteps; k++) {
+            float fraction;
+            memcpy(&fraction, &bits[k], sizeof(float));
+            fractions[k] = fraction;
+        }
+        cc.clearBuffer(stepOverlap);
+    }
+    overlapSteps = 0;
+    overlapOrigin = context.getStepCount();
 }
 
 void CommonCalcDEMContactForceKernel::drainEvents(ContextImpl& context, vector<double>& events) {

@@ -40,7 +40,7 @@ public:
     void drainEvents(OpenMM::ContextImpl& context, std::vector<double>& events);
     void getContactState(OpenMM::ContextImpl& context, std::vector<double>& state);
     void setContactState(OpenMM::ContextImpl& context, const std::vector<double>& state);
-    double getMaxOverlapFraction(OpenMM::ContextImpl& context);
+    void getStepMaxOverlapFractions(OpenMM::ContextImpl& context, std::vector<double>& fractions);
     /** The per-pair quantities of one boundary pair in contact that enter the event statistics. */
     struct BoundaryContact {
         int medium, boundary;
@@ -114,6 +114,10 @@ private:
     std::vector<char> threadMoved;
     std::vector<std::vector<BoundaryContact> > threadContacts;
     bool wantContacts;
+    // overlap record (DEMContactForce::getStepMaxOverlapFractions): element k, the largest
+    // threadOverlap of the evaluations with forces at step count overlapOrigin + k
+    std::vector<double> stepOverlap;
+    long long overlapOrigin;
     // events
     std::vector<std::pair<std::pair<int, int>, OpenContact> > openContacts; // sorted by key (medium, body)
     std::vector<double> events;

@@ -483,6 +483,7 @@ void ReferenceIntegrateDEMAdamsStepKernel::execute(ContextImpl& context, const D
         adamsStep(context, time);
     nstep++;
     time = t0 + (double) nstep * dt;
+    context.setStepCount(context.getStepCount() + 1);
 }
 
 double ReferenceIntegrateDEMAdamsStepKernel::computeKineticEnergy(ContextImpl& context, const DEMAdamsIntegrator& integrator) {

@@ -39,7 +39,8 @@ static vector<Vec3>& extractForces(ContextImpl& context) {
 ReferenceCalcDEMContactForceKernel::ReferenceCalcDEMContactForceKernel(string name, const Platform& platform,
                                                                        shared_ptr<DEMThreadTeam> team)
     : CalcDEMContactForceKernel(name, platform), numParticles(0), numTypes(0), numThreads(team ? team->size() : 1),
-      listValid(false), skin(0), team(team), wantContacts(false), lastSampleTime(-1.0), hasSampled(false) {
+      listValid(false), skin(0), team(team), wantContacts(false), overlapOrigin(0), lastSampleTime(-1.0),
+      hasSampled(false) {
 }
 
 void ReferenceCalcDEMContactForceKernel::readParameters(const DEMContactForce& force) {
@@ -413,8 +414,10 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
     threadOverlap[thread] = worstOverlap;
 }
 
-double ReferenceCalcDEMContactForceKernel::getMaxOverlapFraction(ContextImpl& context) {
-    return threadOverlap.empty() ? 0.0 : *max_element(threadOverlap.begin(), threadOverlap.end());
+void ReferenceCalcDEMContactForceKernel::getStepMaxOverlapFractions(ContextImpl& context, vector<double>& fractions) {
+    fractions.swap(stepOverlap);
+    stepOverlap.clear();
+    overlapOrigin = context.getStepCount();
 }
 
 double ReferenceCalcDEMContactForceKernel::execute(ContextImpl& context, bool includeForces, bool includeEnergy) {
@@ -445,6 +448,14 @@ double ReferenceCalcDEMContactForceKernel::execute(ContextImpl& context, bool in
         buildList(pos, vel);
     vector<Vec3>& forces = extractForces(context);
     runTeam([&](int range) { computeRows(range); });
+    if (includeForces) {
+        // the overlap record: this evaluation's largest overlap into the element of its step
+        const long long step = min((long long) DEMContactForce::MaxOverlapRecordSteps - 1,
+                                   max(0LL, context.getStepCount() - overlapOrigin));
+        if ((size_t) step >= stepOverlap.size())
+            stepOverlap.resize(step + 1, 0.0);
+        stepOverlap[step] = max(stepOverlap[step], *max_element(threadOverlap.begin(), threadOverlap.end()));
+    }
     if (includeForces)
         runTeam([&](int range) {
             // Sum the buffers that cover each particle of this range's rows, in range order.

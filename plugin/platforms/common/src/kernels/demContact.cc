@@ -297,8 +297,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         int doSample, GLOBAL int* RESTRICT touchCount, GLOBAL int* RESTRICT touchPartner,
         GLOBAL mixed4* RESTRICT touchA, GLOBAL mixed4* RESTRICT touchB, GLOBAL int* RESTRICT lostCount,
         GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
-        GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split,
-        GLOBAL int* RESTRICT nextChunk) {
+        GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT stepOverlap,
+        int overlapStep, int split, GLOBAL int* RESTRICT nextChunk) {
     const int numChunks = (NUM_ATOMS*split+LOCAL_SIZE-1)/LOCAL_SIZE;
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
@@ -351,7 +351,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
     }
     if (includeEnergy)
         energyBuffer[GLOBAL_ID] += energy;
-    // the largest overlap of the work group, one atomic per group (every thread gets here)
+    // the largest overlap of the work group into the overlap record's element of this step, one
+    // atomic per group (every thread gets here); overlapStep < 0: an evaluation without forces
     localWorst[LOCAL_ID] = (float) worst;
     SYNC_THREADS;
     if (LOCAL_ID == 0) {
@@ -359,8 +360,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         for (int k = 0; k < LOCAL_SIZE; k++)
             if (localWorst[k] > groupWorst)
                 groupWorst = localWorst[k];
-        if (groupWorst > 0)
-            demAtomicMaxFloat(maxOverlap, groupWorst);
+        if (groupWorst > 0 && overlapStep >= 0)
+            demAtomicMaxFloat(&stepOverlap[overlapStep], groupWorst);
     }
 }
 

@@ -332,6 +332,7 @@ def _edit(path, value):
     (_edit(["contact", "normal"], "hertz_tsuji"), "contact model"),
     (_edit(["integrator", "scheme"], "abm4_pec"), "integrator scheme"),
     (_edit(["run", "duration_ms"], 3.0), "run.duration_ms"),
+    (_edit(["run", "overlap_limit"], 0.2), "run.overlap_limit"),
     (_edit(["environment", "gravity_m_s2"], [0.0, -5.0]), "gravity"),
 ])
 def test_sections_of_different_regimes_are_refused(tmp_path, edit, message):

@@ -410,7 +410,8 @@ def test_platform_names_ignore_case():
 
 def test_run_past_the_stability_limit_is_stopped_when_media_escape():
     """Forced past the limit, an elastic bed blows up and the balls leave through the walls: the
-    guard stops it rather than letting it finish silently (benchmarks/README.md, stability)."""
+    guards stop it rather than letting it finish silently (benchmarks/README.md, stability); the
+    serial engine's overlap guard sees the first overlap too deep, at step 2."""
     system = vibrating_box(100, SOFT, ELASTIC_MODEL, restitution=1.0, friction=0.0, speed=0.5,
                            gap=0.02, fill=0.97)
     t_c = float(np.nanmin(system.table.contact_time))
@@ -419,7 +420,7 @@ def test_run_past_the_stability_limit_is_stopped_when_media_escape():
     with pytest.raises(GuardError, match="left the container|overlap|non-finite"):
         engine.run_blocks(400 * t_c, block_steps=20)
     serial = SerialEngine(system, "abm4_pec", dt=0.3 * t_c, allow_unstable=True)
-    with pytest.raises(FloatingPointError):
+    with pytest.raises(GuardError, match="at step 2 .* the time step dt = .* too long"):
         serial.run(400 * t_c)
 
 
@@ -461,12 +462,14 @@ def test_guard_overlap_is_the_largest_overlap(sizes, platform):
     gap = np.hypot(*(positions[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
     wall = np.max((radius[:, None] + r_wall - gap) / radius[:, None])
     assert media == pytest.approx(0.004, rel=1e-6) and wall == pytest.approx(0.006, rel=1e-6)
-    assert engine.max_overlap_fraction(search=True) == pytest.approx(wall, rel=1e-9)
-    assert engine.max_overlap_fraction() == pytest.approx(wall, rel=1e-9)  # no step yet: searched
+    assert engine.max_overlap_fraction() == pytest.approx(wall, rel=1e-9)  # the host search
     engine.context.getState(getForces=True)                     # one force evaluation
     record = engine.force.getStepMaxOverlapFractions(engine.context)
     assert record == [pytest.approx(wall, rel=1e-5)]
     assert engine.force.getStepMaxOverlapFractions(engine.context) == []  # read, so cleared
+    engine.step(1)            # the guard reads the record of the step's evaluations (x0 and x1)
+    assert engine.peak_overlap_fraction == pytest.approx(max(wall, engine.max_overlap_fraction()),
+                                                         rel=1e-5)
 
 
 def test_a_still_bed_is_searched_for_the_free_fall_landing():

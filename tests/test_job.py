@@ -61,6 +61,7 @@ same_as = "box"
 [run]
 duration_ms = 8.0
 settle = false
+overlap_limit = 0.25   # the soft material presses 0.1-0.2 R deep (settling, stiffness_scale 0.1)
 
 [output]
 checkpoint_minutes = 1e-6

@@ -594,7 +594,8 @@ def test_guard_during_an_impact():
     """A fast impact: the design speed 1.5 v makes the search depth clip at 25% of R, so the limit
     is OVERLAP_LIMIT (10% of R). The elastic head-on overlap (15 m v^2 / (16 E* sqrt(R*)))^(2/5)
     reaches 0.1 R at v_lim; at 0.97 v_lim the impact runs through, at 1.03 v_lim the engine stops
-    with the message naming the time step."""
+    with the message saying that the default time step resolves the contact: the overlap is the
+    soft ball's, not the time step's."""
     r = 1.5
     m = 4.0 / 3.0 * math.pi * r ** 3 * SOFT.density
     r_star = r * 1.5e4 / (r + 1.5e4)
@@ -615,8 +616,10 @@ def test_guard_during_an_impact():
             assert eng.velocities[0, 1] == pytest.approx(speed, rel=1e-3)
             continue
         with pytest.raises(GuardError, match=(
-                r"^an overlap of 0\.1\d* of the particle radius at t = [0-9.e-]+ ms exceeds the "
-                r"limit 0\.1: the time step dt = [0-9.e-]+ ms is probably too large")):
+                r"^an overlap of 0\.1\d* of the particle radius at step \d+ \(t = [0-9.e-]+ ms\) "
+                r"exceeds the limit 0\.1: the time step dt = [0-9.e-]+ ms is 0\.02 of the shortest "
+                r"contact time [0-9.e-]+ ms, the default 0\.02 of it or less, so it resolves the "
+                r"contacts and is not the likely cause: the media press this deep")):
             for _ in range(n):
                 eng.step(1)
         assert eng.time < 0.5

@@ -35,6 +35,7 @@ from .checkpoint import read_checkpoint, write_checkpoint
 from .contact import effective_modulus
 from .errors import RunInterrupted, UserError
 from .events import concatenate_events
+from .guard import OVERLAP_LIMIT
 from .interrupts import DeferredSignals
 from .progress import PhaseProgress
 from .section import build_section, check_start, initial_overlaps
@@ -53,7 +54,8 @@ from .timestep import ACCURACY_WARNINGS, check_stability, steps_covering
 
 ENGINES = ("openmm", "serial")
 PROGRESS_MODES = ("bar", "quiet", "jsonl")
-#: Largest number of steps between two progress reports / guard checks.
+#: Largest number of steps between two progress reports (the guards judge every step of a block
+#: at its end).
 MAX_BLOCK_STEPS = 2000
 CHECKPOINT = "checkpoint.h5"
 #: Keys of the scene's technology table that set the statistics, not the models.
@@ -150,16 +152,19 @@ def check_options(opts):
                         "GPU that CUDA or OpenCL sees)")
 
 
-def make_engine(system, scheme, dt, opts):
+def make_engine(system, scheme, dt, opts, overlap_limit=OVERLAP_LIMIT):
     """The engine of a run: the serial engine or an OpenMMEngine with the options' platform,
-    precision, device and integrator (dt in ms)."""
+    precision, device and integrator (dt in ms), its overlap guard at ``overlap_limit`` (a
+    fraction of the radius: ``run.overlap_limit`` in a job's settling, stiffening and vibration
+    run)."""
     if opts.engine == "serial":
         from .serial import SerialEngine
-        return SerialEngine(system, scheme, dt, allow_unstable=opts.force)
+        return SerialEngine(system, scheme, dt, allow_unstable=opts.force,
+                            overlap_limit=overlap_limit)
     from .engine.runner import OpenMMEngine
     return OpenMMEngine(system, scheme, dt, platform=opts.platform, precision=opts.precision,
                         allow_unstable=opts.force, device_index=opts.device_index,
-                        integrator_impl=opts.integrator_impl)
+                        integrator_impl=opts.integrator_impl, overlap_limit=overlap_limit)
 
 
 def job_fingerprint(scene_toml, opts, duration, until_converged):
@@ -315,7 +320,8 @@ def settle_section(section, opts, scheme, dt):
 
     try:
         result = loading.settle(soft, section.bodies,
-                                lambda s: make_engine(s, scheme, soft_dt, opts),
+                                lambda s: make_engine(s, scheme, soft_dt, opts,
+                                                      run["overlap_limit"]),
                                 max_time=run["settle_max_ms"], on_check=on_check)
     finally:
         for b in bar:
@@ -335,7 +341,7 @@ def settle_section(section, opts, scheme, dt):
               "settle_wall_s": float(result.wall_time),
               "packing_fraction": float(result.bed.packing_fraction),
               "fill_height_mm": float(result.bed.fill_height)}
-    settled, stiffen_record = stiffen(settled, factor, scheme, dt, opts)
+    settled, stiffen_record = stiffen(settled, factor, scheme, dt, opts, run["overlap_limit"])
     record.update(stiffen_record)
     return settled, record
 
@@ -357,7 +363,7 @@ def stiffening_factors(softening):
     return [float(softening ** (1.0 - k / stages)) for k in range(1, stages + 1)]
 
 
-def stiffen(system, softening, scheme, dt, opts):
+def stiffen(system, softening, scheme, dt, opts, overlap_limit=OVERLAP_LIMIT):
     """Bring media settled at the moduli x ``softening`` to the real moduli, at rest.
 
     A bed settled soft carries its weight at overlaps (1/softening)^(2/3) times those of the real
@@ -382,6 +388,8 @@ def stiffen(system, softening, scheme, dt, opts):
     dt : float
         Vibration time step, ms.
     opts : JobOptions
+    overlap_limit : float
+        The engines' overlap limit, a fraction of the radius (``run.overlap_limit``).
 
     Returns
     -------
@@ -410,7 +418,7 @@ def stiffen(system, softening, scheme, dt, opts):
             rest, table=table, drag_linear=system.drag_linear + drag,
             drag_angular=system.drag_angular + drag,
             positions=np.vstack([positions, rest.positions[n:]]))
-        engine = make_engine(stage, scheme, dt * tc / real_tc, opts)
+        engine = make_engine(stage, scheme, dt * tc / real_tc, opts, overlap_limit)
         engine.run(STIFFEN_CONTACT_TIMES * tc)
         positions = np.array(engine.positions[:n])
         bar.update(k, f"stage {k} of {len(factors)}, moduli x {factor:.3g}", stage=k,
@@ -672,7 +680,7 @@ def run_job(scene, out_dir, opts=None):
                             f"({__version__}) keeps; run again without --resume")
         try:
             system = DEMSystem.from_state(saved["system"])
-            engine = make_engine(system, scheme, dt, opts)
+            engine = make_engine(system, scheme, dt, opts, scene.data["run"]["overlap_limit"])
             engine.set_state(saved["engine"])
             stats, fields, bins = restore_statistics(section, system, total, dt, job["window"],
                                                      saved)
@@ -691,7 +699,7 @@ def run_job(scene, out_dir, opts=None):
                             "--resume in a new directory") from None
     else:
         system, settle_record = settle_section(section, opts, scheme, dt)
-        engine = make_engine(system, scheme, dt, opts)
+        engine = make_engine(system, scheme, dt, opts, scene.data["run"]["overlap_limit"])
         stats, fields, bins = job_statistics(section, system, total, dt, job["window"])
         monitor = ConvergenceMonitor(job["convergence"]) if job["convergence"] else None
         done, all_events, wall_before, traj_frames, vtk_frames = 0, [], 0.0, 0, 0

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from . import contact, units
 from .errors import UserError, read_user_text
+from .guard import OVERLAP_LIMIT
 from .motion import Harmonic, MotionLaw, RotationHarmonic
 from .schema import REQUIRED, Key, Table, check, reference_markdown
 from .technology import convergence
@@ -298,6 +299,15 @@ SCENE_SCHEMA = {
         "max_duration_ms": Key("float", None, "with until_converged: the longest simulated time "
                                "of the vibration run, ms (default: duration_ms; --duration, "
                                "where given, sets it)", **POSITIVE),
+        "overlap_limit": Key("float", OVERLAP_LIMIT, "largest overlap the guard allows, as a "
+                             "fraction of the smaller radius of a contact's pair: settling, "
+                             "stiffening and the vibration run stop at the first step whose force "
+                             "evaluations press deeper, whatever the output intervals (the "
+                             "contact laws assume small overlaps: steel balls at 1 m/s overlap "
+                             "about 0.002, a soft test material about 0.06); the OpenMM engine "
+                             "lowers it to the depth its contact search covers (docs/engine.md, "
+                             "guards)",
+                             check=lambda v: 0 < v <= 0.5, allowed="a number in (0, 0.5]"),
         "settle": Key("bool", True, "let placed media settle under gravity with the bodies at "
                       "rest before the vibration starts, until they are at rest "
                       "(vibro_openmm.loading.settle), then stiffened to the real moduli in "

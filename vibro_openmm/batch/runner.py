@@ -95,7 +95,8 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
     ------
     UserError
         Anything ``run_job`` refuses, and sections that cannot be batched (:func:`check_batchable`:
-        the field is named), durations that differ, or a scene run until converged
+        the field is named), durations or overlap limits (``run.overlap_limit``) that differ, or
+        a scene run until converged
         (``run.until_converged``: its duration is not known in advance), or a scene with
         ``output.vtk_interval_steps`` (a batch writes no ParaView series during the run).
     """
@@ -137,6 +138,12 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             raise UserError(f"{names[k]}: run.duration_ms = {j['duration']} ms differs from "
                             f"{names[0]}'s {jobs[0]['duration']} ms; batch only runs of one "
                             "duration (or give --duration)")
+    limit = scenes[0].data["run"]["overlap_limit"]
+    for k, scene in enumerate(scenes):
+        if scene.data["run"]["overlap_limit"] != limit:
+            raise UserError(f"{names[k]}: run.overlap_limit = {scene.data['run']['overlap_limit']}"
+                            f" differs from {names[0]}'s {limit}; one overlap guard watches every "
+                            "section of a batch: give the scenes one limit")
     for k, j in enumerate(jobs):
         if j["window"].warning:
             J.say(opts, {"phase": "warning", "section": k, "warning": j["window"].warning},
@@ -173,7 +180,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
         try:
             packed = PackedSystem.from_state(saved["system"])
             layout = packed.layout
-            engine = J.make_engine(packed, scheme, dt, opts)
+            engine = J.make_engine(packed, scheme, dt, opts, limit)
             engine.set_state(saved["engine"])
             members = [_restore_member(j, system, total, dt, m) for j, system, m in
                        zip(jobs, layout.systems, saved["sections"], strict=True)]
@@ -192,7 +199,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             settled = [J.settle_section(j["section"], opts, scheme, dt) for j in jobs]
         packed, layout = pack_sections([s for s, _ in settled], dt=[dt] * len(jobs),
                                        scheme=[scheme] * len(jobs), names=names)
-        engine = J.make_engine(packed, scheme, dt, opts)
+        engine = J.make_engine(packed, scheme, dt, opts, limit)
         members = []
         for j, (system, settle_record) in zip(jobs, settled):
             stats, fields, bins = J.job_statistics(j["section"], system, total, dt, j["window"])
@@ -249,7 +256,7 @@ def run_batched(scenes, out_dirs, opts=None, *, settle="each"):
             ranges = ", ".join(f"{names[k]}: {s.media[0]}-{s.media[1] - 1}"
                                for k, s in enumerate(layout.slots))
             raise GuardError(f"{error} (batched run; packed media of the sections: "
-                             f"{ranges})") from error
+                             f"{ranges})", step=error.step) from error
 
     def record(done, events):
         per_section = split_events(events, layout)

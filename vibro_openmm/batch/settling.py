@@ -91,7 +91,8 @@ def settle_packed(sections, opts, scheme, dt, names=None):
                   "dt_ms": soft_dt, "max_ms": max(max_time)},
            f"settling {len(todo)} sections together ({n} media under gravity, bodies at rest, "
            f"moduli x {softening:g}, dt {soft_dt * 1e3:.3g} us)...")
-    engine = J.make_engine(rest, scheme, soft_dt, opts)
+    limit = min(run["overlap_limit"] for run in runs)  # one engine: the strictest
+    engine = J.make_engine(rest, scheme, soft_dt, opts, limit)
     below = [0] * len(todo)
     taken = [None] * len(todo)
     while any(t is None for t in taken):
@@ -128,7 +129,8 @@ def settle_packed(sections, opts, scheme, dt, names=None):
         record = {"settled": bool(settled), "settle_time_ms": t, "settle_wall_s": float(wall),
                   "packing_fraction": float(bed.packing_fraction),
                   "fill_height_mm": float(bed.fill_height), "settle_batched": True}
-        system, stiffen_record = J.stiffen(system, softening, scheme, dt, opts)
+        system, stiffen_record = J.stiffen(system, softening, scheme, dt, opts,
+                                           sections[k].scene.data["run"]["overlap_limit"])
         record.update(stiffen_record)
         out[k] = (system, record)
     J.say(opts, {"phase": "settled", "sections": len(todo), "wall_s": wall,

@@ -6,17 +6,21 @@
 the tests can take either. :meth:`OpenMMEngine.run_blocks` is the production loop: blocks of steps,
 events drained after each, a progress callback, and guards.
 
-Guards (checked after every block, and on the initial state):
+Guards (checked after every ``step(n)``, so after every block, and on the initial state):
 
+* an overlap deeper than :attr:`OpenMMEngine.overlap_limit` (``run.overlap_limit``, default
+  :data:`~vibro_openmm.guard.OVERLAP_LIMIT` = 10% of the smaller radius of a contact) in any force
+  evaluation of any step: the plugin force records the largest overlap of each step on the device
+  and the guard reads that record once per ``step(n)`` (:mod:`vibro_openmm.guard`), so it names the
+  first step deeper than the limit whatever the blocks; a step too large for the stiffness drives
+  particles through each other, soft media at speed press deep at any step;
 * a non-finite position or velocity;
-* an overlap deeper than :data:`OVERLAP_LIMIT` (10%) of the smaller radius of a contact (a
-  well-resolved impact of steel balls overlaps about 0.1% of the radius, one of the soft test
-  material at 1 m/s about 6%; a step too large for the stiffness drives particles through each
-  other).
+* media outside the container.
 
-A guard stops the run with :class:`GuardError` naming the likely cause (the time step against the
-contact time, or overlaps already present at the start) and restores the last good state, which
-stays the last checkpoint written. Checkpoints hold the OpenMM Context checkpoint (positions,
+A guard stops the run with :class:`~vibro_openmm.guard.GuardError` naming the likely cause (the
+time step against the contact time, deep contacts at a time step that resolves them, or overlaps
+already present at the start) and :meth:`OpenMMEngine.run_blocks` restores the last good state,
+which stays the last checkpoint written. Checkpoints hold the OpenMM Context checkpoint (positions,
 velocities, the integrator's per-DOF and global variables: the Adams history, the step count and
 the time), the plugin's open-contact state and the events not yet drained, so a resumed run
 continues exactly. Units: mm, ms, g; m/s; rad/ms; mJ.
@@ -29,21 +33,16 @@ from scipy.spatial import cKDTree
 from ..checkpoint import read_checkpoint, write_checkpoint
 from ..errors import UserError
 from ..events import concatenate_events, events_from_flat
+from ..guard import (OVERLAP_LIMIT, GuardError, check_overlap_limit, first_step_over,
+                     overlap_error, time_step_note, time_step_too_long)
 from ..timestep import resolve_time_step
-from .builder import build_system
+from .builder import build_system, design_speed
 from .integrators import INTEGRATORS, dof_layout, make_integrator
 from .native import make_native_integrator, native_unavailable
 from .platforms import choose_platform, device_properties
 
-#: Largest overlap allowed, as a fraction of the smaller radius of the pair (the Hertz laws assume
-#: small overlaps; the plugin's default cutoff finds boundary contacts to 5% plus a 5% margin).
-OVERLAP_LIMIT = 0.1
 #: Default number of steps per block of :meth:`OpenMMEngine.run_blocks`.
 BLOCK_STEPS = 1000
-
-
-class GuardError(UserError):
-    """A run stopped by a guard (non-finite state or excessive overlap)."""
 
 
 class OpenMMEngine:
@@ -71,6 +70,9 @@ class OpenMMEngine:
     device_index : int, optional
         The device to run on, among those CUDA or OpenCL sees (the ``DeviceIndex`` context
         property); ignored on CPU and Reference, which :attr:`reasons` then says.
+    overlap_limit : float
+        Largest overlap the guard allows, as a fraction of the smaller radius of a contact's pair
+        (``run.overlap_limit``); :attr:`overlap_limit` may be lower.
 
     Attributes
     ----------
@@ -78,10 +80,16 @@ class OpenMMEngine:
         What the builder included and why, and the platform and precision used.
     native : bool
         Whether the native integrator runs.
+    peak_overlap_fraction : float
+        Largest overlap of the steps the guard has judged since the engine started (a fraction
+        of the smaller radius of the pair; with the plugin force every evaluation of every step,
+        without it the states after each ``step(n)``).
     """
 
     def __init__(self, system, integrator="abm4_pece", dt=None, platform=None, precision=None,
-                 fused=None, allow_unstable=False, integrator_impl="native", device_index=None):
+                 fused=None, allow_unstable=False, integrator_impl="native", device_index=None,
+                 overlap_limit=OVERLAP_LIMIT):
+        self.requested_overlap_limit = check_overlap_limit(overlap_limit)
         if integrator not in INTEGRATORS:
             raise UserError(f"integrator = {integrator!r} is not known; use one of {INTEGRATORS}")
         if integrator_impl not in ("native", "custom"):
@@ -128,7 +136,8 @@ class OpenMMEngine:
             self.reasons.append(device_note)
         self._set_initial_state()
         self._pending = []
-        self._check(initial=True)
+        self.peak_overlap_fraction = 0.0
+        self._check()
 
     # ---------------------------------------------------------------------------------------
     # state
@@ -144,7 +153,6 @@ class OpenMMEngine:
             x[n:, 0:2], v[n:, 0:2], v[n:, 2] = p, vp, w
         self.context.setPositions(x)
         self.context.setVelocities(v)
-        self._evaluated = False  # the plugin's last evaluation is not of the current state
 
     def _state(self, **what):
         return self.context.getState(**what)
@@ -198,53 +206,61 @@ class OpenMMEngine:
     # ---------------------------------------------------------------------------------------
     # dynamics
 
+    def _contact_time(self):
+        return float(np.nanmin(self.system.table.contact_time))
+
     def _guard_cause(self):
-        return (f"the time step dt = {self.dt:g} ms is probably too large for the contact "
-                f"stiffness (shortest contact time {np.nanmin(self.system.table.contact_time):g} ms; "
-                f"use dt of 1/50 of it or less)")
+        note = time_step_note(self.dt, self._contact_time())
+        return note if time_step_too_long(self.dt, self._contact_time()) else \
+            f"{note}; check the start (overlapping or fast media) and the materials"
 
     def step(self, n=1):
         """Advance ``n`` steps of dt; raise :class:`GuardError` if the state went bad.
 
-        On a guard the engine is left at the failed state; :meth:`run_blocks` restores the last
-        good one.
+        The guards judge every step of the ``n`` at their end (the overlap guard names the first
+        step deeper than :attr:`overlap_limit`). On a guard the engine is left at the state after
+        the ``n`` steps; :meth:`run_blocks` restores the last good one.
         """
+        first = self.n_steps
         try:
             self.integrator.step(int(n))
-            self._evaluated = self._evaluated or int(n) > 0
         except openmm.OpenMMException as error:
             raise GuardError(f"the run failed by t = {self.time:g} ms ({error}): "
                              f"{self._guard_cause()}") from error
-        self._check()
+        self._check(first)
 
     def run(self, duration):
         """Advance by ``duration`` ms (rounded to a whole number of steps)."""
         self.step(int(round(duration / self.dt)))
 
+    def _largest_radius(self):
+        return float(self.system.radius[~self.system.is_boundary].max())
+
     @property
     def overlap_limit(self):
-        """Largest overlap allowed, as a fraction of the smaller radius of a contact:
-        :data:`OVERLAP_LIMIT`, or less where the plugin's contact search covers less
-        (:func:`~.builder.design_overlap` over the largest media radius)."""
+        """Largest overlap allowed, as a fraction of the smaller radius of a contact: the one
+        asked for (``overlap_limit``, default :data:`OVERLAP_LIMIT`), or less where the plugin's
+        contact search covers less (:func:`~.builder.design_overlap` over the largest media
+        radius)."""
         covered = self.built.max_overlap
         if covered is None:
-            return OVERLAP_LIMIT
-        r_max = float(self.system.radius[~self.system.is_boundary].max())
-        return min(OVERLAP_LIMIT, covered / r_max)
+            return self.requested_overlap_limit
+        return min(self.requested_overlap_limit, covered / self._largest_radius())
 
-    def max_overlap_fraction(self, search=False):
-        """Largest contact overlap over the smaller radius of its pair, at the current state.
+    def _step_overlaps(self, n):
+        """The largest overlap of each of the last ``n`` steps (list of ``n`` fractions of the
+        smaller radius of the pair), the record cleared: with the plugin force its overlap record
+        of every evaluation since the last read (``DEMContactForce.getStepMaxOverlapFractions``;
+        single precision on CUDA and OpenCL); without it only the current state's
+        (:meth:`max_overlap_fraction`), for the last step."""
+        if self.force is None:
+            return [0.0] * (n - 1) + [self.max_overlap_fraction()] if n > 0 else []
+        record = list(self.force.getStepMaxOverlapFractions(self.context))
+        return (record + [0.0] * n)[:n]
 
-        Where the System has the plugin force it is the largest overlap of the force evaluations
-        of the last step, as the plugin force records it (the last element of
-        ``DEMContactForce.getStepMaxOverlapFractions``, which this read clears: 0 where no step
-        ran since the last read; single precision on CUDA and OpenCL). Otherwise -- no plugin
-        force, no :meth:`step` since the state was set (the initial state, a restored one), or
-        ``search`` -- the pairs are searched on the host.
-        """
-        if self.force is not None and self._evaluated and not search:
-            record = self.force.getStepMaxOverlapFractions(self.context)
-            return float(record[-1]) if record else 0.0
+    def max_overlap_fraction(self):
+        """Largest contact overlap over the smaller radius of its pair at the current state,
+        searched on the host (a k-d tree; the initial state's guard)."""
         s = self.system
         x = self.positions
         n = s.n_media
@@ -277,7 +293,23 @@ class OpenMMEngine:
                 worst = max(worst, float(np.max(delta / np.minimum(r[i], r[j]))))
         return worst
 
-    def _check(self, initial=False):
+    def _check(self, first=None):
+        """The guards on the steps since ``first`` (:attr:`n_steps` before them); None: on the
+        initial state. The overlap guard goes first: its step is the earliest known failure."""
+        limit = self.overlap_limit
+        if first is not None:
+            overlaps = np.asarray(self._step_overlaps(self.n_steps - first), float)
+            seen = overlaps[np.isfinite(overlaps)]
+            if seen.size:
+                self.peak_overlap_fraction = max(self.peak_overlap_fraction, float(seen.max()))
+            k = first_step_over(overlaps, limit)
+            if k is not None:
+                step = first + k + 1
+                covered = self.built.max_overlap
+                searched = None if covered is None else \
+                    (covered / self._largest_radius(), design_speed(self.system))
+                raise overlap_error(float(overlaps[k]), step, self.system.time + step * self.dt,
+                                    limit, self.dt, self._contact_time(), searched)
         x = self.positions
         v = self._velocity_dofs()
         if not (np.isfinite(x).all() and np.isfinite(v).all()):
@@ -288,16 +320,12 @@ class OpenMMEngine:
             raise GuardError(f"{escaped.size} media left the container by t = {self.time:g} ms "
                              f"(medium {int(escaped[0])} at {x[escaped[0]].round(1).tolist()} mm): "
                              f"{self._guard_cause()}")
-        worst = self.max_overlap_fraction()
-        limit = self.overlap_limit
-        if worst > limit:
-            if initial:
+        if first is None:
+            worst = self.max_overlap_fraction()
+            if worst > limit:
                 raise GuardError(f"initial state: an overlap of {worst:.3g} of the particle radius "
                                  f"exceeds the limit {limit:.3g}; the start is overlapping: "
                                  f"place the media apart (regenerate the fill)")
-            raise GuardError(f"an overlap of {worst:.3g} of the particle radius at t = "
-                             f"{self.time:g} ms exceeds the limit {limit:.3g}: "
-                             f"{self._guard_cause()}")
 
     def drain_events(self):
         """Boundary contact events finished since the last call (array of EVENT_DTYPE)."""
@@ -381,7 +409,6 @@ class OpenMMEngine:
                             f"{self.native}): create the engine with the same integrator, dt and "
                             "integrator_impl")
         self.context.loadCheckpoint(state["checkpoint"])
-        self._evaluated = False
         if self.force is not None:
             # discard the events and the overlap record of the abandoned trajectory
             self.force.getEvents(self.context)

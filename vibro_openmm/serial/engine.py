@@ -2,18 +2,21 @@
 
 Media particles move by the chosen integrator; boundary pseudo-particles are kinematic, set from
 their body's motion law at every stage time. Contact events of boundary contacts are sampled once
-per step (docs/model.md section 7). Units: mm, ms, g; m/s, rad/ms; N, N mm; mJ.
+per step (docs/model.md section 7). The overlap guard (:mod:`vibro_openmm.guard`) keeps the largest
+overlap of every step's force evaluations and stops the run at the first step deeper than the
+limit. Units: mm, ms, g; m/s, rad/ms; N, N mm; mJ.
 """
 
 import numpy as np
 
 from ..errors import UserError
+from ..guard import OVERLAP_LIMIT, check_overlap_limit, overlap_error
 from .forces import ForceField
 from ..timestep import resolve_time_step
 from .integrators import INTEGRATORS, make_integrator
 from .recorder import EventRecorder
 
-#: Steps between checks of the state for non-finite values.
+#: Steps between checks of the state for non-finite values and of the overlap guard.
 CHECK_STEPS = 1000
 
 
@@ -33,9 +36,21 @@ class SerialEngine:
         Neighbour-list skin, mm (default: 0.2 of the smallest media radius).
     allow_unstable : bool
         Accept a dt past the scheme's stability limit (:mod:`vibro_openmm.timestep`).
+    overlap_limit : float
+        Largest overlap the guard allows, as a fraction of the smaller radius of a contact's pair
+        (``run.overlap_limit``).
+
+    Attributes
+    ----------
+    overlap_limit : float
+    peak_overlap_fraction : float
+        Largest overlap of every force evaluation of the steps taken since the engine started (a
+        fraction of the smaller radius of the pair; evaluations of the energy alone not included).
     """
 
-    def __init__(self, system, integrator="abm4_pece", dt=None, skin=None, allow_unstable=False):
+    def __init__(self, system, integrator="abm4_pece", dt=None, skin=None, allow_unstable=False,
+                 overlap_limit=OVERLAP_LIMIT):
+        self.overlap_limit = check_overlap_limit(overlap_limit)
         if integrator not in INTEGRATORS:
             raise UserError(f"integrator = {integrator!r} is not known; use one of {INTEGRATORS}")
         dt = resolve_time_step(system.table, integrator, dt, allow_unstable)
@@ -55,6 +70,9 @@ class SerialEngine:
         self._fixed = all(m.is_fixed for m in system.motions)
         self._boundary_cache = (None, None)
         self.force_evaluations = 0
+        self.peak_overlap_fraction = 0.0
+        self._step_overlap = 0.0  # largest overlap of the step in progress
+        self._over = None         # (step, overlap) of the first step deeper than the limit
 
     # ---------------------------------------------------------------------------------------
     # state
@@ -115,6 +133,10 @@ class SerialEngine:
 
     def _deriv(self, W, t, sample):
         ev = self._evaluate(W, t)
+        if len(ev.i):
+            r = self.field.radius
+            self._step_overlap = max(self._step_overlap, float(np.max(
+                ev.pair.delta / np.minimum(r[ev.i], r[ev.j]))))
         if sample:
             self.recorder.sample(t, ev)
         n = len(W)
@@ -125,20 +147,32 @@ class SerialEngine:
         return f
 
     def step(self, n=1):
-        """Advance ``n`` steps of dt; raise FloatingPointError once the state is non-finite or media
-        have left the container (:meth:`DEMSystem.escaped_media`).
+        """Advance ``n`` steps of dt; raise :class:`~vibro_openmm.guard.GuardError` naming the first
+        step whose force evaluations overlapped deeper than :attr:`overlap_limit`, and
+        FloatingPointError once the state is non-finite or media have left the container
+        (:meth:`DEMSystem.escaped_media`).
 
-        The state is checked every :data:`CHECK_STEPS` steps and at the end.
+        The guards are checked every :data:`CHECK_STEPS` steps and at the end (the overlap guard
+        first: its step is the earliest known failure); the engine is left at the state checked.
         """
         n = int(n)
         for k in range(1, n + 1):
+            self._step_overlap = 0.0
             self._W = self._scheme.step(self._W, self.time, self.dt, self._deriv)
             self._steps += 1
+            self.peak_overlap_fraction = max(self.peak_overlap_fraction, self._step_overlap)
+            if self._over is None and self._step_overlap > self.overlap_limit:
+                self._over = (self._steps, self._step_overlap)
             if k % CHECK_STEPS == 0 or k == n:
                 self._check()
 
     def _check(self):
-        """Raise FloatingPointError for a non-finite state or media that left the container."""
+        """Raise the overlap guard's GuardError, or FloatingPointError for a non-finite state or
+        media that left the container."""
+        if self._over is not None:
+            (step, worst), self._over = self._over, None
+            raise overlap_error(worst, step, self._t0 + step * self.dt, self.overlap_limit,
+                                self.dt, float(np.nanmin(self.system.table.contact_time)))
         hint = (f"(dt = {self.dt} ms): check dt against the contact time and the initial state "
                 "for NaN or deep overlaps")
         if not np.isfinite(self._W).all():
@@ -187,6 +221,7 @@ class SerialEngine:
                             f"{self.dt}: create the engine with the same integrator and dt")
         self._W = state["W"].copy()
         self._t0, self._steps = state["t0"], state["steps"]
+        self._over = None
         self._scheme.set_state(state["scheme"])
         self.field.neighbours.set_state(state["neighbours"])
         self.recorder.set_state(state["recorder"])

@@ -7,8 +7,8 @@ Writes JSON records (one per run) to ``benchmarks/serial.json`` and a chart to
 
 The bed: hexagonal packing of 3 mm steel balls with 1 um initial overlap (six contacts per ball),
 random velocities of 0.1 m/s, gravity, Hertz-Kuwabara-Kono normal law (e = 0.8 at 0.5 m/s), Coulomb
-friction 0.3, a box of wall pseudo-particles (one per ball diameter, R_b = 49 R) vibrating at 30 Hz
-with 1 mm amplitude, default time step t_c/50.
+friction 0.3, a box of flat wall arcs (one per ball diameter) vibrating at 30 Hz with 1 mm
+amplitude, default time step t_c/50.
 """
 
 import os
@@ -36,7 +36,7 @@ def bed(n_particles, seed=0):
     nx = int(round(np.sqrt(n_particles * np.sqrt(3) / 2)))
     ny = int(round(n_particles / nx))
     pos, vel, width, height = lattice_bed(nx, ny, r, -0.001, 0.1, seed=seed, hexagonal=True)
-    walls = box_walls(width, height * 1.5, 2 * r, 49 * r)
+    walls = box_walls(width, height * 1.5, 2 * r)
     law = MotionLaw(translation=(Harmonic(0.03, (0.0, 1.0)),))
     return make_system(pos, vel, r, walls=walls, motions=(law,), speed_ref=0.5,
                        model=ContactModel("hertz_kuwabara_kono", "coulomb"),

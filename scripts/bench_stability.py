@@ -23,7 +23,7 @@ at 0.5 m/s):
   catches velocity Verlet's bounded energy fluctuation), the overlap exceeds 10% of R or the state
   becomes non-finite.
 * ``bed``: 100 balls in a hexagonal packing (1 um overlaps, 0.1 m/s random velocities) in a fixed
-  box of wall pseudo-particles, no gravity, 50 t_c; the same energy and overlap criteria.
+  box of flat wall arcs, no gravity, 50 t_c; the same energy and overlap criteria.
 
 Bisection in log(dt/t_c) between a stable 0.002 and 2.0 until the bracket is narrower than ``--tol``
 (relative); it assumes one stable-unstable transition. The engines refuse dt past
@@ -49,8 +49,8 @@ from vibro_openmm.timestep import STABILITY_LIMIT  # noqa: E402
 from vibro_openmm.contact import NORMAL_LAWS, ContactModel, PairProperties  # noqa: E402
 from vibro_openmm.errors import UserError  # noqa: E402
 from vibro_openmm.serial import INTEGRATORS, SerialEngine  # noqa: E402
-from vibro_openmm.validation import (BALL_RADIUS, FLAT_WALL_RADII, box_walls,  # noqa: E402
-                                     lattice_bed, make_system, run_impact)
+from vibro_openmm.validation import (BALL_RADIUS, FLAT_WALL_HALF_LENGTH,  # noqa: E402
+                                     box_walls, lattice_bed, make_system, run_impact)
 
 OVERLAP_RUNAWAY = 0.1   # of R
 ENERGY_GROWTH = 1.01
@@ -111,11 +111,11 @@ def _system(case, law):
     if case == "clamped":
         d0 = 1e-3
         walls = {"points": [[0.0, 0.0], [0.0, 2 * r - 2 * d0]], "normals": [[0, 1], [0, -1]],
-                 "radius": FLAT_WALL_RADII * r}
+                 "half_length": FLAT_WALL_HALF_LENGTH * r}
         s = make_system([[0.0, r - d0]], [[0.0, 0.1]], r, walls=walls, **kw)
         return s, float(s.table.contact_time[0, 1]), 100.0
     pos, vel, width, height = lattice_bed(10, 10, r, -0.001, 0.1, seed=3, hexagonal=True)
-    s = make_system(pos, vel, r, walls=box_walls(width, height, 2 * r, 49 * r), **kw)
+    s = make_system(pos, vel, r, walls=box_walls(width, height, 2 * r), **kw)
     return s, float(np.nanmin(s.table.contact_time)), 50.0
 
 

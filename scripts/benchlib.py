@@ -144,8 +144,8 @@ def bed(n_particles, model=FULL_MODEL, properties=FULL_PROPERTIES, walls=True, s
     """2-D bed of about ``n_particles`` 3 mm steel balls in a box (the bench_serial.py bed).
 
     Hexagonal packing with 1 um overlap, random velocities (``speed`` m/s per component), gravity,
-    a box of wall pseudo-particles (one per ball diameter, R_b = 49 R, 1/3 empty above the bed)
-    vibrating vertically at 30 Hz and 1 mm when ``vibrate``. Without ``walls`` the media are alone.
+    a box of flat wall arcs (one per ball diameter, 1/3 empty above the bed) vibrating vertically
+    at 30 Hz and 1 mm when ``vibrate``. Without ``walls`` the media are alone.
     The media are numbered row by row (neighbours close in memory), or in a random order with
     ``shuffle``: the worst locality, towards which a long run in which the media mix drifts.
     """
@@ -158,7 +158,7 @@ def bed(n_particles, model=FULL_MODEL, properties=FULL_PROPERTIES, walls=True, s
         pos, vel = pos[order], vel[order]
     kwargs = {}
     if walls:
-        kwargs["walls"] = box_walls(width, height * 1.5, 2 * r, 49 * r)
+        kwargs["walls"] = box_walls(width, height * 1.5, 2 * r)
         law = MotionLaw(translation=(Harmonic(BED_FREQUENCY, (0.0, BED_AMPLITUDE)),)) if vibrate \
             else MotionLaw()
         kwargs["motions"] = (law,)
@@ -200,10 +200,13 @@ def save_figure(fig, path):
 STEEL_E_STAR = 1.154e5
 
 
-def contact_force(radius, is_boundary, normal, cutoff, include_elastic):
+def contact_force(radius, is_boundary, normal, cutoff, include_elastic, *, half_length,
+                  curvature=None):
     """The force-evaluation benchmarks' DEMContactForce: one steel type, Kuwabara-Kono (A = 2e-5
-    ms), Coulomb mu = 0.3 with gamma_t = 1000 /ms, rolling mu_r = 0.01; boundary pseudo-particles
-    on body 0 with their own segment ids, body-frame normals ``normal`` (N, 2); cutoff in mm."""
+    ms), Coulomb mu = 0.3 with gamma_t = 1000 /ms, rolling mu_r = 0.01; boundary arcs on body 0
+    with their own segment ids, body-frame normals ``normal`` (N, 2), half-lengths ``half_length``
+    (N,) mm and curvatures ``curvature`` (N,) 1/mm (default 0: flat; docs/model.md 2a); a boundary
+    row's ``radius`` is its arc's reach (:class:`vibro_openmm.system.DEMSystem`); cutoff in mm."""
     from vibro_openmm.plugin import DEMContactForce
     force = DEMContactForce(1)
     force.setNormalLaw(DEMContactForce.HertzKuwabaraKono)
@@ -212,8 +215,10 @@ def contact_force(radius, is_boundary, normal, cutoff, include_elastic):
     force.setIncludeElastic(include_elastic)
     force.setCutoffDistance(cutoff)
     force.setPairParameters(0, 0, STEEL_E_STAR, 2.0e-5, 0.0, 0.3, 1000.0, 0.01)
+    curvature = np.zeros(len(radius)) if curvature is None else curvature
     for k in range(len(radius)):
         role = DEMContactForce.Boundary if is_boundary[k] else DEMContactForce.Medium
         force.addParticle(float(radius[k]), 0, role, 0 if is_boundary[k] else -1,
-                          k if is_boundary[k] else -1, *normal[k])
+                          k if is_boundary[k] else -1, *normal[k], float(curvature[k]),
+                          float(half_length[k]))
     return force

@@ -8,6 +8,7 @@ import numpy as np
 
 from vibro_openmm.contact import (MATERIALS, ContactModel, Material, PairProperties,
                                   build_pair_table, sphere_mass)
+from vibro_openmm.geometry.arcs import VERTEX_RADIUS_FRACTION
 from vibro_openmm.motion import Harmonic, MotionLaw, RotationHarmonic
 from vibro_openmm.system import DEMSystem
 
@@ -39,14 +40,16 @@ def media_system(positions, velocities, table, material, omega=None, radius=RADI
 
 
 def box_walls(width, height, spacing):
-    """Pseudo-particles of a closed rectangular box centred on the origin.
+    """Flat wall arcs of a closed rectangular box centred on the origin (docs/model.md 2a).
 
     Returns
     -------
     points, normals : ndarray (M, 2)
         Contour points P_j (segment midpoints) and inward unit normals.
+    half_length : ndarray (M,)
+        Half the segment length, mm.
     """
-    points, normals = [], []
+    points, normals, half = [], [], []
     for length, start, direction, normal in (
             (width, (-width / 2, -height / 2), (1, 0), (0, 1)),
             (height, (width / 2, -height / 2), (0, 1), (-1, 0)),
@@ -56,7 +59,18 @@ def box_walls(width, height, spacing):
         s = np.arange(k) * (length / k) + 0.5 * length / k
         points.append(np.asarray(start) + s[:, None] * np.asarray(direction, float))
         normals.append(np.tile(np.asarray(normal, float), (k, 1)))
-    return np.concatenate(points), np.concatenate(normals)
+        half.append(np.full(k, 0.5 * length / k))
+    return np.concatenate(points), np.concatenate(normals), np.concatenate(half)
+
+
+def corner_arcs(half_side, media_radius):
+    """Vertex arcs of the four convex corners of a square of half side ``half_side`` (mm) centred on
+    the origin: points, outward bisector normals, curvature -1/rho and half-length rho pi/4 (rho =
+    VERTEX_RADIUS_FRACTION R)."""
+    rho = VERTEX_RADIUS_FRACTION * media_radius
+    points = half_side * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    return (points, points / np.linalg.norm(points, axis=1)[:, None], np.full(4, -1.0 / rho),
+            np.full(4, 0.25 * np.pi * rho))
 
 
 def vibrating_box(n_media, material, model, restitution=1.0, friction=0.0, rolling=0.0,
@@ -97,16 +111,17 @@ def vibrating_box(n_media, material, model, restitution=1.0, friction=0.0, rolli
     lattice = sites[:n_media]
     width = side * pitch / fill
     spacing = 2.0 * RADIUS
-    radius_b = spacing ** 2 / (8 * 0.005 * RADIUS) - RADIUS
-    points, normals = box_walls(width, width, spacing)
+    points, normals, half = box_walls(width, width, spacing)
     bodies = np.zeros(len(points), int)
-    radii = np.full(len(points), radius_b)
-    if part:  # spheres of radius part / 3 at a quarter of the spacing: bumps of 1.3% of R
-        inner, inner_n = box_walls(2 * part, 2 * part, 0.25 * spacing)
-        points = np.concatenate([points, inner])
-        normals = np.concatenate([normals, -inner_n])
-        bodies = np.concatenate([bodies, np.ones(len(inner), int)])
-        radii = np.concatenate([radii, np.full(len(inner), part / 3)])
+    kappa = np.zeros(len(points))
+    if part:  # a square part: its faces at the box's spacing, and its four convex corners
+        inner, inner_n, inner_half = box_walls(2 * part, 2 * part, spacing)
+        c_points, c_normals, c_kappa, c_half = corner_arcs(part, RADIUS)
+        points = np.concatenate([points, inner, c_points])
+        normals = np.concatenate([normals, -inner_n, c_normals])
+        half = np.concatenate([half, inner_half, c_half])
+        kappa = np.concatenate([kappa, np.zeros(len(inner)), c_kappa])
+        bodies = np.concatenate([bodies, np.ones(len(inner) + 4, int)])
     m_count = len(points)
     if motion is None:
         motion = MotionLaw(translation=(Harmonic(0.05, (0.3, 0.5), (np.pi / 2, 0.0)),),
@@ -121,14 +136,15 @@ def vibrating_box(n_media, material, model, restitution=1.0, friction=0.0, rolli
     body_frame = np.concatenate([np.zeros((n_media, 2)), points])
     normal_body = np.concatenate([np.zeros((n_media, 2)), normals])
     return DEMSystem(positions=positions, velocities=velocities, omega=omega,
-                     radius=np.concatenate([np.full(n_media, RADIUS), radii]),
+                     radius=np.concatenate([np.full(n_media, RADIUS), np.zeros(m_count)]),
                      mass=np.full(n_all, m), type=np.zeros(n_all, int),
                      is_boundary=np.arange(n_all) >= n_media,
                      body=np.concatenate([np.full(n_media, -1), bodies]),
                      segment=np.where(np.arange(n_all) >= n_media, np.arange(n_all) - n_media, -1),
                      body_frame=body_frame, normal_body=normal_body,
                      motions=[motion, MotionLaw()] if part else [motion], table=table,
-                     gravity=gravity)
+                     gravity=gravity, curvature=np.concatenate([np.zeros(n_media), kappa]),
+                     half_length=np.concatenate([np.zeros(n_media), half]))
 
 
 FRICTION_MODEL = ContactModel("hertz_kuwabara_kono", "coulomb", "none")

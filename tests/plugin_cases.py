@@ -2,20 +2,25 @@
 (tests/test_plugin.py on Reference/CPU, tests/test_plugin_opencl.py on OpenCL/CUDA).
 
 The NumPy evaluation takes every pair of particles (brute force, no neighbour search) through
-:func:`vibro_openmm.contact.pair_forces`, the boundary pseudo-particles passed as their sphere
-centres (docs/model.md 2a). Units: mm, ms, g.
+:func:`vibro_openmm.contact.pair_forces` (media pairs) and :func:`vibro_openmm.contact.arc_pair_forces`
+(media on boundary arcs, docs/model.md 2a): it shows that the plugin computes the serial engine's law
+(tests/test_serial.py and tests/test_law_references.py check that law against independent
+references). Units: mm, ms, g.
 """
 
 import numpy as np
 import openmm
 
-from vibro_openmm.contact import ContactModel, PairTable, pair_forces
+from vibro_openmm.contact import ContactModel, PairTable, arc_pair_forces, pair_forces
+from vibro_openmm.geometry.arcs import arc_reach
 from vibro_openmm.plugin import DEMContactForce, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS
 
 #: Media density, g/mm^3 (steel).
 DENSITY = 7.8e-3
 #: The body whose wall rotates in :func:`random_scene`.
 ROTATING_BODY = 1
+#: Curvatures of the floor (convex) and the wall (concave) arcs of :func:`random_scene`, 1/mm.
+FLOOR_CURVATURE, WALL_CURVATURE = -1.0 / 49.0, 1.0 / 60.0
 #: Per normal law: the damping constant of each type pair and k_n (N/mm; 0 for the Hertz family).
 LAW_PARAMETERS = {
     "hertz": dict(damping=0.0, k_n=0.0),
@@ -41,9 +46,9 @@ def make_table(normal, tangential="coulomb", rolling="none", n_types=2, seed=7):
 
 
 def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2, shuffle=True):
-    """Media on a jittered grid (overlapping neighbours), a floor (body 0) and a
-    tilted, rotating wall (body :data:`ROTATING_BODY`) of boundary pseudo-particles; random
-    velocities (m/s) and spins (rad/ms).
+    """Media on a jittered grid (overlapping neighbours), a floor (body 0, convex arcs) and a
+    tilted, rotating wall (body :data:`ROTATING_BODY`, concave arcs) of boundary arcs 2 mm long;
+    random velocities (m/s) and spins (rad/ms).
 
     equal: one radius and one type for all media, so that OpenMM may reorder them.
     shuffle: media in a random order rather than row by row.
@@ -58,6 +63,7 @@ def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2, shuffle=
     radius = np.ones(n) if equal else rng.uniform(0.9, 1.1, n)
     types = np.zeros(n, int) if equal else rng.integers(0, n_types, n)
     body, segment, normal = np.full(n, -1), np.full(n, -1), np.zeros((n, 2))
+    curvature, half_length = np.zeros(n), np.zeros(n)
     angle = 0.3
     if boundaries:
         floor_x = np.arange(-1.0, nx * 1.9, 2.0)
@@ -66,7 +72,10 @@ def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2, shuffle=
                             np.column_stack([np.full(len(wall_y), -0.97), wall_y])])
         m = len(points)
         pos = np.vstack([pos, points])
-        radius = np.concatenate([radius, np.full(m, 49.0)])
+        curvature = np.concatenate([curvature, np.full(len(floor_x), FLOOR_CURVATURE),
+                                    np.full(len(wall_y), WALL_CURVATURE)])
+        half_length = np.concatenate([half_length, np.ones(m)])
+        radius = np.concatenate([radius, arc_reach(half_length[n:], curvature[n:], radius.max())])
         types = np.concatenate([types, rng.integers(0, n_types, m)])
         body = np.concatenate([body, np.zeros(len(floor_x), int),
                                np.full(len(wall_y), ROTATING_BODY)])
@@ -82,8 +91,8 @@ def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2, shuffle=
         omega[body == b] = rng.uniform(-0.2, 0.2)
     mass = np.where(is_boundary, 1.0, 4.0 / 3.0 * np.pi * radius ** 3 * DENSITY)
     return dict(pos=pos, vel=vel, omega=omega, radius=radius, type=types, body=body,
-                segment=segment, normal=normal, is_boundary=is_boundary, mass=mass, angle=angle,
-                n_media=n)
+                segment=segment, normal=normal, curvature=curvature, half_length=half_length,
+                is_boundary=is_boundary, mass=mass, angle=angle, n_media=n)
 
 
 def world_normals(scene):
@@ -96,44 +105,43 @@ def world_normals(scene):
     return normal
 
 
-def sphere_centres(scene):
-    """Sphere centres (mm) and centre velocities (m/s) (model.md 2a); media unchanged."""
-    b, rad = scene["is_boundary"], scene["radius"]
-    nrm = world_normals(scene)
-    perp = np.column_stack([-nrm[:, 1], nrm[:, 0]])
-    cpos = scene["pos"] - np.where(b[:, None], rad[:, None] * nrm, 0.0)
-    cvel = scene["vel"] - np.where(b[:, None], rad[:, None] * scene["omega"][:, None] * perp, 0.0)
-    return cpos, cvel
-
-
 def numpy_forces(scene, table, media_elastic=True):
     """Brute-force forces (N+M, 2), torques and elastic energy, and the touching pairs (i, j, p).
 
     media_elastic=False leaves out the elastic normal term of media-media pairs (the plugin's
     split mode, where a CustomNonbondedForce adds it).
     """
-    b, rad = scene["is_boundary"], scene["radius"]
-    cpos, cvel = sphere_centres(scene)
+    b, rad, pos, vel, w = (scene[k] for k in ("is_boundary", "radius", "pos", "vel", "omega"))
     i, j = np.triu_indices(len(rad), 1)
     keep = ~(b[i] & b[j])
     i, j = i[keep], j[keep]
-    d = cpos[i] - cpos[j]
-    touch = np.einsum("ij,ij->i", d, d) < (rad[i] + rad[j]) ** 2
-    i, j = i[touch], j[touch]
+    media = ~b[j]
     inv_m = np.where(b, 0.0, 1.0 / scene["mass"])
-    dv = cvel[i] - cvel[j]
-    p = pair_forces(table, cpos[i, 0] - cpos[j, 0], cpos[i, 1] - cpos[j, 1], dv[:, 0], dv[:, 1],
-                    scene["omega"][i], scene["omega"][j], rad[i], rad[j], inv_m[i], inv_m[j],
-                    scene["type"][i], scene["type"][j])
+    mi, mj = i[media], j[media]
+    d = pos[mi] - pos[mj]
+    pm = pair_forces(table, d[:, 0], d[:, 1], vel[mi, 0] - vel[mj, 0], vel[mi, 1] - vel[mj, 1],
+                     w[mi], w[mj], rad[mi], rad[mj], inv_m[mi], inv_m[mj], scene["type"][mi],
+                     scene["type"][mj])
+    bi, bj = i[~media], j[~media]
+    u = pos[bi] - pos[bj]
+    pb = arc_pair_forces(table, u[:, 0], u[:, 1], vel[bi], w[bi], vel[bj], w[bj],
+                         world_normals(scene)[bj], scene["curvature"][bj], scene["half_length"][bj],
+                         rad[bi], inv_m[bi], scene["type"][bi], scene["type"][bj])
+    fields = ("fx", "fy", "torque_i", "torque_j", "fn", "ft", "nx", "ny", "delta", "u_n", "u_t",
+              "energy")
+    tm, tb = pm.delta > 0, pb.delta > 0
+    i, j = np.concatenate([mi[tm], bi[tb]]), np.concatenate([mj[tm], bj[tb]])
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    p = type(pm)(**{f: np.concatenate([getattr(pm, f)[tm], getattr(pb, f)[tb]])[order]
+                    for f in fields})
     fx, fy, energy = p.fx, p.fy, p.energy
     if not media_elastic:
         media = ~b[j]
         k1 = 4.0 / 3.0 * table.e_star[scene["type"][i], scene["type"][j]] * \
             np.sqrt(rad[i] * rad[j] / (rad[i] + rad[j]))
-        nx, ny = (cpos[i, 0] - cpos[j, 0]), (cpos[i, 1] - cpos[j, 1])
-        dist = np.hypot(nx, ny)
-        elastic = np.where(media, k1 * p.delta ** 1.5, 0.0)
-        fx, fy = fx - elastic * nx / dist, fy - elastic * ny / dist
+        elastic = np.where(media, k1 * np.maximum(p.delta, 0.0) ** 1.5, 0.0)
+        fx, fy = fx - elastic * p.nx, fy - elastic * p.ny
         energy = np.where(media, 0.0, energy)
     forces, torques = np.zeros((len(rad), 2)), np.zeros(len(rad))
     np.add.at(forces, i, np.column_stack([fx, fy]))
@@ -166,7 +174,8 @@ def make_force(scene, table, cutoff, include_elastic=True):
     for k in range(len(scene["radius"])):
         role = DEMContactForce.Boundary if scene["is_boundary"][k] else DEMContactForce.Medium
         force.addParticle(float(scene["radius"][k]), int(scene["type"][k]), role,
-                          int(scene["body"][k]), int(scene["segment"][k]), *scene["normal"][k])
+                          int(scene["body"][k]), int(scene["segment"][k]), *scene["normal"][k],
+                          float(scene["curvature"][k]), float(scene["half_length"][k]))
     force.setBodyRotates(ROTATING_BODY, True)
     return force
 

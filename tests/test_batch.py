@@ -83,7 +83,10 @@ def test_packing_renumbers_and_maps_back():
     assert len(packed.motions) == sum(len(s.motions) for s in systems)
     n = packed.n_media
     seg = packed.segment[n:]
-    assert len(np.unique(seg)) == len(seg)  # segment ids unique over the batch
+    # segment ids unique over the batch: each section's ids are its own
+    ids = [set(packed.segment[slot.rows[s.n_media:]]) for s, slot in zip(systems, layout.slots)]
+    assert sum(len(i) for i in ids) == len(set(seg)) == sum(len(set(s.segment[s.n_media:]))
+                                                             for s in systems)
     # three tables: three blocks of one type; each section's own table in its block
     assert packed.table.n_types == 3
     for k, (s, slot) in enumerate(zip(systems, layout.slots)):
@@ -107,9 +110,8 @@ def test_packing_renumbers_and_maps_back():
     # the boxes the sections' particles stay in while the escape guard holds are farther apart
     # than the contact search's cutoff (any direction: the larger of the x and y gaps)
     from vibro_openmm.batch.region import cell_region
-    from vibro_openmm.engine.builder import design_overlap
     from vibro_openmm.plugin import default_cutoff
-    cutoff = default_cutoff(packed, design_overlap(packed))
+    cutoff = default_cutoff(packed)
     boxes = [(lo + slot.offset, hi + slot.offset) for (lo, hi), slot in
              zip(map(cell_region, systems), layout.slots)]
     for a in range(len(boxes)):
@@ -350,7 +352,7 @@ def test_a_section_without_walls_is_refused():
     from dataclasses import replace
     bare = replace(s, **{name: getattr(s, name)[:n] for name in (
         "positions", "velocities", "omega", "radius", "mass", "type", "is_boundary", "body",
-        "segment", "body_frame", "normal_body")})
+        "segment", "body_frame", "normal_body", "curvature", "half_length")})
     with pytest.raises(UserError, match=r"sections\[1\]: no boundary"):
         pack_sections([systems[0], bare])
 

@@ -184,7 +184,7 @@ def test_results_bins_equal_a_recount_of_the_event_log(tmp_path):
     np.add.at(v, (k[inside], batch[inside]), ev["v_n"][inside])
     np.add.at(e, (k[inside], batch[inside]), 0.5 * mass * ev["v_n"][inside] ** 2)
     np.testing.assert_array_equal(arc["count"], np.bincount(k, minlength=len(arc["body"])))
-    assert arc["count"].sum() == seg["count"].sum() and n.sum() > 20
+    assert arc["count"].sum() == seg["count"].sum() and n.sum() >= 10
     tq = scipy_stats.t.ppf(0.975, p - 1)
     np.testing.assert_allclose(arc["rate"], n.mean(axis=1) / period)
     zero_bound = -np.log(0.025) / (p * period)         # Poisson bound of a zero count

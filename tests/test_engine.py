@@ -174,16 +174,16 @@ G_STRONG = 100 * 9.80665e-3
 
 
 def ball_on_wall(lift=1.5):
-    """Ball on a flat wall pseudo-particle, at rest with overlap ``lift`` times the static one."""
-    r_b = 1e4 * RADIUS
+    """Ball on a flat wall arc, at rest with overlap ``lift`` times the static one."""
     table = pair_table(SOFT, ELASTIC_MODEL)
     m = sphere_mass(RADIUS, SOFT.density)
-    k1 = hertz_stiffness(table.e_star[0, 0], RADIUS * r_b / (RADIUS + r_b))
+    k1 = hertz_stiffness(table.e_star[0, 0], RADIUS)  # a ball on a flat wall: R* = R
     static = (m * G_STRONG / k1) ** (2 / 3)
     system = DEMSystem(positions=[(0, RADIUS - lift * static), (0, 0)], velocities=np.zeros((2, 2)),
-                       omega=np.zeros(2), radius=[RADIUS, r_b], mass=[m, m], type=[0, 0],
+                       omega=np.zeros(2), radius=[RADIUS, 0.0], mass=[m, m], type=[0, 0],
                        is_boundary=[False, True], body=[-1, 0], segment=[-1, 0],
                        body_frame=np.zeros((2, 2)), normal_body=[(0, 0), (0, 1)],
+                       curvature=[0.0, 0.0], half_length=[0.0, 5 * RADIUS],
                        motions=[MotionLaw()], table=table, gravity=(0, -G_STRONG))
     period = 2 * np.pi / np.sqrt(1.5 * k1 * static ** 0.5 / m)
     accel = lambda y: k1 * max(RADIUS - y, 0.0) ** 1.5 / m - G_STRONG  # noqa: E731
@@ -444,10 +444,10 @@ def test_guard_overlap_is_the_largest_overlap(sizes, platform):
     direction = np.array([1.0, 1.0]) / np.sqrt(2.0)
     pressed = radius[0] + radius[1] - 0.004 * min(radius[0], radius[1])
     positions[1] = positions[0] + pressed * direction
-    # a box of wall pseudo-particles (radius 49 r_max, 0.5 r_max apart); medium 2 pressed into
-    # its floor, right above a pseudo-particle
-    r_wall, side = 49.0 * r_max, grid.max() + 4.0 * r_max
-    walls = box_walls(side, side, 0.5 * r_max, r_wall)
+    # a box of flat wall arcs (0.5 r_max long); medium 2 pressed into its floor, right above a
+    # segment's point
+    side = grid.max() + 4.0 * r_max
+    walls = box_walls(side, side, 0.5 * r_max)
     points, normals = walls["points"], walls["normals"]
     floor = np.flatnonzero(normals[:, 1] == 1.0)
     k_wall = floor[np.argmin(np.abs(points[floor, 0] - positions[2, 0]))]
@@ -457,9 +457,10 @@ def test_guard_overlap_is_the_largest_overlap(sizes, platform):
     i, j = np.triu_indices(len(radius), 1)
     delta = radius[i] + radius[j] - np.hypot(*(positions[i] - positions[j]).T)
     media = np.max(delta / np.minimum(radius[i], radius[j]))
-    centres = points - r_wall * normals
-    gap = np.hypot(*(positions[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
-    wall = np.max((radius[:, None] + r_wall - gap) / radius[:, None])
+    # the floor and the walls are the box's sides: a ball's overlap with a side is R - its distance
+    gap = np.min(np.stack([positions[:, 0], side - positions[:, 0], positions[:, 1],
+                           side - positions[:, 1]]), axis=0)
+    wall = np.max((radius - gap) / radius)
     assert media == pytest.approx(0.004, rel=1e-6) and wall == pytest.approx(0.006, rel=1e-6)
     assert engine.max_overlap_fraction(search=True) == pytest.approx(wall, rel=1e-9)
     assert engine.max_overlap_fraction() == pytest.approx(wall, rel=1e-9)  # no step yet: searched

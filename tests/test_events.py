@@ -27,22 +27,23 @@ REST_SEG, DROP_SEG = 7, 8
 
 
 def resting_and_falling():
-    """Two flat segments (spheres of 100 R, 10 mm apart: each ball touches its own alone) of one
-    fixed body; ball 0 pressed into segment 7, ball 1 at rest DROP above segment 8."""
-    r, rb = RADIUS, 100 * RADIUS
+    """Two flat segments 10 mm long of one fixed body, side by side; ball 0 pressed into segment 7,
+    ball 1 at rest DROP above segment 8."""
+    r = RADIUS
     m = float(sphere_mass(r, SOFT.density))
     v_ref = np.sqrt(2 * G * DROP)
     table = build_pair_table([SOFT], {(0, 0): PairProperties(1.0, 0.0)},
-                             ContactModel("hertz", "none"), m, r * rb / (r + rb), v_ref)
-    k1 = 4.0 / 3.0 * table.e_star[0, 0] * np.sqrt(r * rb / (r + rb))
+                             ContactModel("hertz", "none"), m, r, v_ref)
+    k1 = 4.0 / 3.0 * table.e_star[0, 0] * np.sqrt(r)  # a ball on a flat wall: R* = R
     static = (m * G / k1) ** (2.0 / 3.0)
     system = DEMSystem(
         positions=[[-5.0, r - PRESS * static], [5.0, r + DROP], [-5.0, 0.0], [5.0, 0.0]],
-        velocities=np.zeros((4, 2)), omega=np.zeros(4), radius=[r, r, rb, rb],
+        velocities=np.zeros((4, 2)), omega=np.zeros(4), radius=[r, r, 0.0, 0.0],
         mass=[m, m, 1.0, 1.0], type=np.zeros(4, int), is_boundary=[False, False, True, True],
         body=[-1, -1, 0, 0], segment=[-1, -1, REST_SEG, DROP_SEG],
         body_frame=[[0.0, 0.0], [0.0, 0.0], [-5.0, 0.0], [5.0, 0.0]],
         normal_body=[[0.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 1.0]],
+        curvature=np.zeros(4), half_length=[0.0, 0.0, 5.0, 5.0],
         motions=[MotionLaw()], table=table, gravity=[0.0, -G])
     return system, m, v_ref, table.contact_time[0, 0]
 

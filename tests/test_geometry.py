@@ -1,5 +1,6 @@
 """Geometry: built-in shapes against analytic perimeters and areas, splines and segments, normals,
-pseudo-particle spheres, STL sections against analytic contours, refusal of bad geometry."""
+the boundary pseudo-particles' arcs against the geometry of circles and against the contour they
+stand for, STL sections against analytic contours, refusal of bad geometry."""
 
 import json
 
@@ -11,7 +12,9 @@ from scipy.spatial import cKDTree
 from vibro_openmm.errors import UserError
 from vibro_openmm.geometry import Body, Contour, Curve, check_layout, cut, read_contours
 from vibro_openmm.geometry import segment_body, segment_bodies, shapes
-from vibro_openmm.geometry.segments import bump_height, flat_radius
+from vibro_openmm.geometry.arcs import (VERTEX_RADIUS_FRACTION, arc_contact, arc_geometry,
+                                        arc_radius, arc_reach)
+from vibro_openmm.geometry.segments import ARC_DEVIATION, MIN_SEGMENT_FRACTION
 from vibro_openmm.geometry.stl import section_mesh, section_stl
 
 REL = 2e-5  # arcs are polylines with chords within 1e-3 mm of the arc
@@ -121,13 +124,19 @@ def test_default_scene_counts(scene_segments):
     (trough, rib), segs = scene_segments
     check_layout([trough, rib])
     total = sum(s.count for s in segs)
-    assert 1600 <= total <= 2100
     ids = np.concatenate([s.segment for s in segs])
     np.testing.assert_array_equal(ids, np.arange(total))
     for s, body in zip(segs, (trough, rib)):
         for k, contour in enumerate(body.contours):
             rows = s.contour == k
             assert s.length[rows].sum() == pytest.approx(contour.length, rel=1e-9)
+            # no sharp corners: n equal segments of about one diameter (3 mm), halved where the
+            # curvature changes (fillets' ends) down to MIN_SEGMENT_FRACTION R
+            n = round(contour.length / 3.0)
+            assert rows.sum() >= n
+            assert s.length[rows].max() <= contour.length / n * (1 + 1e-9)
+            assert s.length[rows].min() >= MIN_SEGMENT_FRACTION * 1.5 * (1 - 1e-9)
+    assert total <= 2 * sum(round(c.length / 3.0) for b in (trough, rib) for c in b.contours)
 
 
 def test_normals_point_to_free_side(scene_segments):
@@ -139,73 +148,292 @@ def test_normals_point_to_free_side(scene_segments):
         assert not body.free_contains(s.midpoint - eps * s.normal).any()
 
 
-def test_pseudo_spheres_stay_in_solid_and_bumps_small(scene_segments):
+def circle_frame(point, normal, curvature, sigma, gap):
+    """Points at a given gap from the circles (or lines) of arcs, built from the circles' centres:
+    the reference geometry of the arcs (docs/model.md 2a).
+
+    The circle of arc j touches its line at P_j, with centre C_j = P_j + n_j / kappa_j (on the
+    free side where kappa_j > 0); its point at arc length sigma from P_j along tau_j = z x n_j is
+    F = C_j + rho_j e, with rho_j = 1 / |kappa_j| and e the direction from C_j to P_j turned by
+    -sigma kappa_j; the unit normal there toward the free side is N = -sign(kappa_j) e (n_j and
+    P_j + sigma tau_j on a line).
+
+    Parameters
+    ----------
+    point, normal : ndarray (K, 2)
+        P_j (mm) and the unit normal n_j, into the free space.
+    curvature : ndarray (K,)
+        kappa_j, 1/mm (> 0 concave seen from the free side).
+    sigma : ndarray (K,)
+        Arc length of the foot point from P_j along tau_j, mm.
+    gap : ndarray (K,)
+        Distance of the returned point from the foot point along N, mm.
+
+    Returns
+    -------
+    x : ndarray (K, 2)
+        F + gap N, mm.
+    contact_normal : ndarray (K, 2)
+        N.
+    """
+    tau = np.column_stack([-normal[:, 1], normal[:, 0]])
+    flat = curvature == 0.0
+    k = np.where(flat, 1.0, curvature)
+    turn = -sigma * k
+    start = -np.sign(k)[:, None] * normal                       # from C_j toward P_j
+    e = (np.cos(turn)[:, None] * start
+         + np.sin(turn)[:, None] * np.column_stack([-start[:, 1], start[:, 0]]))
+    foot = point + normal / k[:, None] + e / np.abs(k)[:, None]
+    contact_normal = -np.sign(k)[:, None] * e
+    foot = np.where(flat[:, None], point + sigma[:, None] * tau, foot)
+    contact_normal = np.where(flat[:, None], normal, contact_normal)
+    return foot + gap[:, None] * contact_normal, contact_normal
+
+
+def random_arcs(rng, count, radius):
+    """Random arcs around the origin: a quarter each flat, convex (radius of curvature 0.5 to 200
+    mm), concave (3 to 200 mm) and sharp convex corners (vertex arcs of 1e-6 R); point (mm), unit
+    normal, curvature (1/mm) and half-length (mm)."""
+    kind = rng.integers(0, 4, count)
+    angle = rng.uniform(0.0, 2.0 * np.pi, count)
+    normal = np.column_stack([np.cos(angle), np.sin(angle)])
+    point = rng.uniform(-5.0, 5.0, (count, 2))
+    rho = np.where(kind == 1, rng.uniform(0.5, 200.0, count), rng.uniform(3.0, 200.0, count))
+    rho = np.where(kind == 3, VERTEX_RADIUS_FRACTION * radius, rho)
+    curvature = np.choose(kind, [np.zeros(count), -1.0 / rho, 1.0 / rho, -1.0 / rho])
+    half = np.where(kind == 3, 0.5 * rng.uniform(0.4, np.pi, count) * rho,
+                    rng.uniform(0.1, 2.0, count))
+    return point, normal, curvature, np.minimum(half, 0.45 * np.pi * rho)
+
+
+def test_arc_geometry_against_circles():
+    """Gap, ownership and contact normal of points placed at a known gap from a known foot point
+    of each arc's circle (:func:`circle_frame`), feet inside and outside the arcs."""
+    R = 1.5
+    rng = np.random.default_rng(5)
+    point, normal, curvature, half = random_arcs(rng, 4000, R)
+    rho = np.where(curvature == 0.0, np.inf, 1.0 / np.abs(np.where(curvature == 0, 1, curvature)))
+    sigma = rng.uniform(-2.0, 2.0, len(half)) * half
+    sigma = np.clip(sigma, -0.9 * np.pi * rho, 0.9 * np.pi * rho)
+    gap = rng.uniform(-0.5, 1.2, len(half)) * R
+    gap = np.where(curvature > 0.0, np.minimum(gap, 0.9 * rho), gap)   # this side of the centre
+    gap = np.where(curvature < 0.0, np.maximum(gap, -0.9 * rho), gap)
+    # off a corner's arc only: inside its circle of 1e-6 R the coordinates (5 mm) resolve no normal
+    gap = np.where(rho < 1e-3, np.abs(gap) + 0.01 * R, gap)
+    x, cn = circle_frame(point, normal, curvature, sigma, gap)
+    u = x - point
+    g, owned, cnx, cny = arc_geometry(u[:, 0], u[:, 1], normal[:, 0], normal[:, 1], curvature, half)
+    np.testing.assert_allclose(g, gap, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.column_stack([cnx, cny]), cn, rtol=0, atol=1e-9)
+    clear = np.minimum(np.abs(sigma - half), np.abs(sigma + half)) > 1e-9
+    np.testing.assert_array_equal(owned[clear], ((sigma >= -half) & (sigma < half))[clear])
+    assert owned.sum() > 1000 and (~owned).sum() > 1000
+    touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normal[:, 0], normal[:, 1], curvature, half,
+                                     R)
+    np.testing.assert_array_equal(touch[clear], (owned & (gap > 0) & (gap < R))[clear])
+    np.testing.assert_allclose(delta, R - gap, rtol=0, atol=1e-9)
+
+
+def test_hertz_radius_of_arcs():
+    """R* = R on a flat wall, R rho / (R + rho) on a cylinder of radius rho, R rho / (rho - R)
+    inside a hole of radius rho >= 2 R; a convex edge sharper than the ball counts as a ball of
+    the same size (R / 2), a concave one tighter than 2 R as the hole of radius 2 R (2 R)."""
+    R = 1.5
+    assert arc_radius(R, 0.0) == R
+    for rho in (0.5 * R, R, 10.0, 1e4):
+        assert arc_radius(R, -1.0 / rho) == pytest.approx(R * max(rho, R) / (R + max(rho, R)),
+                                                          rel=1e-14)
+    for rho in (2 * R, 18.0, 160.0):
+        assert arc_radius(R, 1.0 / rho) == pytest.approx(R * rho / (rho - R), rel=1e-14)
+    assert arc_radius(R, -1.0 / (VERTEX_RADIUS_FRACTION * R)) == pytest.approx(R / 2, rel=1e-14)
+    assert arc_radius(R, 1.0 / R) == pytest.approx(2 * R, rel=1e-14)
+
+
+def test_reach_bounds_every_touching_ball():
+    """Every ball of radius R that touches an arc (foot point on the arc, gap in (0, R)) has its
+    centre within R + reach of P_j."""
+    R = 1.5
+    point, normal, curvature, half = random_arcs(np.random.default_rng(6), 200, R)
+    s, g = np.meshgrid(np.linspace(-1.0, 1.0, 41), np.linspace(0.0, 1.0, 21))
+    for j in range(len(half)):
+        k = np.full(s.size, curvature[j])
+        x, _ = circle_frame(np.tile(point[j], (s.size, 1)), np.tile(normal[j], (s.size, 1)), k,
+                            half[j] * s.ravel(), R * g.ravel())
+        far = np.linalg.norm(x - point[j], axis=1).max() - R
+        assert far <= arc_reach(half[j], curvature[j], R) * (1 + 1e-12) + 1e-12, j
+
+
+def distance_to_contours(points, body):
+    """Brute-force distance (mm) from points (Q, 2) to the polylines of a body's contours."""
+    out = np.full(len(points), np.inf)
+    for contour in body.contours:
+        a, b = contour.edges
+        ab = b - a
+        for k in range(0, len(points), 500):
+            p = points[k:k + 500, None, :]
+            t = np.clip(np.einsum("pek,ek->pe", p - a, ab) / np.einsum("ek,ek->e", ab, ab), 0, 1)
+            d = np.linalg.norm(p - (a + t[..., None] * ab), axis=2).min(axis=1)
+            out[k:k + 500] = np.minimum(out[k:k + 500], d)
+    return out
+
+
+def test_segment_arcs_follow_the_contour(scene_segments):
+    """P_j lies on the contour; each arc, tangent to the contour at P_j, stays within
+    ARC_DEVIATION R of it (brute-force distance of 21 points of each arc to the polylines; the
+    segmentation checks the deviation at DEVIATION_SAMPLES contour points, between which it may
+    exceed the tolerance slightly)."""
     bodies, segs = scene_segments
     R = 1.5
-    angles = np.linspace(0, 2 * np.pi, 720, endpoint=False)
-    ring = np.column_stack([np.cos(angles), np.sin(angles)])
+    sigma = np.linspace(-1.0, 1.0, 21)
     for body, s in zip(bodies, segs):
-        tree = cKDTree(body.sample(0.01))
-        # sized by the small-slope form on a tabulated limit: f R = 0.5 % within 30 %
-        assert np.all(s.bump <= 0.01 * R) and np.all(s.bump <= 0.005 * R * 1.3)
-        assert np.all(s.radius <= 100 * R)
-        for j in range(0, s.count, 7):
-            pts = s.centres[j] + s.radius[j] * ring
-            free = body.free_contains(pts)  # sphere points in the free space stick out
-            if free.any():
-                d, _ = tree.query(pts[free])
-                assert d.max() < 0.03 * R, (body.name, j, d.max())
+        assert distance_to_contours(s.midpoint, body).max() < 1e-9
+        x, _ = circle_frame(np.repeat(s.midpoint, 21, axis=0), np.repeat(s.normal, 21, axis=0),
+                            np.repeat(s.curvature, 21), np.outer(0.5 * s.length, sigma).ravel(),
+                            np.zeros(21 * s.count))
+        d = distance_to_contours(x, body)
+        assert d.max() < 1.1 * ARC_DEVIATION * R, (body.name, d.max())
 
 
-def test_single_contact_up_to_one_percent(scene_segments):
-    """A ball pressed into any P_j along n_j by 1 % R overlaps sphere j and no other (brute force)."""
+def scene_arcs(segs):
+    """Every pseudo-particle of the bodies' segments as rows: point (mm), normal, curvature (1/mm),
+    half-length (mm), body index and row within the body."""
+    parts = [s.pseudo_particles for s in segs]
+    body = np.concatenate([np.full(len(p[2]), b) for b, p in enumerate(parts)])
+    row = np.concatenate([np.arange(len(p[2])) for p in parts])
+    return (*(np.concatenate(x) for x in list(zip(*parts))[:4]), body, row)
+
+
+def touching(x, radius, arcs):
+    """Pairs (ball, arc row of ``arcs``) that touch, with the overlap (mm), by brute force over the
+    arcs whose P_j lies within R + a_j of the ball (a touching ball is within R of its foot point,
+    the foot within the arc length a_j of P_j)."""
+    point, normal, curvature, half = arcs[:4]
+    near = cKDTree(point).query_ball_point(x, radius + half.max())
+    ball = np.repeat(np.arange(len(x)), [len(n) for n in near])
+    arc = np.concatenate([np.asarray(n, int) for n in near])
+    u = x[ball] - point[arc]
+    touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normal[arc, 0], normal[arc, 1],
+                                     curvature[arc], half[arc], radius)
+    return ball[touch], arc[touch], delta[touch]
+
+
+def test_single_contact_at_every_segment_point(scene_segments):
+    """A ball pressed into any P_j along n_j by 1 % R touches arc j and no other arc of its body,
+    overlap 1 % R."""
     _, segs = scene_segments
     R = 1.5
     for s in segs:
-        x = s.midpoint + (R - 0.0099 * R) * s.normal
-        c = s.midpoint - s.radius[:, None] * s.normal
-        touching = np.zeros(s.count, dtype=int)
-        for k in range(0, s.count, 500):
-            d = np.linalg.norm(x[k:k + 500, None] - c[None], axis=2)
-            touching[k:k + 500] = (d < s.radius[None] + R).sum(axis=1)
-        np.testing.assert_array_equal(touching, 1)
+        arcs = scene_arcs([s])
+        ball, arc, delta = touching(s.midpoint + (R - 0.01 * R) * s.normal, R, arcs)
+        np.testing.assert_array_equal(np.bincount(ball, minlength=s.count), 1)
+        np.testing.assert_array_equal(arc, ball)
+        np.testing.assert_allclose(delta, 0.01 * R, rtol=1e-9)
+
+
+def test_every_contour_point_touches_one_arc(scene_segments):
+    """A ball pressed 5 % R into the contour anywhere (every 0.02 mm along it, along the contour's
+    normal) touches exactly one arc of its body: the arcs' ownership covers the contour without gaps
+    or doubles, so a ball on a joint makes one contact."""
+    bodies, segs = scene_segments
+    R = 1.5
+    for body, s in zip(bodies, segs):
+        arcs = scene_arcs([s])
+        for c, contour in enumerate(body.contours):
+            curve = Curve(contour, "linear")
+            at = np.arange(0.01, curve.length, 0.02)
+            x = curve.point(at) + (R - 0.05 * R) * curve.normal(at)
+            ball, _, _ = touching(x, R, arcs)
+            count = np.bincount(ball, minlength=len(x))
+            assert np.all(count == 1), (body.name, c, "no arc over %.2f mm, two over %.2f mm" % (
+                0.02 * np.sum(count == 0), 0.02 * np.sum(count == 2)), curve.point(at[count != 1]))
+
+
+def test_curvature_of_circles_and_lines():
+    """Arcs of a round part (free outside, convex: kappa = -1/rho), a round bowl (free inside,
+    concave: +1/rho) and the straight sides of a box (exactly 0 for any segment length). The
+    circles are regular polygons of n vertices: a segment turns by a whole number of their turns
+    2 pi / n, so its curvature is 1/rho to within 2 pi / (n s); the turns add up to 2 pi."""
+    R = 1.5
+    a = np.linspace(0.0, 2.0 * np.pi, 2000, endpoint=False)
+    part = Contour(20.0 * np.column_stack([np.cos(a), np.sin(a)]), True, "outside")
+    seg = segment_body(Body([part]), R)
+    np.testing.assert_allclose(seg.curvature, -1.0 / 20.0, rtol=0,
+                               atol=2 * np.pi / 2000 / seg.length.min())
+    np.testing.assert_allclose(np.linalg.norm(seg.midpoint, axis=1), 20.0, rtol=1e-5)
+    np.testing.assert_allclose(seg.normal, seg.midpoint / 20.0, atol=1e-4)
+    assert np.sum(seg.curvature * seg.length) == pytest.approx(-2 * np.pi, rel=1e-9)
+    assert seg.vertex_turn.size == 0
+    (bowl,) = shapes.round_bowl(160.0, tolerance=1e-4)
+    seg = segment_body(Body([bowl]), R)
+    np.testing.assert_allclose(seg.curvature, 1.0 / 160.0, rtol=0,
+                               atol=2 * np.pi / len(bowl.points) / seg.length.min())
+    assert np.sum(seg.curvature * seg.length) == pytest.approx(2 * np.pi, rel=1e-9)
+    (box,) = shapes.rect_box(200.0, 100.0, open_top=False)
+    for length in (R, 2 * R, 7.3):
+        seg = segment_body(Body([box]), R, length)
+        np.testing.assert_array_equal(seg.curvature, 0.0)
+        assert seg.vertex_turn.size == 0                     # its corners are concave
+        np.testing.assert_allclose(seg.length.sum(), 600.0, rtol=1e-12)
+
+
+def test_vertex_arcs_of_corners_and_open_ends():
+    """A square part (free outside) has a vertex arc at each convex corner: the corner point, the
+    bisector of the faces' normals, a quarter turn, reported under the segment that ends there. A
+    ball off a corner touches that arc alone, its overlap and normal those of the corner point; a
+    ball over a face next to the corner touches the face's arc alone. An open contour has a vertex
+    arc at each end, spanning a quarter turn on its free side; concave corners have none."""
+    R = 1.5
+    corners = np.array([(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)])
+    seg = segment_body(Body([Contour(corners, True, "outside")]), R)
+    assert seg.vertex_point.shape == (4, 2)
+    order = np.lexsort(seg.vertex_point.T[::-1])
+    np.testing.assert_allclose(seg.vertex_point[order], corners[np.lexsort(corners.T[::-1])],
+                               atol=1e-12)
+    outward = (seg.vertex_point - 5.0) / np.linalg.norm(seg.vertex_point - 5.0, axis=1)[:, None]
+    np.testing.assert_allclose(seg.vertex_normal, outward, atol=1e-12)
+    np.testing.assert_allclose(seg.vertex_turn, 0.5 * np.pi, rtol=1e-9)
+    owner = seg.vertex_owner
+    forward = np.column_stack([seg.normal[owner, 1], -seg.normal[owner, 0]])    # n = z x t
+    ends = seg.midpoint[owner] + 0.5 * seg.length[owner, None] * forward
+    np.testing.assert_allclose(ends, seg.vertex_point, atol=1e-9)
+    point, normal, curvature, half, ids = seg.pseudo_particles
+    np.testing.assert_array_equal(ids[seg.count:], seg.segment[owner])
+    np.testing.assert_allclose(curvature[seg.count:], -1.0 / (VERTEX_RADIUS_FRACTION * R))
+    arcs = (point, normal, curvature, half)
+    d = 0.01 * R
+    for turn in (0.0, np.radians(30.0), -np.radians(40.0)):      # within the corner's quadrant
+        e = np.array([np.cos(turn) - np.sin(turn), np.sin(turn) + np.cos(turn)]) / np.sqrt(2)
+        ball, arc, delta = touching(corners[2] + (R - d) * e[None, :], R, arcs)
+        assert len(arc) == 1 and arc[0] >= seg.count
+        np.testing.assert_allclose(point[arc[0]], corners[2], atol=1e-12)
+        assert delta[0] == pytest.approx(d, abs=VERTEX_RADIUS_FRACTION * R)
+    ball, arc, delta = touching(np.array([[9.9, 10.0 + R - d]]), R, arcs)
+    assert len(arc) == 1 and arc[0] < seg.count and normal[arc[0]] @ [0.0, 1.0] == 1.0
+    assert delta[0] == pytest.approx(d, rel=1e-9)
+    (box,) = shapes.rect_box(200.0, 100.0, open_top=True)       # bottom corners concave
+    seg = segment_body(Body([box]), R)
+    rims = {-100.0: (1.0, 1.0), 100.0: (-1.0, 1.0)}
+    assert seg.vertex_point.shape == (2, 2)
+    for p, n, turn, owner in zip(seg.vertex_point, seg.vertex_normal, seg.vertex_turn,
+                                 seg.vertex_owner):
+        np.testing.assert_allclose(p, [p[0], 50.0], atol=1e-12)
+        np.testing.assert_allclose(n, np.array(rims[round(p[0])]) / np.sqrt(2), atol=1e-12)
+        assert turn == pytest.approx(0.5 * np.pi) and owner in (0, seg.count - 1)
+        assert np.linalg.norm(seg.midpoint[owner] - p) == pytest.approx(0.5 * seg.length[owner])
 
 
 def test_cubic_spline_segments_of_coarse_circle():
-    """24 points of a 40 mm hole fitted by a periodic cubic: segments on the circle, normals inward."""
+    """24 points of a 40 mm hole fitted by a periodic cubic: segments on the circle, normals inward,
+    the arcs' curvature that of the hole (concave: +1/40), no vertex arcs on a smooth curve."""
     a = np.linspace(0, 2 * np.pi, 24, endpoint=False)
     hole = Contour(40.0 * np.column_stack([np.cos(a), np.sin(a)]), True, "inside")
-    seg = segment_body(Body([hole]), 1.5, kind="cubic", refine=False)
+    seg = segment_body(Body([hole]), 1.5, kind="cubic")
     assert seg.length.sum() == pytest.approx(2 * np.pi * 40.0, rel=1e-5)
     np.testing.assert_allclose(np.linalg.norm(seg.midpoint, axis=1), 40.0, rtol=2e-4)
     np.testing.assert_allclose(seg.normal, -seg.midpoint / 40.0, atol=1e-3)
     np.testing.assert_allclose(seg.length, 3.0, rtol=0.02)
-
-
-def test_bump_height_against_rolling_ball():
-    R, s = 1.5, 3.0
-    rb = flat_radius(s, R)
-    centres_x = np.arange(-5, 6) * s
-    x = np.linspace(-s, s, 4001)
-    # height of the centre of a ball resting on the spheres (centres at y = -rb)
-    y = np.max(-rb + np.sqrt((R + rb) ** 2 - (x[:, None] - centres_x[None, :]) ** 2), axis=1)
-    assert y.max() - y.min() == pytest.approx(bump_height(s, R, rb), rel=1e-4)
-    assert bump_height(s, R, rb) == pytest.approx(0.005 * R, rel=1e-3)
-
-
-@pytest.mark.parametrize("rho_c, rb, s", [(18.0, 10.0, 0.8), (150.0, 150.0, 2.2), (1e9, 50.0, 3.0)])
-def test_bump_height_on_concave_wall(rho_c, rb, s):
-    """Ball inside a circle of radius rho_c lined with spheres: found by bisection on the distance."""
-    R = 1.5
-    a, D = R + rb, rho_c + rb
-    half = s / rho_c / 2
-    c = D * np.array([np.cos(half), np.sin(half)])  # one of the two spheres around angle 0
-    lo, hi = 0.0, D
-    for _ in range(200):  # largest r on the bisector with |(r, 0) - c| >= a
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if np.hypot(mid - c[0], c[1]) >= a else (lo, mid)
-    expected = lo - (D - a)
-    assert bump_height(s, R, rb, 1.0 / rho_c) == pytest.approx(expected, rel=1e-6, abs=1e-12)
+    np.testing.assert_allclose(seg.curvature, 1.0 / 40.0, rtol=1e-2)
+    assert seg.vertex_turn.size == 0
 
 
 def _box_mesh_section():

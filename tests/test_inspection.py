@@ -18,9 +18,15 @@ def test_inspect_reports_counts_gap_time_step_and_picture(tmp_path, capsys):
     assert main(["inspect", str(path), "--json", "--picture", str(png)]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["media"]["count"] == 40
-    assert info["boundary_pseudo_particles"] == sum(b["segments"] for b in info["bodies"])
+    assert info["boundary_pseudo_particles"] == sum(b["segments"] + b["corners"]
+                                                    for b in info["bodies"])
     assert [b["name"] for b in info["bodies"]] == ["box", "part"]
-    assert all(b["max_bump_over_media_radius"] <= 0.01 for b in info["bodies"])
+    # the arcs follow the scene's radii, drawn as chords: the box's 5 mm corners (concave), the
+    # part's 0.5 mm edges (convex); no sharp corner
+    box, part = info["bodies"]
+    assert box["curvature_per_mm"][1] == pytest.approx(1 / 5.0, rel=0.25)
+    assert part["curvature_per_mm"][0] == pytest.approx(-1 / 0.5, rel=0.25)
+    assert box["corners"] == part["corners"] == 0
     # the grid placement keeps a gap of 0.1 diameter between balls (half of it to the walls)
     assert 0.0 < info["smallest_gap_mm"] <= 0.4 + 1e-9
     assert info["time_step_over_contact_time"] == pytest.approx(contact.DEFAULT_DT_FRACTION)

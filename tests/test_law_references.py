@@ -2,11 +2,14 @@
 
 1. A line-by-line transcription of docs/model.md sections 2-5 (Hertz; Kuwabara-Kono / Brilliantov;
    Tsuji, Tanaka & Ishida 1992; the linear spring-dashpot; regularised Coulomb friction; constant
-   rolling resistance), written here in scalar Python from the published forms and evaluated pair
-   by pair, against :func:`vibro_openmm.contact.pair_forces` and the plugin's DEMContactForce on
-   the Reference and CPU platforms. Only the parameters (E*, A / alpha / zeta, k_n, mu, gamma_t,
-   mu_r) come from :func:`vibro_openmm.contact.build_pair_table`; none of its force functions is
-   called by the reference.
+   rolling resistance) and of the contact of a ball with a boundary arc (section 2a), written here
+   in scalar Python from the published forms and evaluated pair by pair, against
+   :func:`vibro_openmm.contact.pair_forces`, :func:`~vibro_openmm.contact.arc_pair_forces` and the
+   plugin's DEMContactForce on the Reference and CPU platforms (the arc formulas themselves are
+   checked against the geometry of circles in tests/test_geometry.py). Only the parameters (E*,
+   A / alpha / zeta, k_n, mu, gamma_t, mu_r) come from
+   :func:`vibro_openmm.contact.build_pair_table`; none of its force functions is called by the
+   reference.
 2. Analytic solutions run on the serial engine and the OpenMM CPU platform: the exponential decay
    of a free ball under linear drag (section 6), a ball rolling to rest on a flat wall against a
    constant rolling torque (section 5), and the speed-independent restitution of the Tsuji law
@@ -31,9 +34,10 @@ from vibro_openmm.engine import OpenMMEngine
 from vibro_openmm.engine.builder import (OVERLAP_BOUNDS, OVERLAP_SAFETY, design_overlap,
                                          design_speed)
 from vibro_openmm.engine.runner import OVERLAP_LIMIT, GuardError
+from vibro_openmm.geometry.arcs import VERTEX_RADIUS_FRACTION, arc_reach
 from vibro_openmm.motion import Harmonic, MotionLaw
 from vibro_openmm.serial import SerialEngine
-from vibro_openmm.validation import make_system, run_impact
+from vibro_openmm.validation import FLAT_WALL_HALF_LENGTH, make_system, run_impact
 
 from plugin_cases import evaluate, make_force, set_state
 
@@ -62,31 +66,17 @@ def sign(x):
     return float(x > 0) - float(x < 0)
 
 
-def reference_pair(law, q, x_i, x_j, v_i, v_j, w_i, w_j, r_i, r_j, m_i, m_j):
-    """Force on i (N), torques on i and j (N mm) and elastic energy (mJ) of one pair, written out
-    from docs/model.md sections 2-5; ``m_j = math.inf`` for a boundary pseudo-particle (x_j, v_j
-    then its sphere centre and the centre's velocity).
+def contact_law(law, q, delta, n, u, r_star, m_star):
+    """Sections 3-4 of docs/model.md for a touching pair, from the overlap delta (mm), the unit
+    normal n toward i, the relative velocity u (m/s) of i's contact point, R* (mm) and m* (g).
 
-    law: (normal, tangential, rolling); q: dict of the pair's E* (MPa), damping (A in ms, alpha or
-    zeta), k_n (N/mm), mu, gamma_t (1/ms), mu_r. Also returns the parts, for the coverage checks.
+    Returns F_n (N, >= 0), F_t (N, along t = z x n), the elastic and damping terms (N), the elastic
+    energy (mJ) and whether the friction slides.
     """
-    normal, tangential, rolling = law
-    # section 2: contact geometry
-    gx, gy = x_i[0] - x_j[0], x_i[1] - x_j[1]
-    d = math.sqrt(gx * gx + gy * gy)
-    delta = r_i + r_j - d                                   # overlap, mm
-    if not delta > 0.0:
-        return dict(f=(0.0, 0.0), m_i=0.0, m_j=0.0, energy=0.0, fn=0.0, elastic=0.0, damping=0.0,
-                    ft=0.0, sliding=False, scale=0.0)
-    n = (gx / d, gy / d)                                    # unit normal from j to i
+    normal, tangential, _ = law
     t = (-n[1], n[0])                                       # z x n
-    a_i, a_j = r_i - delta / 2.0, r_j - delta / 2.0         # lever arms, a_i + a_j = d
-    spin = a_i * w_i + a_j * w_j
-    u = (v_i[0] - v_j[0] - spin * t[0], v_i[1] - v_j[1] - spin * t[1])
     u_n = u[0] * n[0] + u[1] * n[1]                         # < 0 approaching
     u_t = u[0] * t[0] + u[1] * t[1]
-    r_star = 1.0 / (1.0 / r_i + 1.0 / r_j)
-    m_star = 1.0 / (1.0 / m_i + 1.0 / m_j)                  # 1/m_j = 0 for a boundary
     # section 3: normal laws
     if normal == "linear":
         k_n = q["k_n"]
@@ -113,9 +103,38 @@ def reference_pair(law, q, x_i, x_j, v_i, v_j, w_i, w_j, r_i, r_j, m_i, m_j):
         cap, viscous = q["mu"] * fn, q["gamma_t"] * m_star * abs(u_t)
         sliding = cap < viscous
         ft = -min(cap, viscous) * sign(u_t)
+    return fn, ft, elastic, damping, energy, sliding
+
+
+#: A pair record where nothing touches.
+APART = dict(f=(0.0, 0.0), m_i=0.0, m_j=0.0, energy=0.0, fn=0.0, elastic=0.0, damping=0.0, ft=0.0,
+             sliding=False, scale=0.0)
+
+
+def reference_pair(law, q, x_i, x_j, v_i, v_j, w_i, w_j, r_i, r_j, m_i, m_j):
+    """Force on i (N), torques on i and j (N mm) and elastic energy (mJ) of a media pair, written
+    out from docs/model.md sections 2-5.
+
+    law: (normal, tangential, rolling); q: dict of the pair's E* (MPa), damping (A in ms, alpha or
+    zeta), k_n (N/mm), mu, gamma_t (1/ms), mu_r. Also returns the parts, for the coverage checks.
+    """
+    # section 2: contact geometry
+    gx, gy = x_i[0] - x_j[0], x_i[1] - x_j[1]
+    d = math.sqrt(gx * gx + gy * gy)
+    delta = r_i + r_j - d                                   # overlap, mm
+    if not delta > 0.0:
+        return dict(APART)
+    n = (gx / d, gy / d)                                    # unit normal from j to i
+    t = (-n[1], n[0])
+    a_i, a_j = r_i - delta / 2.0, r_j - delta / 2.0         # lever arms, a_i + a_j = d
+    spin = a_i * w_i + a_j * w_j
+    u = (v_i[0] - v_j[0] - spin * t[0], v_i[1] - v_j[1] - spin * t[1])
+    r_star = 1.0 / (1.0 / r_i + 1.0 / r_j)
+    m_star = 1.0 / (1.0 / m_i + 1.0 / m_j)
+    fn, ft, elastic, damping, energy, sliding = contact_law(law, q, delta, n, u, r_star, m_star)
     m_i_torque, m_j_torque = -a_i * ft, -a_j * ft
     # section 5: constant rolling resistance
-    if rolling == "constant":
+    if law[2] == "constant":
         m_r = q["mu_r"] * r_star * fn * sign(w_i - w_j)
         m_i_torque, m_j_torque = m_i_torque - m_r, m_j_torque + m_r
     f = (fn * n[0] + ft * t[0], fn * n[1] + ft * t[1])
@@ -124,8 +143,58 @@ def reference_pair(law, q, x_i, x_j, v_i, v_j, w_i, w_j, r_i, r_j, m_i, m_j):
                 scale=abs(elastic) + abs(damping) + abs(ft))
 
 
-#: Pairs in the random sample: media-media, medium-boundary, and pairs apart.
-N_MEDIA_PAIRS, N_BOUNDARY_PAIRS, N_APART = 160, 80, 10
+def reference_arc_geometry(u, n_j, kappa):
+    """Gap g (mm), foot arc length sigma (mm), unit normal N and the terms c, s, q of a point at
+    u = x - P_j (mm) against the circle (or line) of an arc, as vibro_openmm/geometry/arcs.py
+    states the formulas (docs/model.md 2a): h = u . n_j, t = u . tau (tau = z x n_j),
+    c = 1 - kappa h, s = kappa t, q = sqrt(c^2 + s^2), g = (2 h - kappa (h^2 + t^2)) / (1 + q),
+    sigma = atan2(s, c) / kappa (t on a line), N = (c n_j - s tau) / q."""
+    h = u[0] * n_j[0] + u[1] * n_j[1]
+    t = u[1] * n_j[0] - u[0] * n_j[1]
+    c = 1.0 - kappa * h
+    s = kappa * t
+    q = math.sqrt(c * c + s * s)
+    gap = (2.0 * h - kappa * (h * h + t * t)) / (1.0 + q)
+    sigma = t if kappa == 0.0 else math.atan2(s, c) / kappa
+    return gap, sigma, ((c * n_j[0] + s * n_j[1]) / q, (c * n_j[1] - s * n_j[0]) / q)
+
+
+def reference_arc_pair(law, q, x_i, p_j, n_j, kappa, half_length, v_i, v_j, w_i, w_j, r_i, m_i):
+    """The same for a medium on a boundary arc (docs/model.md 2a): P_j, n_j (unit, into the free
+    space), kappa (1/mm) and the half-length a (mm) of the arc, v_j the body's velocity at P_j and
+    w_j its angular velocity; the arc's mass is infinite.
+
+    The ball touches where its foot point lies on the arc, -a <= sigma < a, and 0 < g < R
+    (:func:`reference_arc_geometry`), with delta = R - g and R* = R / (1 - R kappa) (kappa within
+    [-1/R, 1/(2R)]); its contact point is x_i - (R - delta/2) N, where the arc moves at
+    v_j + w_j z x (contact point - P_j). The torque on the arc is the moment about P_j of the force
+    on it at the contact point.
+    """
+    u = (x_i[0] - p_j[0], x_i[1] - p_j[1])
+    gap, sigma, n = reference_arc_geometry(u, n_j, kappa)
+    if not (-half_length <= sigma < half_length and 0.0 < gap < r_i):
+        return dict(APART)
+    delta = r_i - gap
+    tangent = (-n[1], n[0])
+    a_i = r_i - delta / 2.0
+    cx, cy = u[0] - a_i * n[0], u[1] - a_i * n[1]           # contact point relative to P_j
+    rel = (v_i[0] - (v_j[0] - w_j * cy) - a_i * w_i * tangent[0],
+           v_i[1] - (v_j[1] + w_j * cx) - a_i * w_i * tangent[1])
+    k = min(max(kappa, -1.0 / r_i), 0.5 / r_i)
+    r_star = r_i / (1.0 - r_i * k)
+    fn, ft, elastic, damping, energy, sliding = contact_law(law, q, delta, n, rel, r_star, m_i)
+    f = (fn * n[0] + ft * tangent[0], fn * n[1] + ft * tangent[1])
+    m_i_torque, m_j_torque = -a_i * ft, -(cx * f[1] - cy * f[0])
+    if law[2] == "constant":
+        m_r = q["mu_r"] * r_star * fn * sign(w_i - w_j)
+        m_i_torque, m_j_torque = m_i_torque - m_r, m_j_torque + m_r
+    return dict(f=f, m_i=m_i_torque, m_j=m_j_torque, energy=energy, fn=fn, elastic=elastic,
+                damping=damping, ft=ft, sliding=sliding,
+                scale=abs(elastic) + abs(damping) + abs(ft))
+
+
+#: Pairs in the random sample: media-media, medium-arc, media apart, media beside or off an arc.
+N_MEDIA_PAIRS, N_BOUNDARY_PAIRS, N_APART, N_BOUNDARY_APART = 160, 80, 10, 10
 #: Pairs lie on a grid of GRID columns this far apart, mm, centred on the origin (small
 #: coordinates: the float positions of the CPU platform resolve overlaps of 1e-5 mm); the plugin's
 #: cutoff (between stored positions: centres, contour points) covers each pair, not its neighbours.
@@ -139,22 +208,49 @@ def f32(a):
     return np.asarray(a, float).astype(np.float32).astype(float)
 
 
+def random_arc(rng, r_i):
+    """A random arc for a ball of radius r_i (mm): curvature (1/mm) and half-length (mm) of a flat,
+    convex or concave wall (radius of curvature 5-100 mm), a convex edge sharper than the ball
+    (0.2-0.9 r_i, R* clamped at R/2), a hole barely wider than it (1.1-1.9 r_i, R* clamped at 2R)
+    or a sharp corner (a vertex arc of radius 1e-6 r_i)."""
+    kind = rng.integers(0, 6)
+    rho = [np.inf, rng.uniform(5.0, 100.0), rng.uniform(5.0, 100.0), rng.uniform(0.2, 0.9) * r_i,
+           rng.uniform(1.1, 1.9) * r_i, VERTEX_RADIUS_FRACTION * r_i][kind]
+    kappa = [0.0, -1.0 / rho, 1.0 / rho, -1.0 / rho, 1.0 / rho, -1.0 / rho][kind]
+    half = 0.5 * rng.uniform(0.3, 1.5) * rho if kind == 5 else rng.uniform(0.3, 2.0)
+    return kappa, min(half, 0.45 * np.pi * rho)
+
+
+def arc_point(p, n, kappa, sigma, gap):
+    """The point at ``gap`` (mm) from the arc's circle (or line) over its point at arc length
+    ``sigma`` (mm) from P along z x n, built from the circle's centre P + n / kappa."""
+    tau = np.array([-n[1], n[0]])
+    if kappa == 0.0:
+        return p + sigma * tau + gap * n
+    start = -np.sign(kappa) * n                              # from the centre toward P
+    turn = -sigma * kappa
+    e = np.cos(turn) * start + np.sin(turn) * np.array([-start[1], start[0]])
+    return p + n / kappa + e / abs(kappa) - np.sign(kappa) * gap * e
+
+
 def random_pairs(seed):
     """Random pair configurations as a scene of the plugin tests (tests/plugin_cases.py): media
-    0..N-1 (one per pair, plus the partners of media pairs), boundary pseudo-particles after.
+    0..N-1 (one per pair, plus the partners of media pairs), boundary arcs after.
 
-    Radii 0.5-2 mm (boundary spheres 5-100 mm), three types, overlaps log-uniform from 1e-5 to
+    Radii 0.5-2 mm, arcs of :func:`random_arc`, three types, overlaps log-uniform from 1e-5 to
     5e-2 R*, relative velocities and spins of log-uniform magnitude (so that the clamp F_n = 0 and
-    both branches of the friction law occur), boundary normals tilted up to 0.02 rad from the
-    line of centres. Returns the scene dict and the list of pairs (i, j).
+    both branches of the friction law occur), the ball's foot point anywhere on its arc; media
+    pairs apart, and media beside an arc (foot point beyond its end, the circle overlapping) or
+    off it (gap above R). Returns the scene dict and the list of pairs (i, j).
     """
     rng = np.random.default_rng(seed)
     n_mm = N_MEDIA_PAIRS + N_APART
-    n_b = N_BOUNDARY_PAIRS
+    n_b = N_BOUNDARY_PAIRS + N_BOUNDARY_APART
     n_media = 2 * n_mm + n_b
     total = n_media + n_b
     pos, vel = np.zeros((total, 2)), np.zeros((total, 2))
     omega, radius = np.zeros(total), np.zeros(total)
+    curvature, half_length = np.zeros(total), np.zeros(total)
     types = rng.integers(0, 3, total)
     body, segment, normal = np.full(total, -1), np.full(total, -1), np.zeros((total, 2))
     is_boundary = np.zeros(total, bool)
@@ -165,37 +261,47 @@ def random_pairs(seed):
         return 10.0 ** rng.uniform(-3.0, 0.3, size)
 
     for k in range(n_mm + n_b):
-        i = k if k < n_mm else 2 * n_mm + (k - n_mm)
-        j = n_mm + k if k < n_mm else n_media + (k - n_mm)
         boundary = k >= n_mm
-        apart = N_MEDIA_PAIRS <= k < n_mm
+        i = k if not boundary else 2 * n_mm + (k - n_mm)
+        j = n_mm + k if not boundary else n_media + (k - n_mm)
+        apart = N_MEDIA_PAIRS <= k < n_mm or k >= n_mm + N_BOUNDARY_PAIRS
         site = PAIR_SPACING * (np.array([k % GRID, k // GRID]) - GRID / 2)
         while True:  # redrawn until the float-rounded configuration touches as intended
             r_i = rng.uniform(0.5, 2.0)
-            r_j = rng.uniform(5.0, 100.0) if boundary else rng.uniform(0.5, 2.0)
-            r_star = r_i * r_j / (r_i + r_j)
-            delta = -rng.uniform(1e-3, 0.5) if apart else \
-                r_star * 10.0 ** rng.uniform(-5.0, np.log10(5e-2))
-            e = rng.normal(size=2)
-            e /= np.linalg.norm(e)
             x_i = f32(site + rng.uniform(-1.0, 1.0, 2))
-            centre_j = x_i - (r_i + r_j - delta) * e
-            if boundary:
-                tilt = rng.uniform(-0.02, 0.02)
-                c, s = math.cos(tilt), math.sin(tilt)
-                nrm = np.array([c * e[0] - s * e[1], s * e[0] + c * e[1]])
-                x_j = f32(centre_j + r_j * nrm)  # the contour point P_j is stored (model.md 2a)
-                centre_j = x_j - r_j * nrm
-            else:
-                x_j = centre_j = f32(centre_j)
-            if (r_i + r_j - np.linalg.norm(x_i - centre_j) > 0) != apart:
+            if not boundary:
+                r_j = rng.uniform(0.5, 2.0)
+                r_star = r_i * r_j / (r_i + r_j)
+                delta = -rng.uniform(1e-3, 0.5) if apart else \
+                    r_star * 10.0 ** rng.uniform(-5.0, np.log10(5e-2))
+                e = rng.normal(size=2)
+                x_j = f32(x_i - (r_i + r_j - delta) * e / np.linalg.norm(e))
+                if (r_i + r_j - np.linalg.norm(x_i - x_j) > 0) != apart:
+                    break
+                continue
+            kappa, half = random_arc(rng, r_i)
+            k_c = min(max(kappa, -1.0 / r_i), 0.5 / r_i)
+            r_star = r_i / (1.0 - r_i * k_c)
+            delta = r_star * 10.0 ** rng.uniform(-5.0, np.log10(5e-2))
+            sigma = rng.uniform(-1.0, 1.0) * half
+            if apart and k % 2:                     # beside the arc, overlapping its circle
+                sigma = rng.choice([-1.0, 1.0]) * rng.uniform(1.05, 1.5) * half
+            elif apart:                                        # off the arc
+                delta = -rng.uniform(1e-3, 0.5)
+            angle = rng.uniform(0.0, 2.0 * np.pi)
+            nrm = np.array([math.cos(angle), math.sin(angle)])
+            x_j = f32(x_i - arc_point(np.zeros(2), nrm, kappa, sigma, r_i - delta))
+            gap, foot, _ = reference_arc_geometry(tuple(x_i - x_j), tuple(nrm), kappa)
+            if (-half <= foot < half and 0.0 < gap < r_i) != apart:
                 break
-        radius[i], radius[j] = r_i, r_j
-        pos[i], pos[j] = x_i, x_j
+        radius[i], pos[i], pos[j] = r_i, x_i, x_j
+        if boundary:
+            curvature[j], half_length[j], normal[j] = kappa, half, nrm
+        else:
+            radius[j] = r_j
         vel[i] = rng.normal(size=2) * magnitude(2)
         omega[i] = rng.normal() * magnitude(1)[0]
         if boundary:
-            normal[j] = nrm
             body[j], segment[j] = 0, k
             vel[j] = rng.normal(size=2) * 0.3
             omega[j] = rng.uniform(-5e-3, 5e-3)
@@ -203,11 +309,14 @@ def random_pairs(seed):
             vel[j] = rng.normal(size=2) * magnitude(2)
             omega[j] = rng.normal() * magnitude(1)[0]
         pairs.append((i, j))
+    # a boundary row's radius: its arc's reach (docs/model.md 2a), as DEMSystem sets it
+    radius[n_media:] = arc_reach(half_length[n_media:], curvature[n_media:], radius[:n_media].max())
     density = np.array([m.density for m in MATERIALS])
     mass = np.where(is_boundary, 1.0, 4.0 / 3.0 * np.pi * radius ** 3 * density[types])
     scene = dict(pos=f32(pos), vel=f32(vel), omega=f32(omega), radius=radius, type=types,
-                 body=body, segment=segment, normal=normal, is_boundary=is_boundary, mass=mass,
-                 angle=0.0, n_media=n_media)
+                 body=body, segment=segment, normal=normal, curvature=curvature,
+                 half_length=half_length, is_boundary=is_boundary, mass=mass, angle=0.0,
+                 n_media=n_media)
     return scene, pairs
 
 
@@ -218,28 +327,29 @@ def reference_scene(scene, table, pairs):
     forces, torques, records = np.zeros((total, 2)), np.zeros(total), []
     energy = 0.0
     for i, j in pairs:
-        x_j, v_j, m_j = scene["pos"][j], scene["vel"][j], scene["mass"][j]
-        if scene["is_boundary"][j]:
-            # sphere centre c_j = P_j - R_b n_j, its velocity v_j - R_b omega_j (z x n_j)
-            nrm, r_b, w = scene["normal"][j], scene["radius"][j], scene["omega"][j]
-            x_j = (x_j[0] - r_b * nrm[0], x_j[1] - r_b * nrm[1])
-            v_j = (v_j[0] + r_b * w * nrm[1], v_j[1] - r_b * w * nrm[0])
-            m_j = math.inf
         ti, tj = scene["type"][i], scene["type"][j]
         q = {key: float(getattr(table, key)[ti, tj])
              for key in ("e_star", "damping", "k_n", "mu", "gamma_t", "mu_r")}
-        rec = reference_pair(law, q, tuple(scene["pos"][i].tolist()), tuple(map(float, x_j)),
-                             tuple(scene["vel"][i].tolist()), tuple(map(float, v_j)),
-                             float(scene["omega"][i]), float(scene["omega"][j]),
-                             float(scene["radius"][i]), float(scene["radius"][j]),
-                             float(scene["mass"][i]), float(m_j))
+        x_i, x_j = tuple(scene["pos"][i].tolist()), tuple(scene["pos"][j].tolist())
+        v_i, v_j = tuple(scene["vel"][i].tolist()), tuple(scene["vel"][j].tolist())
+        w_i, w_j = float(scene["omega"][i]), float(scene["omega"][j])
+        r_i = float(scene["radius"][i])
+        if scene["is_boundary"][j]:
+            rec = reference_arc_pair(law, q, x_i, x_j, tuple(scene["normal"][j].tolist()),
+                                     float(scene["curvature"][j]), float(scene["half_length"][j]),
+                                     v_i, v_j, w_i, w_j, r_i, float(scene["mass"][i]))
+            lever = math.dist(x_i, x_j) + r_i              # |contact point - P_j| at most
+        else:
+            rec = reference_pair(law, q, x_i, x_j, v_i, v_j, w_i, w_j, r_i,
+                                 float(scene["radius"][j]), float(scene["mass"][i]),
+                                 float(scene["mass"][j]))
+            lever = max(r_i, scene["radius"][j])
         forces[i] += rec["f"]
         forces[j] -= rec["f"]
         torques[i] += rec["m_i"]
         torques[j] += rec["m_j"]
         energy += rec["energy"]
-        rec.update(i=i, j=j, r=max(scene["radius"][i], scene["radius"][j]))
-        records.append(rec)
+        records.append(dict(rec, i=i, j=j, r=lever))
     return forces, torques, energy, records
 
 
@@ -250,7 +360,7 @@ def assert_per_pair(forces, torques, ref_forces, ref_torques, records, rtol):
         for k in (i, j):
             err = np.abs(forces[k] - ref_forces[k]).max()
             assert err <= rtol * scale, (rec, forces[k], ref_forces[k])
-            # torques: lever arms up to the larger radius (a boundary sphere: R_b)
+            # torques: lever arms up to the record's r (mm)
             assert abs(torques[k] - ref_torques[k]) <= rtol * scale * rec["r"], \
                 (rec, torques[k], ref_torques[k])
         if scale == 0.0:
@@ -261,7 +371,7 @@ def check_coverage(table, records):
     """The sample exercises what the law has: the clamp, both friction branches, pairs apart."""
     touching = [r for r in records if r["scale"] > 0]
     assert len(touching) == N_MEDIA_PAIRS + N_BOUNDARY_PAIRS
-    assert sum(r["scale"] == 0 for r in records) == N_APART
+    assert sum(r["scale"] == 0 for r in records) == N_APART + N_BOUNDARY_APART
     if table.model.has_damping:
         assert sum(r["fn"] == 0.0 for r in touching) >= 5          # F_n clamped at 0
         assert sum(r["fn"] > 0.0 and r["damping"] != 0.0 for r in touching) >= 100
@@ -271,22 +381,29 @@ def check_coverage(table, records):
 
 
 def numpy_law(scene, table, pairs):
-    """The same pairs through :func:`vibro_openmm.contact.pair_forces` (the code under test)."""
+    """The same pairs through :func:`vibro_openmm.contact.pair_forces` and
+    :func:`~vibro_openmm.contact.arc_pair_forces` (the code under test)."""
     i, j = np.array(pairs).T
-    b = scene["is_boundary"]
-    nrm, rad, w = scene["normal"], scene["radius"], scene["omega"]
-    centre = scene["pos"] - np.where(b[:, None], rad[:, None] * nrm, 0.0)
-    cvel = scene["vel"] - np.where(b[:, None], rad[:, None] * w[:, None]
-                                   * np.column_stack([-nrm[:, 1], nrm[:, 0]]), 0.0)
-    inv_m = np.where(b, 0.0, 1.0 / scene["mass"])
-    p = contact.pair_forces(table, *(centre[i] - centre[j]).T, *(cvel[i] - cvel[j]).T, w[i], w[j],
-                            rad[i], rad[j], inv_m[i], inv_m[j], scene["type"][i], scene["type"][j])
+    b = scene["is_boundary"][j]
+    pos, vel, w, rad, typ = (scene[k] for k in ("pos", "vel", "omega", "radius", "type"))
+    inv_m = 1.0 / scene["mass"]
+    mi, mj, bi, bj = i[~b], j[~b], i[b], j[b]
+    d, dv = pos[mi] - pos[mj], vel[mi] - vel[mj]
+    pm = contact.pair_forces(table, *d.T, *dv.T, w[mi], w[mj], rad[mi], rad[mj], inv_m[mi],
+                             inv_m[mj], typ[mi], typ[mj])
+    u = pos[bi] - pos[bj]
+    pb = contact.arc_pair_forces(table, *u.T, vel[bi], w[bi], vel[bj], w[bj], scene["normal"][bj],
+                                 scene["curvature"][bj], scene["half_length"][bj], rad[bi],
+                                 inv_m[bi], typ[bi], typ[bj])
     forces, torques = np.zeros((len(rad), 2)), np.zeros(len(rad))
-    np.add.at(forces, i, np.column_stack([p.fx, p.fy]))
-    np.add.at(forces, j, -np.column_stack([p.fx, p.fy]))
-    np.add.at(torques, i, p.torque_i)
-    np.add.at(torques, j, p.torque_j)
-    return forces, torques, float(p.energy.sum())
+    energy = 0.0
+    for p, pi, pj in ((pm, mi, mj), (pb, bi, bj)):
+        np.add.at(forces, pi, np.column_stack([p.fx, p.fy]))
+        np.add.at(forces, pj, -np.column_stack([p.fx, p.fy]))
+        np.add.at(torques, pi, p.torque_i)
+        np.add.at(torques, pj, p.torque_j)
+        energy += float(p.energy.sum())
+    return forces, torques, energy
 
 
 def plugin_law(scene, table, platform):
@@ -366,19 +483,20 @@ def test_linear_drag_decay(name):
 
 
 def rolling_ball(mu_r=0.2, v0=0.02, mu=0.5):
-    """A soft 3 mm ball resting on a flat wall (one pseudo-particle of R_b = 1e4 R, its top at the
-    origin) at its static overlap under gravity, rolling along +x at v0 (m/s) without slip.
+    """A soft 3 mm ball resting on a flat wall (one straight arc through the origin, R* = R) at
+    its static overlap under gravity, rolling along +x at v0 (m/s) without slip.
 
     Returns the system, the lever arm a = R - delta/2 (mm), R* (mm) and delta (mm).
     """
-    r, r_b = 1.5, 1.5e4
+    r = 1.5
     props = PairProperties(restitution=0.5, friction=mu, rolling_friction=mu_r)
     model = ContactModel("hertz_kuwabara_kono", "coulomb", "constant")
-    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": r_b}
+    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]],
+             "half_length": FLAT_WALL_HALF_LENGTH * r}
     system = make_system([[0.0, r]], [[v0, 0.0]], r, walls=walls, properties=props, model=model,
                          gravity=(0.0, -GRAVITY), material=SOFT)
     m = system.mass[0]
-    r_star = r * r_b / (r + r_b)
+    r_star = r
     k1 = 4.0 / 3.0 * system.table.e_star[0, 1] * math.sqrt(r_star)
     delta = (m * GRAVITY / k1) ** (2.0 / 3.0)  # k1 delta^(3/2) = m g
     a = r - delta / 2.0
@@ -458,13 +576,14 @@ def tsuji_restitution_ode(alpha):
 
 @pytest.mark.parametrize("name", ENGINES)
 def test_tsuji_restitution_is_independent_of_speed(name):
-    """A steel ball on a flat wall (R_b = 1e4 R) with the Tsuji law calibrated to e = 0.7: at 0.05,
+    """A steel ball on a flat wall (R* = R) with the Tsuji law calibrated to e = 0.7: at 0.05,
     0.5 and 3 m/s the rebound speed over the impact speed equals the e of the dimensionless
     equation (:func:`tsuji_restitution_ode`, with the alpha of the pair table), at dt = t_c / 200
     of the fastest impact (to 3e-4); a Kuwabara-Kono law of that e at 0.5 m/s gives 0.79 at 0.05 m/s
     and 0.61 at 3 m/s."""
-    r, r_b = 1.5, 1.5e4
-    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": r_b}
+    r = 1.5
+    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]],
+             "half_length": FLAT_WALL_HALF_LENGTH * r}
     model = ContactModel("hertz_tsuji", "none", "none")
     expected = None
     measured = []
@@ -474,7 +593,7 @@ def test_tsuji_restitution_is_independent_of_speed(name):
         alpha = system.table.damping[0, 1]
         if expected is None:
             expected = tsuji_restitution_ode(alpha)
-        m, r_star = system.mass[0], r * r_b / (r + r_b)
+        m, r_star = system.mass[0], r
         e_star = system.table.e_star[0, 1]
         t_c = 2.868 * (m ** 2 / (r_star * e_star ** 2 * 3.0)) ** 0.2
         dt = t_c / 200
@@ -491,7 +610,8 @@ def test_tsuji_restitution_is_independent_of_speed(name):
 # ------------------------------------------------------------------------------------------------
 # 3. The overlap guard: the design speed and depth by hand, scenes above and below the limit
 
-FLOOR = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1.5e4}
+FLOOR = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]],
+         "half_length": FLAT_WALL_HALF_LENGTH * 1.5}
 
 
 def hand_e_star(material):
@@ -578,7 +698,7 @@ def test_guard_on_the_initial_overlap():
     that names the overlapping start; 2% shallower runs."""
     m = 4.0 / 3.0 * math.pi * 1.5 ** 3 * SOFT.density
     e_star = 1.0 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus * 2)
-    limit = hand_depth(m, 1.5, e_star, 0.25) / 1.5  # R* = R: the wall of R_b = 1e4 R
+    limit = hand_depth(m, 1.5, e_star, 0.25) / 1.5  # R* = R: a flat wall
     assert 0.05 < limit < OVERLAP_LIMIT
     eng = engine("openmm", pressed_ball(0.98 * limit))
     assert eng.overlap_limit == pytest.approx(limit, rel=1e-12)
@@ -597,7 +717,7 @@ def test_guard_during_an_impact():
     with the message naming the time step."""
     r = 1.5
     m = 4.0 / 3.0 * math.pi * r ** 3 * SOFT.density
-    r_star = r * 1.5e4 / (r + 1.5e4)
+    r_star = r                                      # a flat wall
     e_star = 1.0 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus * 2)
     v_lim = math.sqrt((OVERLAP_LIMIT * r) ** 2.5 * 16.0 * e_star * math.sqrt(r_star) / (15.0 * m))
     for factor, stops in ((0.97, False), (1.03, True)):

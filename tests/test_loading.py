@@ -12,6 +12,8 @@ from vibro_openmm.errors import UserError
 from vibro_openmm.geometry import Body, segment_bodies, shapes
 from vibro_openmm.motion import Harmonic, MotionLaw
 
+from test_geometry import circle_frame
+
 R = 1.5
 W, H = 300.0, 400.0  # default trough
 RIB_DY = -5.0
@@ -31,15 +33,18 @@ def _no_media_overlap(pos, rad):
     return np.all(d >= rad[pairs[:, 0]] + rad[pairs[:, 1]])
 
 
-def _no_sphere_overlap(pos, rad, segs):
-    """Brute force over every pseudo-particle sphere c_j = P_j - R_b n_j (model.md 2a)."""
-    c = np.vstack([s.midpoint - s.radius[:, None] * s.normal for s in segs])
-    rb = np.concatenate([s.radius for s in segs])
-    for k in range(0, len(pos), 1000):
-        d = np.linalg.norm(pos[k:k + 1000, None] - c[None], axis=2)
-        if np.any(d < rb[None] + rad[k:k + 1000, None]):
-            return False
-    return True
+def _no_arc_overlap(pos, rad, segs, samples=65):
+    """Every medium at least its radius from every boundary arc (docs/model.md 2a), brute force
+    over ``samples`` points along each arc (spaced at most 3 mm / 64: their distances exceed the
+    arc's by under 1e-3 mm)."""
+    point, normal, curvature, half = (np.concatenate(x) for x in
+                                      list(zip(*[s.pseudo_particles for s in segs]))[:4])
+    sigma = np.outer(half, np.linspace(-1.0, 1.0, samples)).ravel()
+    arc_points, _ = circle_frame(np.repeat(point, samples, axis=0),
+                                 np.repeat(normal, samples, axis=0),
+                                 np.repeat(curvature, samples), sigma, np.zeros(len(sigma)))
+    d, _ = cKDTree(arc_points).query(pos)
+    return bool(np.all(d >= rad))
 
 
 def _distance_to_polyline(pos, ring):
@@ -74,7 +79,7 @@ def test_grid_fill_default_scene(scene):
     p = loading.place_media(bodies, segs, R, count=10000)
     assert p.count == 10000 and p.wall_time < 30
     assert _no_media_overlap(p.positions, p.radius)
-    assert _no_sphere_overlap(p.positions, p.radius, segs)
+    assert _no_arc_overlap(p.positions, p.radius, segs)
     assert _inside_trough_outside_rib(p.positions, p.radius, bodies[1]).all()
     # the holes of the rib are filled as well
     hole = np.hypot(p.positions[:, 0], p.positions[:, 1] - RIB_DY - 37.5) < 18
@@ -89,7 +94,7 @@ def test_random_fill_polydisperse_below_level(scene):
     assert 0 < p.count <= 1500 and p.top <= -20.0 + 1e-9
     np.testing.assert_array_equal(p.radius, radii[:p.count])
     assert _no_media_overlap(p.positions, p.radius)
-    assert _no_sphere_overlap(p.positions, p.radius, segs)
+    assert _no_arc_overlap(p.positions, p.radius, segs)
     assert _inside_trough_outside_rib(p.positions, p.radius, bodies[1]).all()
 
 
@@ -120,20 +125,37 @@ def test_build_system_layout(scene):
     circular = MotionLaw(translation=(Harmonic(0.030, (2.0, 2.0), (0.0, np.pi / 2)),))
     system = loading.build_system(bodies, segs, p, [steel, alu], PairProperties(0.7, 0.2),
                                   motions=[circular, MotionLaw()], body_types=[0, 1])
-    n, m = 200, sum(s.count for s in segs)
+    arcs = [s.pseudo_particles for s in segs]          # segment arcs, then vertex arcs, per body
+    point, normal, curvature, half, ids = (np.concatenate(x) for x in zip(*arcs))
+    n, m = 200, len(half)
+    assert m == sum(s.count for s in segs) + 2         # the trough's open ends
     assert system.n_media == n and system.n_boundary == m
-    np.testing.assert_allclose(system.body_frame[n:], np.vstack([s.midpoint for s in segs]))
-    np.testing.assert_allclose(system.normal_body[n:], np.vstack([s.normal for s in segs]))
-    np.testing.assert_allclose(system.radius[n:], np.concatenate([s.radius for s in segs]))
-    np.testing.assert_array_equal(system.segment[n:], np.arange(m))
-    np.testing.assert_array_equal(system.body[n:], np.repeat([0, 1], [s.count for s in segs]))
+    np.testing.assert_allclose(system.body_frame[n:], point)
+    np.testing.assert_allclose(system.normal_body[n:], normal)
+    np.testing.assert_allclose(system.curvature[n:], curvature)
+    np.testing.assert_allclose(system.half_length[n:], half)
+    np.testing.assert_array_equal(system.curvature[:n], 0.0)
+    # radius of a boundary row: the arc's reach a sqrt(1 + R |kappa|) (docs/model.md 2a)
+    np.testing.assert_allclose(system.radius[n:], half * np.sqrt(1.0 + R * np.abs(curvature)))
+    np.testing.assert_array_equal(system.segment[n:], ids)
+    np.testing.assert_array_equal(system.body[n:], np.repeat([0, 1], [len(a[2]) for a in arcs]))
     # trough at t = 0 at its body-frame place (d(t) - d(0)), moving at (2 pi f A, 0)
-    rows = n + np.arange(segs[0].count)
+    rows = n + np.arange(len(arcs[0][2]))
     np.testing.assert_allclose(system.positions[rows], system.body_frame[rows], atol=1e-12)
     v = np.broadcast_to([2 * np.pi * 0.030 * 2.0, 0.0], (len(rows), 2))
     np.testing.assert_allclose(system.velocities[rows], v, atol=1e-12)
     np.testing.assert_allclose(system.mass[:n], 4 / 3 * np.pi * R ** 3 * steel.density)
-    assert system.type[n + segs[0].count] == 1 and np.isfinite(system.table.contact_time[0, 1])
+    assert system.type[rows[-1] + 1] == 1 and np.isfinite(system.table.contact_time[0, 1])
+
+
+def test_arc_clearance_is_the_distance_to_the_walls():
+    """Inside a closed box (concave corners) every point lies over one arc of each side: its
+    clearance is the distance to the nearest side less the radius."""
+    box = Body(shapes.rect_box(60.0, 200.0, open_top=False), "box")
+    segs = segment_bodies([box], R)
+    pts = np.random.default_rng(8).uniform((-29.0, -99.0), (29.0, 99.0), (500, 2))
+    walls = np.column_stack([30.0 - np.abs(pts[:, 0]), 100.0 - np.abs(pts[:, 1])]).min(axis=1)
+    np.testing.assert_allclose(loading.arc_clearance(pts, R, segs), walls - R, rtol=0, atol=1e-9)
 
 
 def test_settling_reaches_rest_at_random_packing():

@@ -39,7 +39,8 @@ TOLERANCE = {"Reference": 1e-10, "CPU": 1e-5}
 @pytest.mark.parametrize("tangential", ["none", "coulomb"])
 @pytest.mark.parametrize("normal", sorted(LAW_PARAMETERS))
 def test_forces_match_numpy(normal, tangential, platform):
-    scene = random_scene(24, 12, seed=sorted(LAW_PARAMETERS).index(normal) + 10 * len(tangential),
+    # seeds whose scenes exercise the clamp F_n >= 0 for every law
+    scene = random_scene(24, 12, seed=7000 + sorted(LAW_PARAMETERS).index(normal) + 10 * len(tangential),
                          shuffle=False)
     table = make_table(normal, tangential, rolling="constant" if tangential == "coulomb" else "none")
     forces, torques, energy, pairs = numpy_forces(scene, table)
@@ -142,8 +143,8 @@ def test_update_parameters_in_context():
             force.setPairParameters(a, c, table.e_star[a, c], table.damping[a, c], table.k_n[a, c],
                                     table.mu[a, c], table.gamma_t[a, c], table.mu_r[a, c])
     scene["radius"][3] *= 1.1
-    radius, t, role, body, seg, nx, ny = force.getParticleParameters(3)
-    force.setParticleParameters(3, scene["radius"][3], t, role, body, seg, nx, ny)
+    radius, t, role, body, seg, nx, ny, kappa, half = force.getParticleParameters(3)
+    force.setParticleParameters(3, scene["radius"][3], t, role, body, seg, nx, ny, kappa, half)
     forces, torques, energy, pairs = numpy_forces(scene, table)
     force.setCutoffDistance(contact_cutoff(scene, pairs))  # the larger ball reaches farther
     force.updateParametersInContext(context)
@@ -186,14 +187,16 @@ def test_serialization_round_trip():
 # Contact events
 
 def impact_scene(v_t=0.3, omega=0.5):
-    """One ball above one floor segment (three segments of a straight floor), falling at 0.5 m/s."""
-    r, rb = 1.0, 49.0
+    """One ball above one floor segment (three 2 mm segments of a straight floor), falling at
+    0.5 m/s."""
+    r = 1.0
     pos = np.array([[0.1, 1.005], [-2.0, 0.0], [0.0, 0.0], [2.0, 0.0]])
     n_b = 3
     return dict(pos=pos, vel=np.array([[v_t, -0.5], [0, 0], [0, 0], [0, 0]], float),
-                omega=np.array([omega, 0, 0, 0], float), radius=np.array([r, rb, rb, rb]),
+                omega=np.array([omega, 0, 0, 0], float), radius=np.array([r, 1.0, 1.0, 1.0]),
                 type=np.zeros(4, int), body=np.array([-1, 0, 0, 0]), segment=np.array([-1, 7, 8, 9]),
                 normal=np.vstack([[0, 0], np.tile([0.0, 1.0], (n_b, 1))]),
+                curvature=np.zeros(4), half_length=np.array([0.0, 1.0, 1.0, 1.0]),
                 is_boundary=np.array([False, True, True, True]),
                 mass=np.array([4.0 / 3.0 * np.pi * r ** 3 * DENSITY, 1, 1, 1]), angle=0.0, n_media=1)
 
@@ -351,18 +354,20 @@ def test_build_contact_force_from_dem_system():
     motions = [MotionLaw(), MotionLaw(centre=(-18.5 + r, 0.0),
                                       rotation=(RotationHarmonic(0.05, 0.002, 0.3),))]
     t = 0.3
-    radius = np.concatenate([np.full(19, r), np.full(nb, rb)])
+    radius = np.concatenate([np.full(19, r), np.zeros(nb)])
     mass = np.where(body >= 0, 1.0, 4.0 / 3.0 * np.pi * r ** 3 * DENSITY)
     table = make_table("hertz_kuwabara_kono", "coulomb", "constant", n_types=1)
     system = DEMSystem(positions=np.vstack([lower, upper, frame[19:]]),
                        velocities=rng.uniform(-0.5, 0.5, (19 + nb, 2)), omega=rng.uniform(-1, 1, 19 + nb),
                        radius=radius, mass=mass, type=np.zeros(19 + nb, int), is_boundary=body >= 0,
                        body=body, segment=np.where(body >= 0, np.arange(19 + nb), -1), body_frame=frame,
-                       normal_body=normal, motions=motions, table=table, gravity=(0.0, 0.0))
+                       normal_body=normal, motions=motions, table=table, gravity=(0.0, 0.0),
+                       curvature=np.zeros(19 + nb), half_length=np.where(body >= 0, 0.5 * s, 0.0))
     bpos, bvel, bomega, _ = system.boundary_state(t)
     system.positions[19:], system.velocities[19:], system.omega[19:] = bpos, bvel, bomega
-    scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega, radius=radius,
-                 type=system.type, body=body, segment=system.segment, normal=normal,
+    scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega,
+                 radius=system.radius, type=system.type, body=body, segment=system.segment,
+                 normal=normal, curvature=system.curvature, half_length=system.half_length,
                  is_boundary=system.is_boundary, mass=mass, angle=motions[1].angle(t), n_media=19)
     forces, torques, energy, (i, j, _) = numpy_forces(scene, table)
     assert set(body[j]) == {-1, 0, 1}  # media, floor and wall contacts
@@ -395,39 +400,47 @@ def test_invalid_input_names_the_field():
         openmm.Context(system, openmm.VerletIntegrator(1e-4), openmm.Platform.getPlatformByName("Reference"))
 
 
-def test_default_cutoff_with_coinciding_boundary_spheres():
-    """A pin of radius 4 mm cut into 8 segments whose spheres have the pin's radius (R_b capped by
-    the inscribed radius): the spheres coincide and a ball on the pin touches all 8, whose contour
-    points lie up to 2 R_b + R away. The default cutoff finds them all, as the serial engine does."""
+def test_ball_on_a_pin_of_arcs_is_hertz_on_a_cylinder():
+    """Pins of radius rho = 4 mm, each cut into 8 arcs of its circle (kappa = -1/rho,
+    a = pi rho / 8), and a ball at rest pressed into each by delta: mid-arc, exactly on a joint,
+    just past one. Each ball touches one arc, with the force of a ball on a cylinder,
+    F = 4/3 E* sqrt(R rho / (R + rho)) delta^(3/2) along the radius (Hertz; nothing moves, so no
+    damping), whatever the cut."""
     from vibro_openmm.motion import MotionLaw
-    from vibro_openmm.plugin import build_contact_force, default_cutoff
-    from vibro_openmm.serial import compute_forces
+    from vibro_openmm.plugin import build_contact_force
     from vibro_openmm.system import DEMSystem
 
-    r, rho, m = 1.5, 4.0, 8
+    r, rho, m, delta = 1.5, 4.0, 8, 3e-3
     angle = 2.0 * np.pi * np.arange(m) / m
     normal = np.column_stack([np.cos(angle), np.sin(angle)])
-    balls = (rho + r - np.array([[3e-3], [2e-3]])) * np.array([[np.cos(0.3), np.sin(0.3)], [0.0, -1.0]])
-    total = 2 + m
-    body = np.concatenate([[-1, -1], np.zeros(m, int)])
+    at = np.array([0.3, np.pi / 8, 2.0, 5 * np.pi / 8 + 1e-9])
+    radial = np.column_stack([np.cos(at), np.sin(at)])
+    n = len(at)
+    pin = np.column_stack([40.0 * np.arange(n), np.zeros(n)])
+    balls = pin + (rho + r - delta) * radial
+    points = np.repeat(pin, m, axis=0) + rho * np.tile(normal, (n, 1))
+    total = n + n * m
+    body = np.concatenate([np.full(n, -1), np.zeros(n * m, int)])
+    table = make_table("hertz", "none", n_types=1)
     system = DEMSystem(
-        positions=np.vstack([balls, rho * normal]), velocities=np.array([[0.2, -0.1]] * total),
-        omega=np.concatenate([[0.3, -0.2], np.zeros(m)]),
-        radius=np.concatenate([[r, r], np.full(m, rho)]),
-        mass=np.concatenate([np.full(2, 4.0 / 3.0 * np.pi * r ** 3 * DENSITY), np.ones(m)]),
+        positions=np.vstack([balls, points]), velocities=np.zeros((total, 2)),
+        omega=np.zeros(total), radius=np.concatenate([np.full(n, r), np.zeros(n * m)]),
+        mass=np.concatenate([np.full(n, 4.0 / 3.0 * np.pi * r ** 3 * DENSITY), np.ones(n * m)]),
         type=np.zeros(total, int), is_boundary=body >= 0, body=body,
         segment=np.where(body >= 0, np.arange(total), -1),
-        body_frame=np.vstack([np.zeros((2, 2)), rho * normal]),
-        normal_body=np.vstack([np.zeros((2, 2)), normal]), motions=[MotionLaw()],
-        table=make_table("hertz_kuwabara_kono", "coulomb", n_types=1), gravity=(0.0, 0.0))
-    assert default_cutoff(system) > 2.0 * rho + r - 0.01
-    serial_f, serial_m = compute_forces(system, system.positions, system.velocities, system.omega)
-    scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega, radius=system.radius,
-                 type=system.type, body=body, segment=system.segment, normal=system.normal_body, mass=system.mass,
-                 is_boundary=system.is_boundary, angle=0.0, n_media=2)
-    _, _, _, (i, j, _) = numpy_forces(scene, system.table)
-    assert len(i) == 2 * m  # each ball touches every sphere
+        body_frame=np.vstack([np.zeros((n, 2)), points]),
+        normal_body=np.vstack([np.zeros((n, 2)), np.tile(normal, (n, 1))]), motions=[MotionLaw()],
+        table=table, gravity=(0.0, 0.0),
+        curvature=np.concatenate([np.zeros(n), np.full(n * m, -1.0 / rho)]),
+        half_length=np.concatenate([np.zeros(n), np.full(n * m, np.pi * rho / m)]))
+    scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega,
+                 radius=system.radius, type=system.type, body=body, segment=system.segment,
+                 normal=system.normal_body, curvature=system.curvature,
+                 half_length=system.half_length, mass=system.mass, is_boundary=system.is_boundary,
+                 angle=0.0, n_media=n)
     context = make_context(scene, build_contact_force(system), "Reference")
-    f, m_z, _ = evaluate(context)
-    assert relative_error(f, serial_f) < 1e-10
-    assert relative_error(m_z, serial_m) < 1e-10
+    f, _, _ = evaluate(context)
+    expected = 4.0 / 3.0 * table.e_star[0, 0] * np.sqrt(r * rho / (r + rho)) * delta ** 1.5
+    np.testing.assert_allclose(f[:n], expected * radial, rtol=1e-9, atol=1e-9 * expected)
+    _, _, _, (i, _, _) = numpy_forces(scene, table)
+    assert len(i) == n  # one arc per ball

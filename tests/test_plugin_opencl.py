@@ -4,8 +4,8 @@ The same tests run on CUDA with ``VIBRO_GPU_PLATFORM=CUDA python -m pytest tests
 (the environment variable names the OpenMM platform; default OpenCL).
 
 Forces, torques and energies are compared with an independent NumPy evaluation: every pair of
-particles (brute force) through :func:`vibro_openmm.contact.pair_forces`, boundary pseudo-particles
-passed as their sphere centres (docs/model.md 2a). Events are compared with a NumPy transcription of
+particles (brute force) through :func:`vibro_openmm.contact.pair_forces` and, for media on boundary
+arcs, :func:`vibro_openmm.contact.arc_pair_forces` (docs/model.md 2a). Events are compared with a NumPy transcription of
 docs/model.md section 7 over the same sampled states, and with the Reference platform over a run.
 Units: mm, ms, g.
 """
@@ -16,13 +16,14 @@ import numpy as np
 import openmm
 import pytest
 
-from vibro_openmm.contact import pair_forces
+from vibro_openmm.contact import arc_pair_forces
 from vibro_openmm.events import EVENT_FIELDS
+from vibro_openmm.geometry.arcs import arc_reach
 from vibro_openmm.plugin import DEMContactForce, KERNEL_LIBRARIES, LOAD_FAILURES, drain_events
 
 from plugin_cases import (DENSITY, atom_order, contact_cutoff, evaluate, listing_force,
                           make_force, make_table, numpy_forces, random_scene, relative_error,
-                          set_state, sphere_centres)
+                          set_state)
 
 PLATFORM_NAMES = [openmm.Platform.getPlatform(k).getName()
                   for k in range(openmm.Platform.getNumPlatforms())]
@@ -214,7 +215,8 @@ def test_cell_lists_shared_by_far_cells():
     shifts = 1024 * cell * np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     n = scene["n_media"]
     copies = {}
-    for key in ("pos", "vel", "omega", "radius", "type", "body", "normal", "is_boundary", "mass"):
+    for key in ("pos", "vel", "omega", "radius", "type", "body", "normal", "curvature", "half_length",
+                "is_boundary", "mass"):
         values = [scene[key] + shift if key == "pos" else scene[key] for shift in shifts]
         copies[key] = np.concatenate([v[:n] for v in values] + [v[n:] for v in values])
     copies["segment"] = np.where(copies["body"] >= 0, np.arange(len(copies["body"])), -1)
@@ -293,11 +295,13 @@ def test_update_parameters_in_context():
 
 
 def impact_scene(normal_angle=0.0):
-    """One ball above one floor segment of radius 49 (body 0), normal (sin a, cos a)."""
+    """One ball above one convex floor arc (curvature -1/49 per mm, 4 mm long; body 0), normal
+    (sin a, cos a)."""
     return dict(pos=np.array([[0.2, 1.5], [0.0, 0.0]]), vel=np.zeros((2, 2)), omega=np.zeros(2),
-                radius=np.array([1.0, 49.0]), type=np.array([0, 0]), body=np.array([-1, 0]),
-                segment=np.array([-1, 7]),
+                radius=np.array([1.0, arc_reach(2.0, -1.0 / 49.0, 1.0)]), type=np.array([0, 0]),
+                body=np.array([-1, 0]), segment=np.array([-1, 7]),
                 normal=np.array([[0.0, 0.0], [np.sin(normal_angle), np.cos(normal_angle)]]),
+                curvature=np.array([0.0, -1.0 / 49.0]), half_length=np.array([0.0, 2.0]),
                 is_boundary=np.array([False, True]), mass=np.array([4 / 3 * np.pi * DENSITY, 1.0]),
                 angle=0.0, n_media=1)
 
@@ -319,12 +323,10 @@ def numpy_events(scene, table, states, times):
     """docs/model.md section 7 over the given states (one contact: ball 0, segment particle 1)."""
     events, open_contact, last = [], None, None
     for (pos, vel, omega), time in zip(states, times):
-        s = dict(scene, pos=pos, vel=vel, omega=omega)
-        cpos, cvel = sphere_centres(s)
-        d = cpos[0] - cpos[1]
-        dv = cvel[0] - cvel[1]
-        p = pair_forces(table, [d[0]], [d[1]], [dv[0]], [dv[1]], [omega[0]], [omega[1]],
-                        [1.0], [49.0], [1.0 / s["mass"][0]], [0.0], [0], [0])
+        d = pos[0] - pos[1]
+        p = arc_pair_forces(table, [d[0]], [d[1]], vel[:1], [omega[0]], vel[1:], [omega[1]],
+                            scene["normal"][1:], scene["curvature"][1:], scene["half_length"][1:],
+                            [1.0], [1.0 / scene["mass"][0]], [0], [0])
         dt = 0.0 if last is None else time - last
         last = time
         if p.delta[0] > 0:
@@ -385,9 +387,10 @@ def drop_scene(n_balls):
     vel[:n_balls, 0] = np.linspace(-0.2, 0.2, n_balls)
     omega = np.zeros(total)
     omega[:n_balls] = np.linspace(-0.3, 0.3, n_balls)
-    radius = np.concatenate([np.ones(n_balls), np.full(m, 49.0)])
     is_boundary = np.arange(total) >= n_balls
+    radius = np.where(is_boundary, 0.8, 1.0)  # flat arcs 1.6 mm long: their reach is 0.8 mm
     return dict(pos=pos, vel=vel, omega=omega, radius=radius, type=np.zeros(total, int),
+                curvature=np.zeros(total), half_length=np.where(is_boundary, 0.8, 0.0),
                 body=np.where(is_boundary, 0, -1),
                 segment=np.where(is_boundary, np.arange(total) - n_balls, -1),
                 normal=np.where(is_boundary[:, None], [0.0, 1.0], 0.0), is_boundary=is_boundary,
@@ -476,7 +479,8 @@ def test_full_event_buffer_loses_nothing():
     scene = dict(pos=np.vstack([np.column_stack([x, np.full(n, 0.999)]),
                                 np.column_stack([x, np.zeros(n)])]),
                  vel=np.zeros((2 * n, 2)), omega=np.zeros(2 * n),
-                 radius=np.concatenate([np.ones(n), np.full(n, 49.0)]), type=np.zeros(2 * n, int),
+                 radius=np.ones(2 * n), type=np.zeros(2 * n, int),
+                 curvature=np.zeros(2 * n), half_length=np.concatenate([np.zeros(n), np.ones(n)]),
                  body=np.concatenate([np.full(n, -1), np.zeros(n, int)]),
                  segment=np.concatenate([np.full(n, -1), np.arange(n)]),
                  normal=np.vstack([np.zeros((n, 2)), np.tile([0.0, 1.0], (n, 1))]),

@@ -7,6 +7,7 @@ import pytest
 
 from vibro_openmm import contact, units
 from vibro_openmm.errors import UserError
+from vibro_openmm.geometry import Curve
 from vibro_openmm.scene import parse_scene
 from vibro_openmm.section import build_section
 
@@ -47,18 +48,38 @@ def test_section_counts_ids_and_placement():
     assert sys.n_media == 150
     assert [seg.body for seg in s.segments] == [0, 1]
     ids = np.concatenate([seg.segment for seg in s.segments])
-    np.testing.assert_array_equal(ids, np.arange(sys.n_boundary))
-    np.testing.assert_array_equal(sys.segment[sys.n_media:], ids)
+    np.testing.assert_array_equal(ids, np.arange(sum(seg.count for seg in s.segments)))
+    # the segment arcs in order, then the vertex arcs of convex corners and open ends, each under
+    # the id of a segment of its body
+    arcs = np.concatenate([seg.pseudo_particles[4] for seg in s.segments])
+    np.testing.assert_array_equal(sys.segment[sys.n_media:], arcs)
+    assert set(arcs) == set(ids) and sys.n_boundary == len(ids) + sum(
+        len(seg.vertex_turn) for seg in s.segments)
     # the rib is placed at y = 30: its boundary points lie around there
     rib = sys.body == 1
     assert sys.positions[rib, 1].min() > 30 - 10 - 6 - 1e-9
-    # every medium is clear of every boundary sphere and of every other medium
+    # every medium is clear of every other medium and of the contours (by brute force over dense
+    # samples of the bodies' contours: the arcs follow them)
     med = sys.positions[:150]
     d = np.linalg.norm(med[:, None] - med[None], axis=2) + np.eye(150) * 1e9
     assert d.min() >= 4.0
-    centres = sys.positions[150:] - sys.radius[150:, None] * sys.normal_body[150:]
-    gap = np.linalg.norm(med[:, None] - centres[None], axis=2) - sys.radius[150:][None] - 2.0
-    assert gap.min() >= 0
+    samples = np.vstack([c.sample(0.05)[1] for body in s.bodies for c in
+                         (Curve(contour) for contour in body.contours)])
+    assert (np.linalg.norm(med[:, None] - samples[None], axis=2).min(axis=1) - 2.0).min() >= 0
+
+
+def test_arcs_turn_the_contours_once_around():
+    """The segment arcs and vertex arcs of a closed contour turn its tangent by 2 pi in all (the
+    turning number): sum of kappa_j s_j plus the vertex turns is +2 pi for the trough's inside
+    (free side inside, concave) and -2 pi for the rib (free side outside, convex)."""
+    s = section()
+    for seg, sign in zip(s.segments, (1.0, -1.0)):
+        for k, closed in enumerate(seg.closed):
+            rows = seg.contour == k
+            corners = seg.contour[seg.vertex_owner] == k
+            turn = np.sum(seg.curvature[rows] * seg.length[rows]) - seg.vertex_turn[corners].sum()
+            if closed:
+                assert turn == pytest.approx(sign * 2 * np.pi, rel=1e-6)
 
 
 def test_section_units_materials_and_time_step():

@@ -22,7 +22,7 @@ def random_system(seed=0, model=ContactModel("hertz_kuwabara_kono", "coulomb", "
     rng = np.random.default_rng(seed)
     pos, vel, w, h = lattice_bed(8, n // 8, R, -0.002, 0.3, seed=seed, hexagonal=True)
     pos += rng.normal(0, 0.001, pos.shape)
-    walls = box_walls(w, h, 2 * R, 49 * R)
+    walls = box_walls(w, h, 2 * R)
     s = make_system(pos, vel, R * rng.uniform(0.98, 1.02, len(pos)), omega=rng.normal(0, 0.2, len(pos)),
                     walls=walls, motions=(motion,), model=model,
                     properties=PairProperties(0.7, 0.4, 0.05), gravity=(0.001, -0.00981))
@@ -31,24 +31,30 @@ def random_system(seed=0, model=ContactModel("hertz_kuwabara_kono", "coulomb", "
 
 
 def brute_force(system, t):
-    """Forces and torques by a loop over all pairs, straight from docs/model.md (no pair_forces)."""
+    """Forces and torques by a loop over all pairs, straight from docs/model.md (no pair_forces).
+
+    The walls are straight segments (curvature 0): a ball touches segment j when the foot of its
+    centre on the segment's line lies within the segment and its distance h from the line is in
+    (0, R); overlap R - h, normal n_j, R* = R, the wall's velocity at the contact point from the
+    motion law at that point's body-frame position (an independent route to the rigid-body
+    velocity), the wall's torque the moment about P_j of the force at the contact point.
+    """
     n, tab = system.n_media, system.table
     x = system.positions.copy()
     v = system.velocities.copy()
     w = system.omega.copy()
-    if system.n_boundary:
-        # boundary centres from the motion law of the body-frame centre points (independent route)
-        for k in range(n, system.n_particles):
-            law = system.motions[system.body[k]]
-            xc = system.body_frame[k] - system.radius[k] * system.normal_body[k]
-            x[k] = law.position(xc[None], t)[0]
-            v[k] = law.velocity(xc[None], t)[0]
-            w[k] = law.angular_velocity(t)
     f = np.zeros((system.n_particles, 2))
     tq = np.zeros(system.n_particles)
     inv_m = np.where(system.is_boundary, 0.0, 1.0 / system.mass)
+
+    def law(ti, tj, rs, ms, delta, un, ut, wi, wj):
+        k1 = 4 / 3 * tab.e_star[ti, tj] * np.sqrt(rs)
+        fn = max(0.0, k1 * delta ** 1.5 - 1.5 * tab.damping[ti, tj] * k1 * np.sqrt(delta) * un)
+        ft = -min(tab.mu[ti, tj] * fn, tab.gamma_t[ti, tj] * ms * abs(ut)) * np.sign(ut)
+        return fn, ft, -tab.mu_r[ti, tj] * rs * fn * np.sign(wi - wj)
+
     for i in range(n):
-        for j in range(i + 1, system.n_particles):
+        for j in range(i + 1, n):
             d = x[i] - x[j]
             dist = np.hypot(*d)
             delta = system.radius[i] + system.radius[j] - dist
@@ -58,18 +64,37 @@ def brute_force(system, t):
             tt = np.array([-nn[1], nn[0]])
             ai, aj = system.radius[i] - delta / 2, system.radius[j] - delta / 2
             u = v[i] - v[j] - (ai * w[i] + aj * w[j]) * tt
-            un, ut = u @ nn, u @ tt
-            ti, tj = system.type[i], system.type[j]
             rs = 1 / (1 / system.radius[i] + 1 / system.radius[j])
-            ms = 1 / (inv_m[i] + inv_m[j])
-            k1 = 4 / 3 * tab.e_star[ti, tj] * np.sqrt(rs)
-            fn = max(0.0, k1 * delta ** 1.5 - 1.5 * tab.damping[ti, tj] * k1 * np.sqrt(delta) * un)
-            ft = -min(tab.mu[ti, tj] * fn, tab.gamma_t[ti, tj] * ms * abs(ut)) * np.sign(ut)
-            mr = -tab.mu_r[ti, tj] * rs * fn * np.sign(w[i] - w[j])
+            fn, ft, mr = law(system.type[i], system.type[j], rs, 1 / (inv_m[i] + inv_m[j]), delta,
+                             u @ nn, u @ tt, w[i], w[j])
             f[i] += fn * nn + ft * tt
             f[j] -= fn * nn + ft * tt
             tq[i] += -ai * ft + mr
             tq[j] += -aj * ft - mr
+        for j in range(n, system.n_particles):
+            motion = system.motions[system.body[j]]
+            p = motion.position(system.body_frame[j][None], t)[0]
+            nn = motion.rotate(system.normal_body[j][None], t)[0]
+            tt = np.array([-nn[1], nn[0]])
+            h, s = (x[i] - p) @ nn, (x[i] - p) @ tt
+            r = system.radius[i]
+            if not (0.0 < h < r and -system.half_length[j] <= s < system.half_length[j]):
+                continue
+            delta = r - h
+            ai = r - delta / 2
+            contact = x[i] - ai * nn
+            c, sn = motion.rotate(np.array([[1.0, 0.0]]), t)[0]
+            offset = np.array([[c, sn], [-sn, c]]) @ (contact - p)  # back to the body frame
+            v_wall = motion.velocity((system.body_frame[j] + offset)[None], t)[0]
+            u = v[i] - v_wall - ai * w[i] * tt
+            fn, ft, mr = law(system.type[i], system.type[j], r, 1 / inv_m[i], delta, u @ nn, u @ tt,
+                             w[i], motion.angular_velocity(t))
+            force = fn * nn + ft * tt
+            f[i] += force
+            f[j] -= force
+            tq[i] += -ai * ft + mr
+            arm = contact - p
+            tq[j] += -(arm[0] * force[1] - arm[1] * force[0]) - mr
     f[:n] += system.mass[:n, None] * (system.gravity - system.drag_linear * v[:n])
     tq[:n] -= system.drag_angular * 0.4 * system.mass[:n] * system.radius[:n] ** 2 * w[:n]
     return f, tq
@@ -177,18 +202,17 @@ def test_startup_is_explicit_midpoint_then_adams():
 
 @pytest.mark.parametrize("integrator", INTEGRATORS)
 def test_event_of_one_impact(integrator):
-    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1e4 * R}
+    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "half_length": 10 * R}
     s = make_system([[0.0, R]], [[0.2, -0.5]], R, walls=walls, speed_ref=0.5,
                     model=ContactModel("hertz_kuwabara_kono", "coulomb"),
                     properties=PairProperties(0.8, 0.3))
     dt = float(s.table.contact_time[0, 1]) / 400
     s.positions[0, 1] += 10.5 * dt * 0.5  # the contact begins after the start-up steps
     eng = SerialEngine(s, integrator, dt)
-    centre = np.array([0.0, -1e4 * R])
     samples = []
     for _ in range(600):
         eng.step(1)
-        samples.append((eng.time, 1e4 * R + R - np.hypot(*(eng.positions[0] - centre))))
+        samples.append((eng.time, R - eng.positions[0, 1]))  # the overlap with the flat wall y = 0
     ev = eng.drain_events()
     assert ev.dtype == EVENT_DTYPE and len(ev) == 1
     t, d = np.array(samples).T
@@ -245,7 +269,7 @@ def test_recorder_matches_naive_recorder_on_a_vibrating_box():
     r = R
     pos, vel, w, h = lattice_bed(10, 6, r, 0.02, 0.4, seed=4)
     motion = MotionLaw(translation=(Harmonic(0.5, (0.01, 0.02)),))
-    s = make_system(pos, vel, r, walls=box_walls(w, h, 2 * r, 49 * r), motions=(motion,),
+    s = make_system(pos, vel, r, walls=box_walls(w, h, 2 * r), motions=(motion,),
                     model=ContactModel("hertz_kuwabara_kono", "coulomb"),
                     properties=PairProperties(0.8, 0.3), gravity=(0, -9.81e-3))
     eng = SerialEngine(s, "abm4_pece")

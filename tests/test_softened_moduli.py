@@ -14,19 +14,21 @@ from vibro_openmm.contact import ContactModel, PairProperties, hertz_contact_tim
 from vibro_openmm.engine.runner import OpenMMEngine
 from vibro_openmm.events import EVENT_DTYPE
 from vibro_openmm.serial.engine import SerialEngine
-from vibro_openmm.validation import make_system
+from vibro_openmm.validation import FLAT_WALL_HALF_LENGTH, make_system
 
 RADIUS = 1.5                         # mm
 SPEED = 0.5                          # m/s, normal impact on a flat wall
 SCALE = 0.01
 LAWS = ("hertz", "hertz_kuwabara_kono", "hertz_tsuji", "linear")
+#: A flat wall: one straight arc under the ball (R* = R).
+WALL = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]],
+        "half_length": FLAT_WALL_HALF_LENGTH * RADIUS}
 
 
 def wall_impact(normal, scale, engine):
     """Peak force (N), duration (ms) and largest overlap (mm) of one ball hitting a flat wall at
     SPEED, the moduli x ``scale``, reconstructed to the real moduli; and the time step (ms)."""
-    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1e3 * RADIUS}
-    system = make_system([[0.0, RADIUS + 0.002]], [[0.0, -SPEED]], RADIUS, walls=walls,
+    system = make_system([[0.0, RADIUS + 0.002]], [[0.0, -SPEED]], RADIUS, walls=WALL,
                          properties=PairProperties(0.7, 0.0),
                          model=ContactModel(normal, "none"), speed_ref=SPEED)
     system.table = contact.softened_table(system.table, scale)
@@ -53,15 +55,13 @@ def test_softened_impact_reconstructs_real_impact(normal, engine):
 
 def test_softened_hertz_impact_against_analytic_duration():
     """The elastic Hertz impact at scale 0.01, reconstructed, lasts Johnson's 2.868 (m*^2 / (R*
-    E*^2 v))^(1/5) at the real E* (the wall's R_b = 1000 R: R* = R 1000/1001)."""
+    E*^2 v))^(1/5) at the real E* (a flat wall: R* = R)."""
     f, duration, _, _ = wall_impact("hertz", SCALE, "serial")
-    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1e3 * RADIUS}
-    real = make_system([[0.0, RADIUS + 0.002]], [[0.0, -SPEED]], RADIUS, walls=walls,
+    real = make_system([[0.0, RADIUS + 0.002]], [[0.0, -SPEED]], RADIUS, walls=WALL,
                        properties=PairProperties(1.0, 0.0),
                        model=ContactModel("hertz", "none"), speed_ref=SPEED)
     m = float(real.mass[0])
-    r_star = RADIUS * 1e3 / 1001.0
-    expected = hertz_contact_time(m, r_star, float(real.table.e_star[0, 1]), SPEED)
+    expected = hertz_contact_time(m, RADIUS, float(real.table.e_star[0, 1]), SPEED)
     assert duration == pytest.approx(expected, rel=0.01)
 
 

@@ -553,14 +553,14 @@ def test_bouncing_ball_on_vibrating_plate():
     y0 = r + amp * np.sin(phi) + g * period / 2 * since - g * since ** 2 / 2 + 0.002  # perturbed
     v0 = g * period / 2 - g * since
     m = float(sphere_mass(r, steel.density))
-    rb = 1e4 * r                                     # one segment: a nearly flat plate
+    # one segment: a flat plate, a straight arc of 20 R under the ball (R* = R)
     table = build_pair_table([steel], {(0, 0): PairProperties(e, 0.0)},
-                             ContactModel("hertz_tsuji", "none"), m, r * rb / (r + rb), v_orbit)
+                             ContactModel("hertz_tsuji", "none"), m, r, v_orbit)
     system = DEMSystem(
         positions=[[0.0, y0], [0.0, 0.0]], velocities=[[0.0, v0], [0.0, amp * w]],
-        omega=[0.0, 0.0], radius=[r, rb], mass=[m, 1.0], type=[0, 0], is_boundary=[False, True],
+        omega=[0.0, 0.0], radius=[r, 0.0], mass=[m, 1.0], type=[0, 0], is_boundary=[False, True],
         body=[-1, 0], segment=[-1, 7], body_frame=[[0.0, 0.0], [0.0, 0.0]],
-        normal_body=[[0.0, 0.0], [0.0, 1.0]],
+        normal_body=[[0.0, 0.0], [0.0, 1.0]], curvature=[0.0, 0.0], half_length=[0.0, 10.0 * r],
         motions=[MotionLaw(translation=(Harmonic(f, (0.0, amp)),))], table=table,
         gravity=[0.0, -g])
     engine = serial.SerialEngine(system, "abm4_pece", dt=table.contact_time[0, 0] / 25)
@@ -568,8 +568,8 @@ def test_bouncing_ball_on_vibrating_plate():
     seg = SegmentTable([7], [0], [[0.0, 0.0]], [[0.0, 1.0]], [0.0], [2 * r])
     stats = SegmentStatistics(seg, m, r, t_start=period)     # a whole number of periods
     events = []
-    while engine.time < t_end - 1e-9:
-        engine.run(7.5)
+    for _ in range(4):                                      # to t_end in blocks of 7.5 ms
+        engine.run(t_end / 4)
         events.append(engine.drain_events())
         stats.update(events[-1], t_now=engine.time)
     ev = np.concatenate(events)

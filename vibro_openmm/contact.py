@@ -7,7 +7,8 @@ The laws, their parameters, units and sources are in ``docs/model.md``. This mod
 * the Hertz estimates (contact time, maximum overlap) and the default time step;
 * the calibration of the damping constants from a restitution coefficient (Kuwabara-Kono A,
   Tsuji alpha, linear zeta and k_n) by the dimensionless impact equations;
-* :class:`PairTable`, the per type-pair parameters, and :func:`pair_forces`, the vectorised force law.
+* :class:`PairTable`, the per type-pair parameters, and the vectorised force law of media pairs
+  (:func:`pair_forces`) and of media on boundary arcs (:func:`arc_pair_forces`).
 
 Units: mm, ms, g; forces N, stresses MPa, energies mJ, velocities m/s.
 """
@@ -20,6 +21,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from .errors import UserError
+from .geometry.arcs import arc_contact, arc_radius
 
 NORMAL_LAWS = ("hertz", "hertz_kuwabara_kono", "hertz_tsuji", "linear")
 TANGENTIAL_LAWS = ("none", "coulomb")
@@ -492,21 +494,21 @@ class PairForces:
 
 def pair_forces(table, dx, dy, dvx, dvy, omega_i, omega_j, r_i, r_j, inv_m_i, inv_m_j,
                 type_i, type_j):
-    """Contact forces and torques of pairs (i, j): docs/model.md sections 2-5.
+    """Contact forces and torques of media pairs (i, j): docs/model.md sections 2-5.
 
     Parameters
     ----------
     table : PairTable
     dx, dy : array_like
-        r_i - r_j, mm (for a boundary pseudo-particle j: its sphere centre).
+        r_i - r_j, mm.
     dvx, dvy : array_like
-        v_i - v_j, m/s (boundary: the velocity of its sphere centre).
+        v_i - v_j, m/s.
     omega_i, omega_j : array_like
         Angular velocities, rad/ms.
     r_i, r_j : array_like
         Radii, mm.
     inv_m_i, inv_m_j : array_like
-        Inverse masses, 1/g (0 for boundary pseudo-particles).
+        Inverse masses, 1/g.
     type_i, type_j : array_like of int
         Material type indices.
 
@@ -514,7 +516,6 @@ def pair_forces(table, dx, dy, dvx, dvy, omega_i, omega_j, r_i, r_j, inv_m_i, in
     -------
     PairForces
     """
-    model = table.model
     dx, dy = np.asarray(dx, float), np.asarray(dy, float)
     r_i, r_j = np.asarray(r_i, float), np.asarray(r_j, float)
     d = np.sqrt(dx * dx + dy * dy)
@@ -523,16 +524,84 @@ def pair_forces(table, dx, dy, dvx, dvy, omega_i, omega_j, r_i, r_j, inv_m_i, in
     dpos = np.where(touch, delta, 0.0)
     safe_d = np.where(d > 0.0, d, 1.0)
     nx, ny = dx / safe_d, dy / safe_d
-    tx, ty = -ny, nx
     a_i, a_j = r_i - 0.5 * dpos, r_j - 0.5 * dpos
     spin = a_i * np.asarray(omega_i, float) + a_j * np.asarray(omega_j, float)
-    ux, uy = np.asarray(dvx, float) - spin * tx, np.asarray(dvy, float) - spin * ty
-    u_n, u_t = ux * nx + uy * ny, ux * tx + uy * ty
     inv_m = np.asarray(inv_m_i, float) + np.asarray(inv_m_j, float)
     m_star = 1.0 / np.where(inv_m > 0.0, inv_m, np.inf)
-    r_star = r_i * r_j / (r_i + r_j)
-    ti, tj = np.asarray(type_i, int), np.asarray(type_j, int)
+    law = _pair_law(table, nx, ny, delta, touch, np.asarray(dvx, float), np.asarray(dvy, float),
+                    spin, r_i * r_j / (r_i + r_j), m_star, type_i, type_j, omega_i, omega_j)
+    fn, ft, m_r = law[0], law[1], law[5]
+    return PairForces(fx=fn * nx - ft * ny, fy=fn * ny + ft * nx, torque_i=-a_i * ft + m_r,
+                      torque_j=-a_j * ft - m_r, fn=fn, ft=ft, nx=nx, ny=ny, delta=delta,
+                      u_n=law[2], u_t=law[3], energy=law[4])
 
+
+def arc_pair_forces(table, ux, uy, v_i, omega_i, v_j, omega_j, normal_j, curvature_j,
+                    half_length_j, r_i, inv_m_i, type_i, type_j):
+    """Contact forces and torques of media i on boundary arcs j: docs/model.md 2a and 2-5.
+
+    Parameters
+    ----------
+    table : PairTable
+    ux, uy : array_like
+        x_i - P_j, mm.
+    v_i : array_like (K, 2)
+        Velocity of ball i, m/s.
+    omega_i : array_like
+        Angular velocity of ball i, rad/ms.
+    v_j : array_like (K, 2)
+        The body's velocity at P_j, m/s.
+    omega_j : array_like
+        The body's angular velocity, rad/ms.
+    normal_j : array_like (K, 2)
+        n_j at the time of the state.
+    curvature_j, half_length_j : array_like
+        kappa_j (1/mm) and a_j (mm).
+    r_i, inv_m_i : array_like
+        Ball radius (mm) and inverse mass (1/g).
+    type_i, type_j : array_like of int
+
+    Returns
+    -------
+    PairForces
+        torque_j is the torque on the pseudo-particle about P_j, N mm; delta is -1 where the arc
+        does not touch the ball.
+    """
+    ux, uy = np.asarray(ux, float), np.asarray(uy, float)
+    r_i = np.asarray(r_i, float)
+    normal_j, v_i, v_j = (np.reshape(np.asarray(x, float), (-1, 2)) for x in (normal_j, v_i, v_j))
+    touch, delta, nx, ny = arc_contact(ux, uy, normal_j[:, 0], normal_j[:, 1], curvature_j,
+                                       half_length_j, r_i)
+    delta = np.where(touch, delta, -1.0)
+    a_i = r_i - 0.5 * np.where(touch, delta, 0.0)
+    # the contact point x_i - a_i N relative to P_j, and the body's velocity there
+    cx, cy = ux - a_i * nx, uy - a_i * ny
+    w_j = np.asarray(omega_j, float)
+    dvx, dvy = v_i[:, 0] - (v_j[:, 0] - w_j * cy), v_i[:, 1] - (v_j[:, 1] + w_j * cx)
+    m_star = 1.0 / np.where(np.asarray(inv_m_i, float) > 0.0, inv_m_i, np.inf)
+    law = _pair_law(table, nx, ny, delta, touch, dvx, dvy, a_i * np.asarray(omega_i, float),
+                    arc_radius(r_i, curvature_j), m_star, type_i, type_j, omega_i, omega_j)
+    fn, ft, m_r = law[0], law[1], law[5]
+    fx, fy = fn * nx - ft * ny, fn * ny + ft * nx
+    return PairForces(fx=fx, fy=fy, torque_i=-a_i * ft + m_r, torque_j=-(cx * fy - cy * fx) - m_r,
+                      fn=fn, ft=ft, nx=nx, ny=ny, delta=delta, u_n=law[2], u_t=law[3],
+                      energy=law[4])
+
+
+def _pair_law(table, nx, ny, delta, touch, dvx, dvy, spin, r_star, m_star, type_i, type_j,
+              omega_i, omega_j):
+    """The normal, tangential and rolling laws of touching pairs (docs/model.md 3-5).
+
+    ``dvx, dvy`` is the relative velocity of the contact points without the spin term, which is
+    ``spin`` (m/s) along t = (-n_y, n_x). Returns (F_n, F_t, u_n, u_t, elastic energy, rolling
+    torque on i), zeros where not ``touch``.
+    """
+    model = table.model
+    tx, ty = -ny, nx
+    ux, uy = dvx - spin * tx, dvy - spin * ty
+    u_n, u_t = ux * nx + uy * ny, ux * tx + uy * ty
+    dpos = np.where(touch, delta, 0.0)
+    ti, tj = np.asarray(type_i, int), np.asarray(type_j, int)
     if model.is_hertz:
         k1 = hertz_stiffness(table.e_star[ti, tj], r_star)
         root = np.sqrt(dpos)
@@ -550,17 +619,13 @@ def pair_forces(table, dx, dy, dvx, dvy, omega_i, omega_j, r_i, r_j, inv_m_i, in
         energy = 0.5 * elastic * dpos
         damp = -2.0 * table.damping[ti, tj] * np.sqrt(m_star * k_n) * u_n
     fn = np.where(touch, np.maximum(elastic + damp, 0.0), 0.0)
-
     if model.tangential == "coulomb":
         ft = -np.minimum(table.mu[ti, tj] * fn, table.gamma_t[ti, tj] * m_star * np.abs(u_t)) \
             * np.sign(u_t)
         ft = np.where(touch, ft, 0.0)
     else:
         ft = np.zeros_like(fn)
-    torque_i, torque_j = -a_i * ft, -a_j * ft
+    m_r = np.zeros_like(fn)
     if model.rolling == "constant":
         m_r = -table.mu_r[ti, tj] * r_star * fn * np.sign(np.asarray(omega_i) - np.asarray(omega_j))
-        torque_i, torque_j = torque_i + m_r, torque_j - m_r
-    return PairForces(fx=fn * nx + ft * tx, fy=fn * ny + ft * ty, torque_i=torque_i,
-                      torque_j=torque_j, fn=fn, ft=ft, nx=nx, ny=ny, delta=delta, u_n=u_n, u_t=u_t,
-                      energy=np.where(touch, energy, 0.0))
+    return fn, ft, u_n, u_t, np.where(touch, energy, 0.0), m_r

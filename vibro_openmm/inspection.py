@@ -32,8 +32,8 @@ def describe(section):
         bodies.append({"name": body.name, "role": spec["role"], "material": spec["material"],
                        "segments": int(seg.count), "contour_length_mm": float(body.length),
                        "segment_length_mm": [float(seg.length.min()), float(seg.length.max())],
-                       "pseudo_radius_mm": [float(seg.radius.min()), float(seg.radius.max())],
-                       "max_bump_over_media_radius": float((seg.bump / seg.media_radius).max())})
+                       "curvature_per_mm": [float(seg.curvature.min()), float(seg.curvature.max())],
+                       "corners": int(len(seg.vertex_turn))})
     bed = loading.measure_bed(section.bodies, system.positions[:n], system.radius[:n]) \
         if n and section.bodies else None
     scheme = scene.data["integrator"]["scheme"]
@@ -102,8 +102,8 @@ def _run(args):
           f"placed by {m['placement']}")
     for b in info["bodies"]:
         print(f"  body {b['name']} ({b['role']}, {b['material']}): {b['segments']} segments over "
-              f"{b['contour_length_mm']:.1f} mm, pseudo-radius {b['pseudo_radius_mm'][0]:.3g}-"
-              f"{b['pseudo_radius_mm'][1]:.3g} mm, bump <= {100 * b['max_bump_over_media_radius']:.2f}% R")
+              f"{b['contour_length_mm']:.1f} mm, curvature {b['curvature_per_mm'][0]:.3g} to "
+              f"{b['curvature_per_mm'][1]:.3g} 1/mm, {b['corners']} convex corners and open ends")
     if info["fill_height_mm"] is not None:
         print(f"  fill height {info['fill_height_mm']:.1f} mm, fill fraction "
               f"{info['fill_fraction']:.3f}, packing fraction {info['packing_fraction']:.3f}")

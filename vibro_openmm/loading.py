@@ -1,7 +1,7 @@
 """Loading (the paper's stage 4): fill the container around the part with media, then settle them.
 
 * :func:`place_media` puts N media (one radius or a list of radii) in the free region -- inside every
-  container, outside every part, clear of every boundary pseudo-particle sphere (docs/model.md 2a) --
+  container, outside every part, clear of every boundary arc (docs/model.md 2a) --
   up to a count or a fill level, on a triangular lattice filled from the bottom (``"grid"``) or by
   random sequential addition with a cell index (``"random"``). Neither compares all pairs.
 * :func:`build_system` assembles the :class:`~vibro_openmm.system.DEMSystem` of a container + part +
@@ -21,12 +21,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .contact import ContactModel, PairProperties, build_pair_table, sphere_mass
+from .geometry.arcs import arc_geometry, arc_radius
 from .errors import UserError
 from .motion import MotionLaw
 from .system import DEMSystem
 from .units import STANDARD_GRAVITY
 
-#: Default gap between lattice neighbours and to the boundary spheres, as a fraction of the
+#: Default gap between lattice neighbours and to the boundary arcs, as a fraction of the
 #: largest media diameter.
 DEFAULT_GAP_FRACTION = 0.1
 #: Settling threshold: rest when the media kinetic energy is below this fraction of
@@ -76,8 +77,9 @@ def free_mask(bodies, points):
     return ok
 
 
-def sphere_clearance(points, radius, segments, chunk=2048):
-    """Smallest |x - c_j| - R_b,j - r over all boundary pseudo-spheres, per point, mm.
+def arc_clearance(points, radius, segments, chunk=2048):
+    """Smallest gap g - r from each point's ball to the boundary arcs that own it, mm (inf where
+    none does; docs/model.md 2a).
 
     Parameters
     ----------
@@ -86,13 +88,13 @@ def sphere_clearance(points, radius, segments, chunk=2048):
         Media radii, mm.
     segments : sequence of Segments
     """
-    centres = np.vstack([s.centres for s in segments])
-    rb = np.concatenate([s.radius for s in segments])
+    P, N, K, A = (np.concatenate(x) for x in zip(*[s.pseudo_particles[:4] for s in segments]))
     r = np.broadcast_to(np.asarray(radius, float), (len(points),))
     out = np.empty(len(points))
     for k in range(0, len(points), chunk):
-        d = np.linalg.norm(points[k:k + chunk, None, :] - centres[None, :, :], axis=2)
-        out[k:k + chunk] = (d - rb[None, :]).min(axis=1) - r[k:k + chunk]
+        u = points[k:k + chunk, None, :] - P[None, :, :]
+        gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], N[:, 0], N[:, 1], K, A)
+        out[k:k + chunk] = np.where(owned & (gap > 0.0), gap, np.inf).min(axis=1) - r[k:k + chunk]
     return out
 
 
@@ -106,33 +108,36 @@ def _container_box(bodies):
     return lo, hi
 
 
-class _SphereIndex:
-    """The pseudo-particle spheres indexed by their contour points P_j.
+class _ArcIndex:
+    """The boundary arcs indexed by their points P_j (docs/model.md 2a).
 
-    A ball whose centre is in the free region can only overlap spheres whose P_j lie within
-    r + s_max + R of it: the spheres stay inside the solid (their radius is capped at the
-    inscribed radius, geometry.segments) except within a quarter media radius of P_j.
+    A ball of radius r in the free region that comes within ``gap`` of an arc has its centre within
+    r + gap + the arc's reach of P_j: the k arcs nearest by P_j include every such arc.
     """
 
     def __init__(self, segments, k=48):
-        self.centres = np.vstack([s.centres for s in segments])
-        self.rb = np.concatenate([s.radius for s in segments])
-        self.tree = cKDTree(np.vstack([s.midpoint for s in segments]))
-        self.k = min(k, len(self.rb))
+        self.point, self.normal, self.curvature, self.half_length = (
+            np.concatenate(x) for x in zip(*[s.pseudo_particles[:4] for s in segments]))
+        self.tree = cKDTree(self.point)
+        self.k = min(k, len(self.point))
 
     def clearance(self, points, r):
-        """Smallest |x - c_j| - R_b,j - r over the k spheres nearest by P_j, per point, mm."""
+        """Smallest g - r over the k arcs nearest by P_j that own the point, per point, mm."""
         _, idx = self.tree.query(points, k=self.k)
         idx = idx.reshape(len(points), -1)
-        d = np.linalg.norm(points[:, None, :] - self.centres[idx], axis=2) - self.rb[idx]
-        return d.min(axis=1) - r
+        u = points[:, None, :] - self.point[idx]
+        gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], self.normal[idx, 0],
+                                        self.normal[idx, 1], self.curvature[idx],
+                                        self.half_length[idx])
+        return np.where(owned & (gap > 0.0), gap, np.inf).min(axis=1) - r
 
 
 def _candidates_ok(points, r, bodies, index, gap):
     ok = free_mask(bodies, points)
     idx = np.flatnonzero(ok)
     if idx.size:
-        ok[idx] = index.clearance(points[idx], r + gap) >= 0.0
+        # a lattice row laid exactly at the clearance from a flat wall is clear (to rounding)
+        ok[idx] = index.clearance(points[idx], r + gap) >= -1e-9 * r
     return ok
 
 
@@ -155,7 +160,7 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
     bodies : sequence of Body
         At least one container (enclosing body); parts inside it.
     segments : sequence of Segments
-        The bodies' boundary pseudo-particles; media keep clear of their spheres.
+        The bodies' boundary pseudo-particles; media keep clear of their arcs.
     radius : float or array_like
         One media radius (mm), or the radii of the media to place in order (a size distribution
         drawn by the caller).
@@ -168,7 +173,7 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
         ``"grid"``: a triangular lattice of pitch 2 R_max + gap filled row by row from the bottom.
         ``"random"``: random sequential addition with a cell index (looser, disordered).
     gap : float, optional
-        Smallest gap between media and to the boundary spheres, mm; default 0.1 of the largest
+        Smallest gap between media and to the boundary arcs, mm; default 0.1 of the largest
         diameter.
     seed : int
         Random seed of ``"random"``.
@@ -194,7 +199,7 @@ def place_media(bodies, segments, radius, count=None, fill_level=None, method="g
     rmax = float(r.max())
     gap = DEFAULT_GAP_FRACTION * 2.0 * rmax if gap is None else float(gap)
     lo, hi = _container_box(bodies)
-    index = _SphereIndex(segments)
+    index = _ArcIndex(segments)
     top = hi[1] if fill_level is None else min(hi[1], float(fill_level))
     if method == "grid":
         pitch = 2.0 * rmax + gap
@@ -352,21 +357,23 @@ def build_system(bodies, segments, media, materials, pair_properties=None, *, mo
     m_ref[media_type, media_type] = 0.5 * m_mean
     r_ref[media_type, media_type] = 0.5 * r_mean
     for t in set(body_types):
-        rb = np.concatenate([s.radius for s in segments if body_types[s.body] == t] or [[np.inf]])
-        rb = float(np.median(rb))
-        r_star = r_mean * rb / (r_mean + rb) if np.isfinite(rb) else r_mean
         if t == media_type:
             continue
+        kappa = np.concatenate([s.curvature for s in segments if body_types[s.body] == t] or [[0.0]])
         m_ref[t, media_type] = m_ref[media_type, t] = m_mean
-        r_ref[t, media_type] = r_ref[media_type, t] = r_star
+        r_ref[t, media_type] = r_ref[media_type, t] = float(arc_radius(r_mean, np.median(kappa)))
     if speed_ref is None:
         peak = max([m.peak_speed() for m in motions] + [0.0])
         speed_ref = peak if peak > 0 else 0.1
     table = build_pair_table(materials, pair_properties, model, m_ref, r_ref, speed_ref)
-    M = sum(s.count for s in segments)
-    P = np.vstack([s.midpoint for s in segments]) if M else np.zeros((0, 2))
-    nb = np.vstack([s.normal for s in segments]) if M else np.zeros((0, 2))
-    body = np.concatenate([np.full(s.count, s.body) for s in segments]) if M else np.zeros(0, int)
+    arcs = [s.pseudo_particles for s in segments]
+    P, nb, kappa, half, seg_ids = ((np.concatenate(x) for x in zip(*arcs)) if arcs else
+                                   (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
+                                    np.zeros(0, int)))
+    M = len(kappa)
+    body = np.concatenate([np.full(len(a[2]), s.body) for s, a in zip(segments, arcs)]) if arcs \
+        else np.zeros(0, int)
+    btype = np.array([body_types[b] for b in body], int)
     pos_b, vel_b, omg_b = np.empty((M, 2)), np.empty((M, 2)), np.empty(M)
     for b in range(n_bodies):
         rows = body == b
@@ -379,14 +386,15 @@ def build_system(bodies, segments, media, materials, pair_properties=None, *, mo
         positions=np.vstack([media.positions, pos_b]),
         velocities=np.vstack([v0, vel_b]),
         omega=np.concatenate([np.zeros(n), omg_b]),
-        radius=np.concatenate([media.radius] + [s.radius for s in segments]),
+        radius=np.concatenate([media.radius, np.zeros(M)]),
         mass=np.concatenate([m_media, np.full(M, BOUNDARY_MASS)]),
-        type=np.concatenate([np.full(n, media_type)] + [np.full(s.count, body_types[s.body])
-                                                         for s in segments]).astype(int),
+        type=np.concatenate([np.full(n, media_type), btype]).astype(int),
         is_boundary=np.concatenate([np.zeros(n, bool), np.ones(M, bool)]),
         body=np.concatenate([np.full(n, -1), body]).astype(int),
         segment=np.concatenate([np.full(n, -1), seg_ids]).astype(int),
         body_frame=np.vstack([zeros, P]), normal_body=np.vstack([zeros, nb]),
+        curvature=np.concatenate([np.zeros(n), kappa]),
+        half_length=np.concatenate([np.zeros(n), half]),
         motions=motions, table=table, gravity=np.asarray(gravity, float),
         drag_linear=float(drag_linear), drag_angular=float(drag_angular))
 

@@ -99,8 +99,6 @@ BODY_KEYS = {
     "angle_deg": Key("float", 0.0, "rotation of the body frame in the scene, degrees"),
     "segment_length_mm": Key("float", None, "boundary segment length, mm (default: the media "
                                             "diameter)", **POSITIVE),
-    "pseudo_radius_mm": Key("float", None, "pseudo-particle sphere radius R_b, mm (default: the "
-                                           "bump-height rule of docs/model.md 2a)", **POSITIVE),
     "motion": Table(MOTION_KEYS, "the body's motion law (docs/design.md section 5); none: at rest"),
     "section_origin_mm": Key("list", None, "the part's section plane (role = \"part\", a shape "
                              "other than an STL cut, which has its own): the point of the part's "

@@ -18,6 +18,7 @@ import numpy as np
 from . import contact, loading, units
 from .errors import UserError
 from .geometry import Body, Contour, read_contours, segment_bodies, shapes
+from .geometry.arcs import arc_geometry, arc_radius
 from .geometry.contours import FREE_SIDES
 from .geometry.stl import section_stl
 from .system import DEMSystem
@@ -252,7 +253,7 @@ def build_section(scene):
     first = 0
     for k, (body, b) in enumerate(zip(bodies, data["bodies"])):
         [seg] = segment_bodies([body], r_min, b["segment_length_mm"])
-        seg = _renumber(seg, k, first, b["pseudo_radius_mm"])
+        seg = _renumber(seg, k, first)
         segments.append(seg)
         first += seg.count
     if media["count"] or media["fill_height_mm"] is not None:
@@ -344,21 +345,10 @@ def _check_fill_height(fill, bodies):
                         f"{hi:.4g} mm, or a media.count")
 
 
-def _renumber(seg, body_id, first, pseudo_radius):
-    """Give a body's segments their body id and global ids; apply a user's sphere radius.
-
-    A user radius (``pseudo_radius_mm``) replaces the geometry module's rule, so the bump height is
-    recomputed (flat-contour formula) and its caps (inscribed sphere, single contact) no longer
-    apply: the user owns that choice.
-    """
+def _renumber(seg, body_id, first):
+    """Give a body's segments their body id and global ids."""
     from dataclasses import replace
-    from .geometry.segments import bump_height
-    ids = first + np.arange(seg.count)
-    if pseudo_radius is None:
-        return replace(seg, body=body_id, segment=ids)
-    radius = np.full(seg.count, float(pseudo_radius))
-    return replace(seg, body=body_id, segment=ids, radius=radius,
-                   bump=bump_height(seg.length, seg.media_radius, radius))
+    return replace(seg, body=body_id, segment=first + np.arange(seg.count))
 
 
 def _recalibrated_table(scene, system, materials):
@@ -370,10 +360,10 @@ def _recalibrated_table(scene, system, materials):
     media = ~system.is_boundary
     m_mean, r_mean = system.mass[media].mean(), system.radius[media].mean()
     for j in range(n):
-        rb = system.radius[system.is_boundary & (system.type == j)]
-        r_b = float(np.median(rb)) if rb.size else np.inf
+        kappa = system.curvature[system.is_boundary & (system.type == j)]
         m_ref[0, j] = m_ref[j, 0] = 0.5 * m_mean if j == 0 else m_mean
-        r_ref[0, j] = r_ref[j, 0] = 0.5 * r_mean if j == 0 else r_mean * r_b / (r_mean + r_b)
+        r_ref[0, j] = r_ref[j, 0] = 0.5 * r_mean if j == 0 else \
+            float(arc_radius(r_mean, np.median(kappa) if kappa.size else 0.0))
     return contact.build_pair_table(
         materials, lambda i, j: scene.pair_properties(names[i], names[j]), t.model, m_ref, r_ref,
         scene.reference_speed(), c["linear_contact_time_ms"], c["friction_regularisation_per_ms"])
@@ -382,8 +372,8 @@ def _recalibrated_table(scene, system, materials):
 def initial_overlaps(system, limit=0.0):
     """Contacts of the starting configuration that overlap by more than ``limit`` (mm).
 
-    Media-media pairs by their centres, media-boundary pairs by the pseudo-particle spheres
-    (docs/model.md 2a; a ball touching a segment lies within R + s of its contour point P_j).
+    Media-media pairs by their centres, media-boundary pairs by the arcs (docs/model.md 2a; a
+    ball touching arc j has its centre within R + reach_j of P_j).
 
     Returns
     -------
@@ -403,14 +393,16 @@ def initial_overlaps(system, limit=0.0):
             found += [(int(a), int(b), float(o)) for a, b, o in zip(i, j, ov) if o > limit]
     if n and system.n_boundary:
         bpos, _, _, normals = system.boundary_state(system.time)
-        rb = system.radius[n:]
-        centres = bpos - rb[:, None] * normals
-        seg_reach = 2.0 * r.max() + 2.0 * np.sqrt(2.0 * rb.max() * r.max())
-        for k, js in enumerate(cKDTree(bpos).query_ball_point(pos, seg_reach)):
+        reach = r.max() + system.radius[n:].max()
+        for k, js in enumerate(cKDTree(bpos).query_ball_point(pos, reach)):
             if js:
                 js = np.asarray(js)
-                ov = r[k] + rb[js] - np.linalg.norm(centres[js] - pos[k], axis=1)
-                found += [(k, n + int(j), float(o)) for j, o in zip(js, ov) if o > limit]
+                u = pos[k] - bpos[js]
+                gap, owned, _, _ = arc_geometry(u[:, 0], u[:, 1], normals[js, 0],
+                                                normals[js, 1], system.curvature[n + js],
+                                                system.half_length[n + js])
+                found += [(k, n + int(j), float(r[k] - g)) for j, g, o in zip(js, gap, owned)
+                          if o and g > 0.0 and r[k] - g > limit]
     return sorted(found, key=lambda x: -x[2])
 
 

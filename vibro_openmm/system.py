@@ -2,7 +2,8 @@
 
 Every engine (the serial NumPy engine, the OpenMM System builder) consumes a :class:`DEMSystem`.
 Media particles come first (indices 0..N-1), boundary pseudo-particles after (N..N+M-1).
-Boundary pseudo-particles store their contour point P_j and body-frame normal (docs/model.md 2a).
+Boundary pseudo-particles are arcs of the contour: their point P_j, body-frame normal, curvature and
+half-length (docs/model.md 2a).
 Units: mm, ms, g; velocities m/s; angular velocities rad/ms.
 """
 
@@ -11,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .contact import PairTable
+from .geometry.arcs import arc_reach
 from .motion import MotionLaw
 
 
@@ -25,7 +27,9 @@ class DEMSystem:
     omega : ndarray (N+M,)
         Angular velocities, rad/ms (boundary: the body's theta').
     radius : ndarray (N+M,)
-        Media radius, or the pseudo-particle sphere radius R_b, mm.
+        Media radius, mm; boundary rows: the arc's reach a_j sqrt(1 + R_max |kappa_j|) (every ball
+        touching arc j has its centre within R + reach of P_j; set from ``curvature`` and
+        ``half_length``, whatever is given).
     mass : ndarray (N+M,)
         g; for boundary pseudo-particles a nominal finite value, infinite in every contact.
     type : ndarray of int (N+M,)
@@ -35,6 +39,9 @@ class DEMSystem:
         Body id and global segment id of boundary particles, -1 for media.
     body_frame, normal_body : ndarray (N+M, 2)
         Body-frame P_j and unit normal n_j (into the free space) of boundary particles; zeros for media.
+    curvature, half_length : ndarray (N+M,)
+        Boundary arcs' kappa_j (1/mm, > 0 concave) and a_j (mm); zeros for media (see
+        :mod:`~vibro_openmm.geometry.arcs`).
     motions : list of MotionLaw
         Indexed by body id.
     table : PairTable
@@ -63,17 +70,28 @@ class DEMSystem:
     drag_linear: float = 0.0
     drag_angular: float = 0.0
     time: float = 0.0
+    curvature: np.ndarray = None
+    half_length: np.ndarray = None
 
     def __post_init__(self):
         n = len(self.radius)
         for name in ("positions", "velocities", "body_frame", "normal_body"):
             setattr(self, name, np.array(getattr(self, name), dtype=float).reshape(n, 2))
-        for name in ("omega", "radius", "mass"):
+        boundary = np.array(self.is_boundary, dtype=bool).reshape(n)
+        for name in ("curvature", "half_length"):
+            if getattr(self, name) is None:
+                if boundary.any():
+                    raise ValueError(f"boundary pseudo-particles need their arcs' {name}")
+                setattr(self, name, np.zeros(n))
+        for name in ("omega", "radius", "mass", "curvature", "half_length"):
             setattr(self, name, np.array(getattr(self, name), dtype=float).reshape(n))
         for name in ("type", "body", "segment"):
             setattr(self, name, np.array(getattr(self, name), dtype=np.int64).reshape(n))
         self.is_boundary = np.array(self.is_boundary, dtype=bool).reshape(n)
         self.gravity = np.asarray(self.gravity, dtype=float).reshape(2)
+        if boundary.any() and (~boundary).any():
+            self.radius[boundary] = arc_reach(self.half_length[boundary], self.curvature[boundary],
+                                              self.radius[~boundary].max())
         boundary = np.flatnonzero(self.is_boundary)
         if boundary.size and boundary[0] != n - boundary.size:
             raise ValueError("media particles must come before boundary pseudo-particles")
@@ -82,7 +100,7 @@ class DEMSystem:
             raise ValueError("every boundary particle needs a body id with a motion law")
 
     _ARRAYS = ("positions", "velocities", "omega", "radius", "mass", "type", "is_boundary", "body",
-               "segment", "body_frame", "normal_body", "gravity")
+               "segment", "body_frame", "normal_body", "gravity", "curvature", "half_length")
 
     def state(self):
         """The system as plain data (checkpoints): its arrays (copies), the motion laws' and the
@@ -169,10 +187,3 @@ class DEMSystem:
         pos = np.asarray(media_positions, dtype=float)
         out = np.any((pos < lo - margin) | (pos > hi + margin), axis=1)
         return np.flatnonzero(out)
-
-    def boundary_centres(self, positions, velocities, omega, normals):
-        """Sphere centres c_j = P_j - R_b n_j and their velocities v_j - R_b omega_j (z x n_j)."""
-        rb = self.radius[self.n_media:, None]
-        centres = positions - rb * normals
-        perp = np.column_stack([-normals[:, 1], normals[:, 0]])
-        return centres, velocities - rb * omega[:, None] * perp

@@ -42,6 +42,7 @@ import numpy as np
 from .contact import (DEFAULT_DT_FRACTION, MATERIALS, ContactModel, PairProperties,
                       build_pair_table, default_time_step, sphere_mass)
 from .errors import UserError
+from .geometry.arcs import arc_contact, arc_radius
 from .motion import Harmonic, MotionLaw
 from .serial import INTEGRATORS, SerialEngine
 from .serial.forces import ForceField
@@ -50,8 +51,8 @@ from .system import DEMSystem
 STEEL = MATERIALS["steel"]
 #: Radius of the steel balls of every case, mm (3 mm balls).
 BALL_RADIUS = 1.5
-#: Flat walls: one pseudo-particle of this many ball radii.
-FLAT_WALL_RADII = 1.0e4
+#: Flat walls: one straight arc, its half-length in ball radii.
+FLAT_WALL_HALF_LENGTH = 10.0
 
 
 
@@ -137,8 +138,9 @@ def make_system(positions, velocities, radius, *, omega=None, walls=None, motion
         Media angular velocities, rad/ms.
     walls : dict, optional
         Boundary pseudo-particles: ``points`` (M, 2) contour points P_j, ``normals`` (M, 2) unit
-        normals into the free space, ``radius`` (R_b, mm, scalar or (M,)), ``body`` (scalar or (M,),
-        default 0).
+        normals into the free space, ``half_length`` (a_j, mm, scalar or (M,)), ``curvature``
+        (kappa_j, 1/mm, scalar or (M,), default 0: flat), ``body`` (scalar or (M,), default 0); see
+        docs/model.md 2a.
     motions : sequence of MotionLaw
         Motion law per body id.
     properties : PairProperties
@@ -156,15 +158,15 @@ def make_system(positions, velocities, radius, *, omega=None, walls=None, motion
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)
     n = len(positions)
     radius = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).copy()
-    walls = walls or {"points": np.zeros((0, 2)), "normals": np.zeros((0, 2)), "radius": 1.0}
+    walls = walls or {"points": np.zeros((0, 2)), "normals": np.zeros((0, 2)), "half_length": 1.0}
     points = np.asarray(walls["points"], dtype=float).reshape(-1, 2)
     m_w = len(points)
-    r_b = np.broadcast_to(np.asarray(walls["radius"], dtype=float), (m_w,))
+    half = np.broadcast_to(np.asarray(walls["half_length"], dtype=float), (m_w,))
+    kappa = np.broadcast_to(np.asarray(walls.get("curvature", 0.0), dtype=float), (m_w,))
     body = np.broadcast_to(np.asarray(walls.get("body", 0), dtype=np.int64), (m_w,))
     mass = sphere_mass(radius, material.density)
     r_ref, m_ref = float(np.mean(radius)), float(np.mean(mass))
-    rb_ref = float(np.mean(r_b)) if m_w else np.inf
-    r_star = np.array([[r_ref / 2, r_ref * rb_ref / (r_ref + rb_ref) if m_w else r_ref],
+    r_star = np.array([[r_ref / 2, float(arc_radius(r_ref, np.mean(kappa))) if m_w else r_ref],
                        [np.nan, np.nan]])
     r_star[1, 0] = r_star[0, 1]
     m_star = np.array([[m_ref / 2, m_ref], [m_ref, np.nan]])
@@ -182,37 +184,40 @@ def make_system(positions, velocities, radius, *, omega=None, walls=None, motion
     pos = zeros.copy()
     pos[:n] = positions
     system = DEMSystem(
-        positions=pos, velocities=vel, omega=om, radius=np.concatenate([radius, r_b]),
+        positions=pos, velocities=vel, omega=om, radius=np.concatenate([radius, np.zeros(m_w)]),
         mass=np.concatenate([mass, np.full(m_w, m_ref)]),
         type=np.concatenate([np.zeros(n, int), np.ones(m_w, int)]),
         is_boundary=np.concatenate([np.zeros(n, bool), np.ones(m_w, bool)]),
         body=np.concatenate([np.full(n, -1), body]),
         segment=np.concatenate([np.full(n, -1), np.arange(m_w)]),
         body_frame=body_frame, normal_body=normal_body, motions=list(motions), table=table,
-        gravity=gravity)
+        gravity=gravity, curvature=np.concatenate([np.zeros(n), kappa]),
+        half_length=np.concatenate([np.zeros(n), half]))
     if m_w:
         p, v, w, _ = system.boundary_state(0.0)
         system.positions[n:], system.velocities[n:], system.omega[n:] = p, v, w
     return system
 
 
-def box_walls(width, height, spacing, sphere_radius):
-    """Wall pseudo-particles lining the inside of the box [0, width] x [0, height].
+def box_walls(width, height, spacing):
+    """Flat wall arcs lining the inside of the box [0, width] x [0, height].
 
-    Each side is cut into segments of at most ``spacing`` mm; normals point into the box.
-    Returns the ``walls`` dict of :func:`make_system` (body 0).
+    Each side is cut into equal segments of at most ``spacing`` mm; normals point into the box (its
+    corners are concave: no vertex arcs). Returns the ``walls`` dict of :func:`make_system`
+    (body 0).
     """
     corners = [((0, 0), (width, 0), (0, 1)), ((width, 0), (width, height), (-1, 0)),
                ((width, height), (0, height), (0, -1)), ((0, height), (0, 0), (1, 0))]
-    points, normals = [], []
+    points, normals, half = [], [], []
     for a, b, nrm in corners:
         a, b = np.array(a, float), np.array(b, float)
         k = int(np.ceil(np.linalg.norm(b - a) / spacing))
         frac = (np.arange(k) + 0.5) / k
         points.append(a + np.outer(frac, b - a))
         normals.append(np.tile(np.array(nrm, float), (k, 1)))
+        half.append(np.full(k, 0.5 * np.linalg.norm(b - a) / k))
     return {"points": np.concatenate(points), "normals": np.concatenate(normals),
-            "radius": sphere_radius, "body": 0}
+            "half_length": np.concatenate(half), "body": 0}
 
 
 def lattice_bed(nx, ny, radius, gap, speed, seed=0, hexagonal=False):
@@ -257,15 +262,15 @@ def _overlap(engine, i, j):
     """Overlap (mm) of particle i with j at the engine's time, and the relative normal speed."""
     s = engine.system
     x, v = engine.positions, engine.velocities
-    cj, vj = x[j], v[j]
     if s.is_boundary[j]:
-        p, vp, w, nrm = s.boundary_state(engine.time)
-        k = j - s.n_media
-        c, vc = s.boundary_centres(p[k:k + 1], vp[k:k + 1], w[k:k + 1], nrm[k:k + 1])
-        cj, vj = c[0], vc[0]
-    d = x[i] - cj
+        nrm = s.boundary_state(engine.time)[3][j - s.n_media]
+        u = x[i] - x[j]
+        _, delta, nx, ny = arc_contact(u[0], u[1], nrm[0], nrm[1], s.curvature[j],
+                                       s.half_length[j], s.radius[i])
+        return float(delta), float(np.dot(v[i] - v[j], (nx, ny)))
+    d = x[i] - x[j]
     dist = np.hypot(*d)
-    return s.radius[i] + s.radius[j] - dist, float(np.dot(v[i] - vj, d / dist))
+    return s.radius[i] + s.radius[j] - dist, float(np.dot(v[i] - v[j], d / dist))
 
 
 def run_impact(engine, i=0, j=1, settle_steps=20, max_steps=200000):
@@ -426,8 +431,7 @@ def case_restitution(engine="serial"):
 def case_oblique_impact(engine="serial", angles_deg=(20.0, 45.0, 75.0, 85.0)):
     """Frictional impact of a sphere on a flat wall against the rigid-body impulse solution."""
     r, v_n, mu, e = BALL_RADIUS, 0.5, 0.3, 0.8
-    r_b = FLAT_WALL_RADII * r
-    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": r_b}
+    walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "half_length": FLAT_WALL_HALF_LENGTH * r}
     checks = []
     for angle in angles_deg:
         v_t0 = v_n * np.tan(np.radians(angle))
@@ -464,7 +468,7 @@ def impact_speed_ensemble(n=200, speeds=(0.05, 1.0), seed=1):
     v = np.random.default_rng(seed).uniform(speeds[0], speeds[1], n)
     x = np.arange(n) * 20.0 * r
     walls = {"points": np.column_stack([x, np.zeros(n)]), "normals": np.tile([0.0, 1.0], (n, 1)),
-             "radius": FLAT_WALL_RADII * r}
+             "half_length": 5.0 * r}
     system = make_system(np.column_stack([x, np.full(n, r)]), np.column_stack([np.zeros(n), -v]),
                          r, walls=walls, properties=PairProperties(0.8, 0.0),
                          model=ContactModel("hertz_kuwabara_kono", "none"), speed_ref=0.5)
@@ -525,19 +529,20 @@ def energy_beds(copies=8):
         Copy index of every particle, walls included.
     """
     r = BALL_RADIUS
-    r_b = 49 * r
-    pos, vel, points, normals, copy_m, copy_w = [], [], [], [], [], []
+    pos, vel, points, normals, half, copy_m, copy_w = [], [], [], [], [], [], []
     for k in range(copies):
         p, v, width, height = lattice_bed(25, 20, r, 0.1 * r, 0.3, seed=k)
-        shift = np.array([k * (width + 4 * r_b), 0.0])
-        walls = box_walls(width, height, 2 * r, r_b)
+        shift = np.array([k * (width + 8 * r), 0.0])
+        walls = box_walls(width, height, 2 * r)
         pos.append(p + shift)
         vel.append(v)
         points.append(walls["points"] + shift)
         normals.append(walls["normals"])
+        half.append(walls["half_length"])
         copy_m.append(np.full(len(p), k))
         copy_w.append(np.full(len(walls["points"]), k))
-    walls = {"points": np.concatenate(points), "normals": np.concatenate(normals), "radius": r_b}
+    walls = {"points": np.concatenate(points), "normals": np.concatenate(normals),
+             "half_length": np.concatenate(half)}
     system = make_system(np.concatenate(pos), np.concatenate(vel), r, walls=walls,
                          model=ContactModel("hertz", "none"), properties=PairProperties(1.0, 0.0),
                          speed_ref=0.5)
@@ -600,20 +605,20 @@ def case_energy(engine="serial", steps=10000, copies=8):
 def case_vibrating_plate(engine="serial", frequency=0.2):
     """A ball on a vertically vibrating plate below and above the lift-off acceleration."""
     r = BALL_RADIUS
-    r_b = FLAT_WALL_RADII * r
     g = 9.80665e-3
     w = 2 * np.pi * frequency
     checks = []
     for ratio in (0.5, 2.0):
         amp = ratio * g / w ** 2
         law = MotionLaw(translation=(Harmonic(frequency, (0.0, amp)),))
-        walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": r_b}
+        walls = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]],
+                 "half_length": FLAT_WALL_HALF_LENGTH * r}
         system = make_system([[0.0, r]], [[0.0, amp * w]], r, walls=walls, motions=(law,),
                              properties=PairProperties(0.8, 0.0),
                              model=ContactModel("hertz_kuwabara_kono", "none"),
                              speed_ref=amp * w, gravity=(0.0, -g))
         m = system.mass[0]
-        k1 = 4.0 / 3.0 * system.table.e_star[0, 1] * np.sqrt(r * r_b / (r + r_b))
+        k1 = 4.0 / 3.0 * system.table.e_star[0, 1] * np.sqrt(r)
         delta0 = (m * g / k1) ** (2.0 / 3.0)
         system.positions[0, 1] -= delta0
         period_n = 2 * np.pi / np.sqrt(1.5 * k1 * np.sqrt(delta0) / m)

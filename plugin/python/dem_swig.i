@@ -62,7 +62,7 @@ static bool isNumpyAvailable() {
     }
 }
 
-%apply double& OUTPUT {double& radius, double& nx, double& ny};
+%apply double& OUTPUT {double& radius, double& nx, double& ny, double& curvature, double& halfLength};
 %apply int& OUTPUT {int& type, int& role, int& body, int& segment};
 %apply double& OUTPUT {double& eStar, double& damping, double& kn, double& mu, double& gammaT, double& muR};
 
@@ -98,7 +98,7 @@ static bool isNumpyAvailable() {
 %}
 }
 
-%clear double& radius, double& nx, double& ny;
+%clear double& radius, double& nx, double& ny, double& curvature, double& halfLength;
 %clear int& type, int& role, int& body, int& segment;
 %clear double& eStar, double& damping, double& kn, double& mu, double& gammaT, double& muR;
 

@@ -24,25 +24,28 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import benchlib  # noqa: E402
 
 from vibro_openmm.engine.runner import OpenMMEngine  # noqa: E402
+from vibro_openmm.geometry.arcs import arc_contact  # noqa: E402
 
 
 def worst_overlaps(engine):
-    """(media-media, media-wall) worst overlaps as (fraction of R, height in mm)."""
+    """(media-media, media-wall) worst overlaps as (fraction of R, height in mm); the walls are
+    boundary arcs (docs/model.md 2a), their overlap R - g where an arc owns the ball."""
     s, x = engine.system, engine.positions
     m, r = s.n_media, s.radius
     tree = cKDTree(x[:m])
     pairs = tree.query_pairs(2.0 * r[:m].max(), output_type="ndarray")
     d = r[pairs[:, 0]] + r[pairs[:, 1]] - np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
     k = int(np.argmax(d))
-    _, vp, w, normals = s.boundary_state(engine.time)
-    centres, _ = s.boundary_centres(x[m:], vp, w, normals)
+    normals = s.boundary_state(engine.time)[3]
     found = tree.sparse_distance_matrix(cKDTree(x[m:]), engine.force.getCutoffDistance(),
                                         output_type="ndarray")
-    db = r[found["i"]] + r[m + found["j"]] - np.linalg.norm(x[found["i"]] - centres[found["j"]],
-                                                            axis=1)
+    i, j = found["i"], found["j"]
+    u = x[i] - x[m + j]
+    touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normals[j, 0], normals[j, 1],
+                                     s.curvature[m + j], s.half_length[m + j], r[i])
+    db = np.where(touch, delta, 0.0)
     kb = int(np.argmax(db))
-    return (d[k] / r[pairs[k, 0]], x[pairs[k, 0], 1]), (db[kb] / r[found["i"][kb]],
-                                                         x[found["i"][kb], 1])
+    return (d[k] / r[pairs[k, 0]], x[pairs[k, 0], 1]), (db[kb] / r[i[kb]], x[i[kb], 1])
 
 
 def main(argv=None):

@@ -29,18 +29,17 @@ QUANTUM_DIVISIONS = 16
 
 def _search_reach(system, r_max):
     """Largest cutoff the contact search of ``system`` can use in a batch whose largest medium has
-    radius ``r_max``, mm: the plugin's rule (:func:`vibro_openmm.plugin.default_cutoff`, which
-    probes the contours with the batch's largest ball) at the largest design overlap; without the
-    plugin a bound from the sphere radii, r + 2 R_b."""
-    from ..engine.builder import OVERLAP_BOUNDS
+    radius ``r_max``, mm: the plugin's rule (:func:`vibro_openmm.plugin.default_cutoff`: 2 r_max or
+    r_max plus the largest reach of the boundary arcs, docs/model.md 2a) for the system with every
+    medium of radius r_max; without the plugin the same bound with a 5 % margin."""
+    largest = dataclasses.replace(system, radius=np.where(system.is_boundary, system.radius,
+                                                          r_max))
     try:
         from ..plugin import default_cutoff
     except ImportError:
-        rb = float(system.radius[system.n_media:].max())
-        return 2.0 * r_max + 2.0 * rb
-    largest = dataclasses.replace(system, radius=np.where(system.is_boundary, system.radius,
-                                                          r_max))
-    return max(2.0 * r_max, default_cutoff(largest, 0.999 * OVERLAP_BOUNDS[1] * r_max))
+        reach = float(largest.radius[largest.n_media:].max()) if largest.n_boundary else 0.0
+        return 1.05 * max(2.0 * r_max, r_max + reach)
+    return default_cutoff(largest)
 
 
 def _grid_shape(n, pitch):
@@ -123,7 +122,7 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
             ("type", lambda slot: slot.type_offset, lambda slot: slot.type_offset),
             ("is_boundary", None, None), ("body", None, lambda slot: slot.body_offset),
             ("segment", None, lambda slot: slot.segment_offset), ("body_frame", None, offset),
-            ("normal_body", None, None)):
+            ("normal_body", None, None), ("curvature", None, None), ("half_length", None, None)):
         arrays[name] = np.concatenate([stack("media", column(name, shift_media)),
                                        stack("boundary", column(name, shift_boundary))])
     motions = [dataclasses.replace(law, centre=tuple(np.asarray(law.centre, float) + slot.offset))

@@ -47,7 +47,8 @@ class BuiltSystem:
     reasons : list of str
         One line per choice: what was included or left out, and why.
     max_overlap : float or None
-        Deepest boundary overlap the plugin's cutoff covers, mm (:func:`design_overlap`).
+        Deepest overlap the scene is designed for, mm (:func:`design_overlap`): the overlap
+        guard's limit.
     """
 
     system: openmm.System
@@ -111,15 +112,15 @@ def elastic_force(dem):
     return force
 
 
-#: The plugin's neighbour cutoff covers boundary contacts this many times deeper than a head-on
-#: Hertz impact at the design speed; the runner stops a run whose overlaps go deeper.
+#: The runner stops a run whose overlaps go this many times deeper than a head-on Hertz impact at
+#: the design speed.
 OVERLAP_SAFETY = 4.0
 #: Bounds of that depth as fractions of the largest media radius.
 OVERLAP_BOUNDS = (0.01, 0.25)
 
 
 def design_speed(dem):
-    """Impact speed the contact search is sized for, m/s: the largest of 0.25 m/s, 2.5 x the
+    """Impact speed the overlap guard is sized for, m/s: the largest of 0.25 m/s, 2.5 x the
     fastest body's peak speed (balls thrown by the container hit at up to about twice it) and
     1.5 x the fastest medium at the start; where no body moves (settling, a bed poured into a
     still container) also the free-fall speed sqrt(2 g h) over the height h of the media along
@@ -136,7 +137,7 @@ def design_speed(dem):
 
 
 def design_overlap(dem):
-    """Deepest overlap the contact search must find, mm.
+    """Deepest overlap a run of the scene may reach, mm (the overlap guard's limit).
 
     OVERLAP_SAFETY times the largest overlap of a head-on impact of a medium at
     :func:`design_speed` on any material of the scene (Hertz: (15 m* v^2 / (16 E* sqrt(R*)))^(2/5)
@@ -223,8 +224,7 @@ def build_system(dem, fused=None, double_elastic=False):
                         f"cannot be loaded ({why}); build and install it with `pip install .`")
     fused = True if fused is None else bool(fused)
     built.max_overlap = design_overlap(dem)
-    built.contact_force = plugin.build_contact_force(dem, include_elastic=fused,
-                                                     max_overlap=built.max_overlap)
+    built.contact_force = plugin.build_contact_force(dem, include_elastic=fused)
     system.addForce(built.contact_force)
     built.reasons.append("plugin DEMContactForce for " + "; ".join(needs))
     if fused:

@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from ..checkpoint import read_checkpoint, write_checkpoint
 from ..errors import UserError
 from ..events import concatenate_events, events_from_flat
+from ..geometry.arcs import arc_contact
 from ..timestep import resolve_time_step
 from .builder import build_system
 from .integrators import INTEGRATORS, dof_layout, make_integrator
@@ -224,7 +225,7 @@ class OpenMMEngine:
     @property
     def overlap_limit(self):
         """Largest overlap allowed, as a fraction of the smaller radius of a contact:
-        :data:`OVERLAP_LIMIT`, or less where the plugin's contact search covers less
+        :data:`OVERLAP_LIMIT`, or less where the scene is designed for less
         (:func:`~.builder.design_overlap` over the largest media radius)."""
         covered = self.built.max_overlap
         if covered is None:
@@ -262,17 +263,17 @@ class OpenMMEngine:
                 delta = r[i] + r[j] - distance
                 worst = max(worst, float(np.max(delta / np.minimum(r[i], r[j]))))
         if s.n_boundary:
-            p, vp, w, normals = s.boundary_state(self.time)
-            centres, _ = s.boundary_centres(x[n:], vp, w, normals)
-            # candidates by the contour points P_j within the force's cutoff (which finds every
-            # boundary contact), not by the sphere centres: R_b reaches 100 R
-            reach = self.force.getCutoffDistance() if self.force is not None else 2.0 * r[:n].max()
-            found = tree.sparse_distance_matrix(cKDTree(x[n:]), reach, output_type="ndarray")
+            normals = s.boundary_state(self.time)[3]
+            # candidates by the contour points P_j within the reach of every arc
+            found = tree.sparse_distance_matrix(cKDTree(x[n:]), r[:n].max() + r[n:].max(),
+                                                output_type="ndarray")
             if len(found):
                 i, jb = found["i"], found["j"]
-                j = n + jb
-                delta = r[i] + r[j] - np.linalg.norm(x[i] - centres[jb], axis=1)
-                worst = max(worst, float(np.max(delta / np.minimum(r[i], r[j]))))
+                u = x[i] - x[n + jb]
+                touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normals[jb, 0], normals[jb, 1],
+                                                 s.curvature[n + jb], s.half_length[n + jb], r[i])
+                if touch.any():
+                    worst = max(worst, float(np.max(delta[touch] / r[i[touch]])))
         return worst
 
     def _check(self, initial=False):

@@ -86,6 +86,13 @@ class Curve:
         t = self.tangent(s)
         return np.column_stack([-t[:, 1], t[:, 0]])
 
+    def vertex_arc_lengths(self):
+        """Arc lengths of a polyline's vertices (mm): each once on a closed curve (from 0), both
+        ends included on an open one."""
+        if self.kind != "linear":
+            raise ValueError("vertex_arc_lengths: a spline has no vertices")
+        return self._s[:-1].copy() if self.closed else self._s.copy()
+
     def sample(self, spacing):
         """Arc lengths and points at most ``spacing`` (mm) apart, including both ends if open."""
         n = max(int(np.ceil(self.length / spacing)), 3 if self.closed else 1)
@@ -120,47 +127,45 @@ class Cut:
     normal: np.ndarray
 
 
-def cut(curve, segment_length, local_limit=None, tolerance=0.25):
-    """Cut a curve into segments.
+def cut(curve, segment_length, tolerance=0.25, span=None, whole=True):
+    """Cut a curve, or a stretch of it, into equal segments.
 
     Parameters
     ----------
     curve : Curve
     segment_length : float
-        Target segment length s, mm. With no ``local_limit`` the curve is cut into n = round(L/s)
-        equal segments of length L/n.
-    local_limit : (ndarray, ndarray), optional
-        ``(s_k, limit_k)``: a largest allowed segment length (mm) tabulated along the arc length;
-        segments are then shortened where the limit is below ``segment_length`` (the count per unit
-        length follows 1 / min(s, limit)).
+        Target segment length s, mm: the stretch is cut into n = round(L/s) equal segments of
+        length L/n (at least one; at least three for a whole closed curve).
     tolerance : float
-        Largest relative deviation of L/n from s allowed for uniform cutting; a shorter contour is
-        refused.
+        For a whole curve, the largest relative deviation of L/n from s allowed; a shorter contour
+        is refused. A stretch between sharp corners takes the nearest count, however short.
+    span : (float, float), optional
+        Arc lengths (mm) of the stretch's ends; default the whole curve. On a closed curve the end
+        may exceed its length (a stretch through s = 0).
+    whole : bool
+        Whether the stretch is the whole curve (applies ``tolerance`` and the closed minimum).
 
     Returns
     -------
     Cut
     """
-    L = curve.length
+    lo, hi = (0.0, curve.length) if span is None else (float(span[0]), float(span[1]))
+    L = hi - lo
     s = float(segment_length)
-    min_n = 3 if curve.closed else 1
-    if local_limit is None:
-        n = max(int(round(L / s)), min_n)
-        if abs(L / n - s) > tolerance * s:
-            raise UserError(f"contour {curve.contour.name!r}: length {L:.4g} mm cannot be cut into "
-                            f"segments of segment_length = {s:.4g} mm within {tolerance:.0%} "
-                            f"({n} segments of {L / n:.4g} mm); use a segment length below "
-                            f"{L / min_n:.4g} mm or enlarge the contour")
-        edges = np.linspace(0.0, L, n + 1)
-    else:
-        sk, lim = local_limit
-        grid = np.linspace(0.0, L, max(20 * int(np.ceil(L / s)), 200) + 1)
-        density = 1.0 / np.minimum(s, np.interp(grid, sk, lim))
-        cum = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(grid))])
-        n = max(int(round(cum[-1])), min_n)
-        edges = np.interp(np.linspace(0.0, cum[-1], n + 1), cum, grid)
-        edges[0], edges[-1] = 0.0, L
-    start, end = edges[:-1], edges[1:]
+    min_n = 3 if curve.closed and whole else 1
+    n = max(int(round(L / s)), min_n)
+    if whole and abs(L / n - s) > tolerance * s:
+        raise UserError(f"contour {curve.contour.name!r}: length {L:.4g} mm cannot be cut into "
+                        f"segments of segment_length = {s:.4g} mm within {tolerance:.0%} "
+                        f"({n} segments of {L / n:.4g} mm); use a segment length below "
+                        f"{L / min_n:.4g} mm or enlarge the contour")
+    edges = np.linspace(lo, hi, n + 1)
+    return cut_at(curve, edges[:-1], edges[1:])
+
+
+def cut_at(curve, start, end):
+    """The :class:`Cut` of segments with the given start and end arc lengths (mm)."""
+    start, end = np.asarray(start, float), np.asarray(end, float)
     middle = 0.5 * (start + end)
     chord = curve.point(end) - curve.point(start)
     chord /= np.linalg.norm(chord, axis=1)[:, None]

@@ -1,15 +1,16 @@
 """Force assembly of the serial engine: contact law per pair, scatter, body forces.
 
-Every contact force comes from :func:`vibro_openmm.contact.pair_forces`, the single definition of
-the law (docs/model.md sections 2-5); this module only finds the touching pairs, passes the boundary
-pseudo-particles as their sphere centres (docs/model.md 2a) and sums. Units: mm, ms, g; N, N mm.
+Every contact force comes from :func:`vibro_openmm.contact.pair_forces` (media pairs) and
+:func:`vibro_openmm.contact.arc_pair_forces` (media on boundary arcs, docs/model.md 2a), the single
+definition of the law (docs/model.md sections 2-5); this module only finds the candidate pairs and
+sums. Units: mm, ms, g; N, N mm.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..contact import pair_forces
+from ..contact import PairForces, arc_pair_forces, pair_forces
 from .neighbours import NeighbourList
 
 #: Default skin of the neighbour list as a fraction of the smallest media radius.
@@ -27,7 +28,7 @@ class Evaluation:
     torques : ndarray (N+M,)
         z torques, N mm.
     i, j : ndarray of int64
-        Touching pairs (delta > 0), sorted by i * (N + M) + j.
+        Touching pairs (delta > 0), sorted by i * (N + M) + j (the neighbour list's order).
     pair : PairForces
         The law's output for those pairs.
     """
@@ -64,9 +65,10 @@ class ForceField:
             skin = SKIN_FRACTION * (self.radius[:n].min() if n else 1.0)
         self.neighbours = NeighbourList(self.radius, n, skin)
         self._static_for = None
+        self.normals = np.zeros((self.n_total - n, 2))
 
     def contact_space(self, media_x, media_v, media_omega, boundary):
-        """Positions, velocities and angular velocities (N+M) with boundary rows at their centres.
+        """Positions, velocities and angular velocities (N+M) of a state, boundary rows at P_j.
 
         Parameters
         ----------
@@ -74,7 +76,8 @@ class ForceField:
         media_omega : ndarray (N,)
         boundary : tuple
             (positions P_j, velocities, omega, normals) of the boundary rows, as
-            :meth:`DEMSystem.boundary_state` returns them.
+            :meth:`DEMSystem.boundary_state` returns them; the normals are kept for the next
+            :meth:`evaluate`.
         """
         n = self.n_media
         x = np.empty((self.n_total, 2))
@@ -82,22 +85,23 @@ class ForceField:
         w = np.empty(self.n_total)
         x[:n], v[:n], w[:n] = media_x, media_v, media_omega
         if self.n_total > n:
-            p, vp, wb, normals = boundary
-            x[n:], v[n:] = self.system.boundary_centres(p, vp, wb, normals)
-            w[n:] = wb
+            p, vp, wb, self.normals = boundary
+            x[n:], v[n:], w[n:] = p, vp, wb
         return x, v, w
 
     def _pair_constants(self, i, j):
         """Per-pair constants of the current candidate list (cached until the list is rebuilt)."""
         if self._static_for is not self.neighbours.i:
             r, inv_m, typ = self.radius, self.inv_mass, self.type
+            media = j < self.n_media
             reach = r[i] + r[j]
-            self._static_values = (reach * reach, r[i], r[j], inv_m[i], inv_m[j], typ[i], typ[j])
+            self._static_values = (np.flatnonzero(media), np.flatnonzero(~media), reach * reach,
+                                   r[i], r[j], inv_m[i], inv_m[j], typ[i], typ[j])
             self._static_for = self.neighbours.i
         return self._static_values
 
     def evaluate(self, x, v, w, with_body_forces=True):
-        """Forces and torques at a contact-space state (see :meth:`contact_space`).
+        """Forces and torques at a state of :meth:`contact_space`.
 
         Parameters
         ----------
@@ -111,14 +115,25 @@ class ForceField:
         Evaluation
         """
         i, j = self.neighbours.update(x)
-        reach2, r_i, r_j, im_i, im_j, t_i, t_j = self._pair_constants(i, j)
-        x0, x1 = np.ascontiguousarray(x[:, 0]), np.ascontiguousarray(x[:, 1])
-        dx, dy = x0[i] - x0[j], x1[i] - x1[j]
-        touch = np.flatnonzero(dx * dx + dy * dy < reach2)
-        i, j, dx, dy = i[touch], j[touch], dx[touch], dy[touch]
-        v0, v1 = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
-        pf = pair_forces(self.system.table, dx, dy, v0[i] - v0[j], v1[i] - v1[j], w[i], w[j],
-                         r_i[touch], r_j[touch], im_i[touch], im_j[touch], t_i[touch], t_j[touch])
+        media, arcs, reach2, r_i, r_j, im_i, im_j, t_i, t_j = self._pair_constants(i, j)
+        d = x[i] - x[j]
+        near = np.einsum("ij,ij->i", d, d) < reach2
+        mm, mb = media[near[media]], arcs[near[arcs]]
+        pm = pair_forces(self.system.table, d[mm, 0], d[mm, 1], v[i[mm], 0] - v[j[mm], 0],
+                         v[i[mm], 1] - v[j[mm], 1], w[i[mm]], w[j[mm]], r_i[mm], r_j[mm],
+                         im_i[mm], im_j[mm], t_i[mm], t_j[mm])
+        s, n = self.system, self.n_media
+        jb = j[mb]
+        pb = arc_pair_forces(s.table, d[mb, 0], d[mb, 1], v[i[mb]], w[i[mb]], v[jb], w[jb],
+                             self.normals[jb - n], s.curvature[jb], s.half_length[jb], r_i[mb],
+                             im_i[mb], t_i[mb], t_j[mb])
+        keep_m, keep_b = pm.delta > 0.0, pb.delta > 0.0
+        rows = np.concatenate([mm[keep_m], mb[keep_b]])
+        order = np.argsort(rows, kind="stable")
+        pf = PairForces(**{f.name: np.concatenate([getattr(pm, f.name)[keep_m],
+                                                   getattr(pb, f.name)[keep_b]])[order]
+                           for f in fields(PairForces)})
+        i, j = i[rows[order]], j[rows[order]]
         both = np.concatenate([i, j])
         size = self.n_total
         forces = np.zeros((size, 2))
@@ -128,7 +143,6 @@ class ForceField:
             forces[:, 1] = np.bincount(both, np.concatenate([pf.fy, -pf.fy]), minlength=size)
             torques[:] = np.bincount(both, np.concatenate([pf.torque_i, pf.torque_j]), minlength=size)
         if with_body_forces:
-            n, s = self.n_media, self.system
             forces[:n] += self.mass[:, None] * (self.gravity - s.drag_linear * v[:n])
             if s.drag_angular:
                 torques[:n] -= s.drag_angular * self.inertia * w[:n]
@@ -143,7 +157,7 @@ def compute_forces(system, positions, velocities, omega, t=0.0):
     system : DEMSystem
     positions, velocities : array_like (N+M, 2)
         mm and m/s. Boundary rows hold the contour points P_j and the body velocity there, as
-        stored by every engine; their sphere centres are derived with the normals at ``t``.
+        stored by every engine; their normals are those at ``t``.
     omega : array_like (N+M,)
         rad/ms (boundary rows: the body's angular velocity).
     t : float

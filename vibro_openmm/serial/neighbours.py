@@ -1,11 +1,10 @@
 """Candidate contact pairs with a skin (Verlet list), built with :class:`scipy.spatial.cKDTree`.
 
-The search runs in *contact space*: media particles at their centres, boundary pseudo-particles at
-their sphere centres c_j (docs/model.md 2a), so that the test |r_i - c_j| < R_i + R_j + skin is exact
-whatever the segment length or the sphere radius R_b. Media-media pairs come from one tree of the
-media; media-boundary pairs from one tree of the boundary centres per distinct R_b (a flat wall of
-radius 1e4 R and contour spheres of 49 R in one scene do not widen each other's search).
-Boundary-boundary pairs never interact and are never listed. Units: mm.
+Media particles are at their centres, boundary pseudo-particles at their contour points P_j with
+their arcs' reach as radius (docs/model.md 2a), so that |r_i - P_j| < R_i + reach_j + skin holds for
+every ball that may touch arc j before the list is rebuilt. Media-media pairs come from one tree of
+the media, media-boundary pairs from one tree of the boundary points. Boundary-boundary pairs never
+interact and are never listed. Units: mm.
 """
 
 import numpy as np
@@ -18,7 +17,7 @@ class NeighbourList:
     Parameters
     ----------
     radius : ndarray (N+M,)
-        Radii, mm (boundary rows: the sphere radius R_b).
+        Radii, mm (boundary rows: the arc's reach).
     n_media : int
         N; rows N.. are boundary pseudo-particles.
     skin : float
@@ -37,9 +36,6 @@ class NeighbourList:
         self.radius = np.asarray(radius, dtype=float)
         self.n_media = int(n_media)
         self.skin = float(skin)
-        boundary_r = self.radius[self.n_media:]
-        self._groups = [self.n_media + np.flatnonzero(boundary_r == rb)
-                        for rb in np.unique(boundary_r)]
         self.i = np.empty(0, dtype=np.int64)
         self.j = np.empty(0, dtype=np.int64)
         self.reference = None
@@ -66,11 +62,10 @@ class NeighbourList:
             pairs = tree.query_pairs(2.0 * r[:n].max() + self.skin, output_type="ndarray")
             pieces_i.append(pairs[:, 0].astype(np.int64))
             pieces_j.append(pairs[:, 1].astype(np.int64))
-        for rows in self._groups:
-            if not n:
-                break
-            rb = r[rows[0]]
-            found = tree.sparse_distance_matrix(cKDTree(positions[rows]), r[:n].max() + rb + self.skin,
+        if n and len(r) > n:
+            rows = np.arange(n, len(r))
+            found = tree.sparse_distance_matrix(cKDTree(positions[n:]),
+                                                r[:n].max() + r[n:].max() + self.skin,
                                                 output_type="ndarray")
             pieces_i.append(found["i"].astype(np.int64))
             pieces_j.append(rows[found["j"]].astype(np.int64))

@@ -25,19 +25,21 @@ namespace VibroOpenMM {
  * pseudo-particles (one per contour segment of a body, docs/model.md section 2a).
  *
  * Per particle: radius (mm), type (material index, 0..numTypes-1), role (Medium or Boundary), and for
- * boundary pseudo-particles the body id, the global segment id and the body-frame unit normal
- * (nx, ny) of the contour, pointing into the free space. A boundary particle's position is the contour
- * point P_j; the contact formulas use its sphere centre c_j = P_j - R_j n_j with
- * n_j = Rot(theta_body) (nx, ny), and the centre velocity v_c = v_j - R_j omega_j (z x n_j), where
- * omega_j is the particle's z velocity. theta_body is 0 unless setBodyRotates(body, true), in which
- * case it is read from the global context parameter bodyAngleParameter(body) (rad).
+ * boundary pseudo-particles the body id, the global segment id, the body-frame unit normal (nx, ny)
+ * of the contour, pointing into the free space, the curvature kappa (1/mm, > 0 where the contour
+ * bends toward the free side) and the half-length a (mm) of the particle's arc (docs/model.md 2a).
+ * A boundary particle's position is the contour point P_j, its velocity the body's velocity there and
+ * its z velocity the body's angular velocity; its normal is n_j = Rot(theta_body) (nx, ny), with
+ * theta_body 0 unless setBodyRotates(body, true), in which case it is read from the global context
+ * parameter bodyAngleParameter(body) (rad). A boundary particle's radius is the reach of its arc:
+ * every ball touching it has its centre within R + radius of P_j.
  *
  * Masses come from the System; boundary particles (and particles of mass 0) have infinite mass in the
- * formulas. Medium-medium pairs are the pairs with d < R_i + R_j; medium-boundary pairs those with
- * |r_i - c_j| < R_i + R_j. Only pairs whose stored positions are closer than the cutoff distance are
- * examined: the cutoff must exceed 2 R_max for media and the largest distance between a ball centre
- * and the contour point P_j of a boundary sphere it touches (vibro_openmm.plugin.default_cutoff
- * computes it; docs/plugin.md). Boundary-boundary pairs never interact.
+ * formulas. Medium-medium pairs are the pairs with d < R_i + R_j; a medium touches a boundary arc
+ * that owns it with 0 < gap < R_i (demArcContact in internal/DEMContactLaws.h). Only pairs whose
+ * stored positions are closer than the cutoff distance are examined: the cutoff must exceed 2 R_max
+ * for media and R_max plus the largest boundary radius (vibro_openmm.plugin.default_cutoff computes
+ * it; docs/plugin.md). Boundary-boundary pairs never interact.
  *
  * Normal law (force on i along +n, F_n = max(0, elastic + damping)), tangential law and rolling law
  * as in docs/model.md sections 3-5. Per type pair: eStar (MPa), damping (A in ms for
@@ -107,23 +109,26 @@ public:
     /**
      * Add a particle. Call once for every particle of the System, in order.
      *
-     * @param radius    radius, mm (> 0)
+     * @param radius    radius, mm (> 0); Boundary: the reach of the arc
      * @param type      type (material) index, 0..numTypes-1
      * @param role      Medium or Boundary
      * @param body      body id (Boundary; -1 for media)
      * @param segment   global segment id (Boundary; -1 for media)
      * @param nx        x component of the body-frame unit normal (Boundary)
      * @param ny        y component of the body-frame unit normal (Boundary)
+     * @param curvature curvature kappa of the arc, 1/mm (Boundary; > 0 concave)
+     * @param halfLength half-length a of the arc, mm (Boundary; > 0)
      * @return the index of the particle
      */
     int addParticle(double radius, int type, int role = Medium, int body = -1, int segment = -1,
-                    double nx = 0.0, double ny = 0.0);
+                    double nx = 0.0, double ny = 0.0, double curvature = 0.0, double halfLength = 0.0);
     /** Get the parameters of a particle (see addParticle). */
     void getParticleParameters(int index, double& radius, int& type, int& role, int& body,
-                               int& segment, double& nx, double& ny) const;
+                               int& segment, double& nx, double& ny, double& curvature,
+                               double& halfLength) const;
     /** Set the parameters of a particle (see addParticle). */
     void setParticleParameters(int index, double radius, int type, int role, int body, int segment,
-                               double nx, double ny);
+                               double nx, double ny, double curvature, double halfLength);
     /**
      * Set the parameters of a type pair (symmetric: sets (type1, type2) and (type2, type1)).
      *
@@ -230,7 +235,7 @@ protected:
     OpenMM::ForceImpl* createImpl() const;
 private:
     struct ParticleInfo {
-        double radius, nx, ny;
+        double radius, nx, ny, curvature, halfLength;
         int type, role, body, segment;
     };
     struct PairInfo {

@@ -24,7 +24,7 @@ void DEMContactForce::checkType(int type, const char* name) const {
                               " (raise numTypes in the constructor)");
 }
 
-static void checkParticle(double radius, int role, double nx, double ny) {
+static void checkParticle(double radius, int role, double nx, double ny, double curvature, double halfLength) {
     if (!(radius > 0.0))
         throw OpenMMException("DEMContactForce: particle radius = " + to_string(radius) + " mm; it must be > 0");
     if (role != DEMContactForce::Medium && role != DEMContactForce::Boundary)
@@ -33,17 +33,23 @@ static void checkParticle(double radius, int role, double nx, double ny) {
     if (role == DEMContactForce::Boundary && fabs(sqrt(nx * nx + ny * ny) - 1.0) > 1e-6)
         throw OpenMMException("DEMContactForce: boundary normal (" + to_string(nx) + ", " + to_string(ny) +
                               ") is not a unit vector; normalise it");
+    if (role == DEMContactForce::Boundary && !(halfLength > 0.0 && std::isfinite(curvature)))
+        throw OpenMMException("DEMContactForce: boundary arc half-length = " + to_string(halfLength) +
+                              " mm, curvature = " + to_string(curvature) +
+                              " 1/mm; give a half-length > 0 and a finite curvature");
 }
 
-int DEMContactForce::addParticle(double radius, int type, int role, int body, int segment, double nx, double ny) {
+int DEMContactForce::addParticle(double radius, int type, int role, int body, int segment, double nx, double ny,
+                                 double curvature, double halfLength) {
     checkType(type, "particle type");
-    checkParticle(radius, role, nx, ny);
-    particles.push_back(ParticleInfo{radius, nx, ny, type, role, body, segment});
+    checkParticle(radius, role, nx, ny, curvature, halfLength);
+    particles.push_back(ParticleInfo{radius, nx, ny, curvature, halfLength, type, role, body, segment});
     return (int) particles.size() - 1;
 }
 
 void DEMContactForce::getParticleParameters(int index, double& radius, int& type, int& role, int& body,
-                                            int& segment, double& nx, double& ny) const {
+                                            int& segment, double& nx, double& ny, double& curvature,
+                                            double& halfLength) const {
     ASSERT_VALID_INDEX(index, particles);
     const ParticleInfo& p = particles[index];
     radius = p.radius;
@@ -53,14 +59,16 @@ void DEMContactForce::getParticleParameters(int index, double& radius, int& type
     segment = p.segment;
     nx = p.nx;
     ny = p.ny;
+    curvature = p.curvature;
+    halfLength = p.halfLength;
 }
 
 void DEMContactForce::setParticleParameters(int index, double radius, int type, int role, int body, int segment,
-                                            double nx, double ny) {
+                                            double nx, double ny, double curvature, double halfLength) {
     ASSERT_VALID_INDEX(index, particles);
     checkType(type, "particle type");
-    checkParticle(radius, role, nx, ny);
-    particles[index] = ParticleInfo{radius, nx, ny, type, role, body, segment};
+    checkParticle(radius, role, nx, ny, curvature, halfLength);
+    particles[index] = ParticleInfo{radius, nx, ny, curvature, halfLength, type, role, body, segment};
 }
 
 void DEMContactForce::setPairParameters(int type1, int type2, double eStar, double damping, double kn, double mu,

@@ -75,15 +75,17 @@ double DEMContactForceImpl::getMaxOverlapFraction(ContextImpl& context) {
 
 void DEMContactForceImpl::getParticleArrays(const DEMContactForce& force, vector<double>& radius, vector<int>& type,
                                             vector<int>& role, vector<int>& body, vector<int>& segment,
-                                            vector<double>& normalX, vector<double>& normalY, vector<int>& rotationSlot) {
+                                            vector<double>& normalX, vector<double>& normalY, vector<double>& curvature,
+                                            vector<double>& halfLength, vector<int>& rotationSlot) {
     const int n = force.getNumParticles();
     const vector<int> rotatingBodies = force.getRotatingBodies();
-    for (vector<double>* v : {&radius, &normalX, &normalY})
+    for (vector<double>* v : {&radius, &normalX, &normalY, &curvature, &halfLength})
         v->resize(n);
     for (vector<int>* v : {&type, &role, &body, &segment, &rotationSlot})
         v->resize(n);
     for (int i = 0; i < n; i++) {
-        force.getParticleParameters(i, radius[i], type[i], role[i], body[i], segment[i], normalX[i], normalY[i]);
+        force.getParticleParameters(i, radius[i], type[i], role[i], body[i], segment[i], normalX[i], normalY[i],
+                                    curvature[i], halfLength[i]);
         rotationSlot[i] = -1;
         if (role[i] == DEMContactForce::Boundary) {
             auto it = lower_bound(rotatingBodies.begin(), rotatingBodies.end(), body[i]);

@@ -10,7 +10,7 @@ using namespace VibroOpenMM;
 using namespace OpenMM;
 using namespace std;
 
-static const int proxyVersion = 1;
+static const int proxyVersion = 2;
 
 DEMContactForceProxy::DEMContactForceProxy() : SerializationProxy("DEMContactForce") {
 }
@@ -41,12 +41,13 @@ void DEMContactForceProxy::serialize(const void* object, SerializationNode& node
         }
     SerializationNode& particles = node.createChildNode("Particles");
     for (int i = 0; i < force.getNumParticles(); i++) {
-        double radius, nx, ny;
+        double radius, nx, ny, curvature, halfLength;
         int type, role, body, segment;
-        force.getParticleParameters(i, radius, type, role, body, segment, nx, ny);
+        force.getParticleParameters(i, radius, type, role, body, segment, nx, ny, curvature, halfLength);
         particles.createChildNode("Particle").setDoubleProperty("r", radius).setIntProperty("type", type)
             .setIntProperty("role", role).setIntProperty("body", body).setIntProperty("segment", segment)
-            .setDoubleProperty("nx", nx).setDoubleProperty("ny", ny);
+            .setDoubleProperty("nx", nx).setDoubleProperty("ny", ny).setDoubleProperty("curvature", curvature)
+            .setDoubleProperty("halfLength", halfLength);
     }
 }
 
@@ -72,6 +73,7 @@ void* DEMContactForceProxy::deserialize(const SerializationNode& node) const {
     for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
         force->addParticle(p.getDoubleProperty("r"), p.getIntProperty("type"), p.getIntProperty("role"),
                            p.getIntProperty("body"), p.getIntProperty("segment"), p.getDoubleProperty("nx"),
-                           p.getDoubleProperty("ny"));
+                           p.getDoubleProperty("ny"), p.getDoubleProperty("curvature"),
+                           p.getDoubleProperty("halfLength"));
     return force.release();
 }

@@ -41,6 +41,7 @@ public:
     static void getParticleArrays(const DEMContactForce& force, std::vector<double>& radius, std::vector<int>& type,
                                   std::vector<int>& role, std::vector<int>& body, std::vector<int>& segment,
                                   std::vector<double>& normalX, std::vector<double>& normalY,
+                                  std::vector<double>& curvature, std::vector<double>& halfLength,
                                   std::vector<int>& rotationSlot);
 private:
     const DEMContactForce& owner;

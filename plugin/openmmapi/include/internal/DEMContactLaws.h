@@ -8,6 +8,8 @@
  * DEM_LAW_DEVICE defined and dem_real the kernel's `mixed` (plugin/platforms/common/CMakeLists.txt
  * embeds it).
  *
+ * The geometry of a medium's contact with a boundary arc is here too (demArcContact, demArcRadius).
+ *
  * A pair's law is evaluated in two stages, so that a kernel may keep the first per class of pairs:
  * the pair factors (demPairStiffness, demPairDamping: from E*, k_n, the damping constant, R* and
  * m*), then per contact the forces from the overlap delta, its roots and the relative velocities
@@ -37,6 +39,42 @@ typedef double dem_real;
 #define DEM_TANGENTIAL_COULOMB 1
 #define DEM_ROLLING_NONE 0
 #define DEM_ROLLING_CONSTANT 1
+
+/**
+ * Contact of a ball of radius R (mm) with a boundary arc (docs/model.md 2a): (ux, uy) = x - P_j (mm),
+ * (nx, ny) the arc's unit normal at P_j into the free space, kappa its curvature (1/mm, > 0 where
+ * the contour bends toward the free side), halfLength a_j (mm). With h = u . n, t = u . tau
+ * (tau = (-n_y, n_x)), c = 1 - kappa h, s = kappa t, q = sqrt(c^2 + s^2): the gap to the circle
+ * g = (2 h - kappa (h^2 + t^2)) / (1 + q) and the foot point's arc length sigma = atan2(s, c) / kappa
+ * (t for kappa = 0). True when the arc owns the ball (-a_j <= sigma < a_j) and 0 < g < R; then
+ * *delta = R - g (mm) and (*cnx, *cny) = (c n - s tau) / q, the unit normal toward the ball.
+ */
+DEM_LAW bool demArcContact(dem_real ux, dem_real uy, dem_real nx, dem_real ny, dem_real kappa,
+        dem_real halfLength, dem_real radius, dem_real* delta, dem_real* cnx, dem_real* cny) {
+    const dem_real h = ux*nx+uy*ny, t = uy*nx-ux*ny;
+    const dem_real c = 1-kappa*h, s = kappa*t;
+    const dem_real q = sqrt(c*c+s*s);
+    const dem_real gap = (2*h-kappa*(h*h+t*t))/(1+q);
+    if (!(gap > 0 && gap < radius))
+        return false;
+    const dem_real sigma = (kappa == 0 ? t : atan2(s, c)/kappa);
+    if (sigma < -halfLength || sigma >= halfLength)
+        return false;
+    *delta = radius-gap;
+    *cnx = (c*nx+s*ny)/q;
+    *cny = (c*ny-s*nx)/q;
+    return true;
+}
+
+/**
+ * Hertz radius of a ball of radius R on an arc of curvature kappa, mm: R / (1 - R kappa) with kappa
+ * limited to [-1/R, 1/(2R)] (an edge sharper than the ball counts as a ball of the same size).
+ */
+DEM_LAW dem_real demArcRadius(dem_real radius, dem_real kappa) {
+    const dem_real lo = -1/radius, hi = (dem_real) 0.5/radius;
+    const dem_real k = (kappa < lo ? lo : (kappa > hi ? hi : kappa));
+    return radius/(1-radius*k);
+}
 
 /** The pair's stiffness k: k1 = 4/3 E* sqrt(R*) for the Hertz laws (N/mm^1.5), k_n for linear (N/mm). */
 DEM_LAW dem_real demPairStiffness(int normalLaw, dem_real eStar, dem_real kn, dem_real rstar) {

@@ -74,7 +74,7 @@ private:
     // of a cell of the cell list (both mm, from readParameters)
     double cutoff, candidateReach, cellSize;
     // Per particle, System order.
-    std::vector<double> radius, normalX, normalY;
+    std::vector<double> radius, normalX, normalY, curvature, halfLength;
     std::vector<int> type, role, body, segment, rotationSlot;
     std::vector<int> rotatingBodies;
     std::vector<double> angles;

@@ -106,7 +106,8 @@ void CommonCalcDEMContactForceKernel::readParameters(const DEMContactForce& forc
     tangentialLaw = force.getTangentialLaw();
     rollingLaw = force.getRollingLaw();
     cutoff = force.getCutoffDistance();
-    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, rotationSlot);
+    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, curvature,
+                                           halfLength, rotationSlot);
     // The quick test's reach of a boundary pair: the cutoff with a margin for single-precision
     // positions; that of a medium pair is 1.001 (R_i + R_j). A cell is 1% wider than the larger,
     // so that the floor of x / side cannot put two particles in range two cells apart.
@@ -119,24 +120,28 @@ void CommonCalcDEMContactForceKernel::readParameters(const DEMContactForce& forc
 }
 
 void CommonCalcDEMContactForceKernel::uploadParticles() {
-    // particleParams (radius, body-frame nx, ny, 0) and particleInfo (type, role, rotation slot, 0),
-    // in the context's atom order; padding atoms are media of radius 0 (they never interact).
+    // particleParams (media: radius, 0, 0, 0; boundary arcs: half-length, body-frame nx, ny,
+    // curvature) and particleInfo (type, role, rotation slot, 0), in the context's atom order; padding
+    // atoms are media of radius 0 (they never interact); radiusRole holds (radius, role) for the
+    // quick test.
     const int padded = cc.getPaddedNumAtoms();
     const vector<int>& order = cc.getAtomIndex();
     vector<double> params(4 * padded, 0.0);
     vector<mm_int4> info(padded, mm_int4(0, 0, -1, 0));
     for (int s = 0; s < numParticles; s++) {
         const int i = order[s];
-        params[4 * s] = radius[i];
+        const bool arc = (role[i] == DEMContactForce::Boundary);
+        params[4 * s] = (arc ? halfLength[i] : radius[i]);
         params[4 * s + 1] = normalX[i];
         params[4 * s + 2] = normalY[i];
+        params[4 * s + 3] = (arc ? curvature[i] : 0.0);
         info[s] = mm_int4(type[i], role[i], rotationSlot[i], 0);
     }
     uploadMixed(particleParams, params);
     particleInfo.upload(info);
     vector<double> quick(2 * padded, 0.0);
     for (int s = 0; s < numParticles; s++) {
-        quick[2 * s] = params[4 * s];
+        quick[2 * s] = radius[order[s]];
         quick[2 * s + 1] = (info[s].y == DEMContactForce::Boundary ? 1.0 : 0.0);
     }
     if (cc.getUseDoublePrecision())

@@ -49,7 +49,8 @@ void ReferenceCalcDEMContactForceKernel::readParameters(const DEMContactForce& f
     rollingLaw = force.getRollingLaw();
     cutoff = force.getCutoffDistance();
     skin = SkinFraction * cutoff;
-    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, rotationSlot);
+    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, curvature,
+                                           halfLength, rotationSlot);
     pairs.resize(numTypes * numTypes);
     for (int a = 0; a < numTypes; a++)
         for (int b = 0; b < numTypes; b++) {
@@ -146,6 +147,8 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
     boundaryOf.resize(numParticles);
     boundaryNormalX.resize(numParticles);
     boundaryNormalY.resize(numParticles);
+    boundaryCurvature.resize(numParticles);
+    boundaryHalfLength.resize(numParticles);
     boundarySlot.resize(numParticles);
     for (int s = 0; s < numParticles; s++) {
         const int p = order[s];
@@ -155,6 +158,8 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
         boundaryOf[s] = (role[p] == DEMContactForce::Boundary);
         boundaryNormalX[s] = normalX[p];
         boundaryNormalY[s] = normalY[p];
+        boundaryCurvature[s] = curvature[p];
+        boundaryHalfLength[s] = halfLength[p];
         boundarySlot[s] = rotationSlot[p];
     }
     // Pairs closer than the list cutoff (half shell of cells: the own cell, later particles only, and
@@ -209,7 +214,8 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
     auto add = [&](int s, int t) {
         const int i = order[s], j = order[t];
         const double ri = radius[i], rj = radius[j];
-        const double rstar = ri * rj / (ri + rj);
+        const bool arc = (role[j] == DEMContactForce::Boundary);
+        const double rstar = (arc ? demArcRadius(ri, curvature[j]) : ri * rj / (ri + rj));
         const double invm = invMass[i] + invMass[j];
         const double mstar = (invm > 0.0 ? 1.0 / invm : 0.0);
         const int types = type[i] * numTypes + type[j];
@@ -265,18 +271,22 @@ namespace {
 const int Batch = 64;
 
 /**
- * For k < n: the distance d = sqrt(d2), the unit normal (dx, dy) / d and the overlap rsum - d, and
- * where root (root2) is given sqrt(overlap) (its square root). The loops vectorise; sqrt and the
- * division are correctly rounded, so the values are those of the scalar formulas.
+ * For the media pairs k < n (arc[k] false): the distance d = sqrt(d2), the unit normal (dx, dy) / d
+ * and the overlap rsum - d; the arc pairs come with theirs. Then for every k, where root (root2) is
+ * given, sqrt(overlap) (its square root). The loops vectorise; sqrt and the division are correctly
+ * rounded, so the values are those of the scalar formulas.
  */
-void batchRoots(int n, const double* __restrict__ dx, const double* __restrict__ dy, const double* __restrict__ d2,
-                const double* __restrict__ rsum, double* __restrict__ nx, double* __restrict__ ny,
-                double* __restrict__ delta, double* __restrict__ root, double* __restrict__ root2) {
+void batchRoots(int n, const bool* __restrict__ arc, const double* __restrict__ dx, const double* __restrict__ dy,
+                const double* __restrict__ d2, const double* __restrict__ rsum, double* __restrict__ nx,
+                double* __restrict__ ny, double* __restrict__ delta, double* __restrict__ root,
+                double* __restrict__ root2) {
     for (int k = 0; k < n; k++) {
         const double d = sqrt(d2[k]);
-        nx[k] = dx[k] / d;
-        ny[k] = dy[k] / d;
-        delta[k] = rsum[k] - d;
+        if (!arc[k]) {
+            nx[k] = dx[k] / d;
+            ny[k] = dy[k] / d;
+            delta[k] = rsum[k] - d;
+        }
     }
     if (root != nullptr)
         for (int k = 0; k < n; k++)
@@ -304,24 +314,26 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
     // in one loop that the compiler vectorises (correctly rounded, so the values are those of scalar
     // code); then each pair's force is computed and accumulated in list order.
     int bi[Batch], bj[Batch], be[Batch];
-    double bdx[Batch], bdy[Batch], bd2[Batch], brsum[Batch], bvx[Batch], bvy[Batch];
+    bool barc[Batch];
+    double bdx[Batch], bdy[Batch], bd2[Batch], brsum[Batch], bvx[Batch], bvy[Batch], bcx[Batch], bcy[Batch];
     double bnx[Batch], bny[Batch], bdelta[Batch], broot[Batch], broot2[Batch];
     int n = 0;
     auto flush = [&]() {
         const int count = n;
-        batchRoots(count, bdx, bdy, bd2, brsum, bnx, bny, bdelta, linear ? nullptr : broot,
+        batchRoots(count, barc, bdx, bdy, bd2, brsum, bnx, bny, bdelta, linear ? nullptr : broot,
                    normalLaw == DEMContactForce::HertzTsuji ? broot2 : nullptr);
         for (int k = 0; k < count; k++) {
             const int i = bi[k], j = bj[k], e = be[k];
-            const bool boundary = (e >= mediaEnd[i]);
+            const bool boundary = barc[k];
             const Particle& pi = P[i];
             const Particle& pj = P[j];
             const double ri = pi.r, rj = pj.r, wi = pi.w, wj = pj.w;
             const PairConstants& par = constants[entries[e].c];
             const double nx = bnx[k], ny = bny[k], tx = -ny, ty = nx;
             const double delta = bdelta[k];
-            worstOverlap = max(worstOverlap, delta / min(ri, rj));
-            const double ai = ri - 0.5 * delta, aj = rj - 0.5 * delta;
+            worstOverlap = max(worstOverlap, delta / (boundary ? ri : min(ri, rj)));
+            // lever arms to the contact point: a boundary arc's velocity there is (bvx, bvy)
+            const double ai = ri - 0.5 * delta, aj = (boundary ? 0.0 : rj - 0.5 * delta);
             const double spin = ai * wi + aj * wj;
             const double ux = pi.vx - bvx[k] - spin * tx, uy = pi.vy - bvy[k] - spin * ty;
             const double un = ux * nx + uy * ny, ut = ux * tx + uy * ty;
@@ -338,7 +350,9 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
             if (!split)
                 energy += pairEnergy;
             const double fx = fnApplied * nx + ft * tx, fy = fnApplied * ny + ft * ty;
-            double mi = -ai * ft, mj = -aj * ft;
+            // torque on j: about its centre, or for an arc the moment about P_j of the force at the
+            // contact point (bcx, bcy relative to P_j)
+            double mi = -ai * ft, mj = (boundary ? -(bcx[k] * fy - bcy[k] * fx) : -aj * ft);
             if (rolling && wi != wj) {
                 const double mr = demRollingTorque(rollingLaw, par.rollingR, fn, wi, wj);
                 mi += mr;
@@ -357,16 +371,36 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
         }
         n = 0;
     };
-    // One overlapping pair (i, j) of list entry e into the batch: the separation (dx, dy) of the
-    // centres, its square d2, the radius sum and the velocity (vx, vy) of j's contact centre.
+    // One overlapping media pair (i, j) of list entry e into the batch: the separation (dx, dy) of
+    // the centres, its square d2, the radius sum and j's velocity.
     auto append = [&](int i, int j, int e, double dx, double dy, double d2, double rsum, double vx, double vy) {
         bi[n] = i;
         bj[n] = j;
         be[n] = e;
+        barc[n] = false;
         bdx[n] = dx;
         bdy[n] = dy;
         bd2[n] = d2;
         brsum[n] = rsum;
+        bvx[n] = vx;
+        bvy[n] = vy;
+        if (++n == Batch)
+            flush();
+    };
+    // One touching boundary arc j of medium i: the contact normal, the overlap, the contact point
+    // (cx, cy) relative to P_j and the body's velocity there.
+    auto appendArc = [&](int i, int j, int e, double nx, double ny, double delta, double cx, double cy,
+                         double vx, double vy) {
+        bi[n] = i;
+        bj[n] = j;
+        be[n] = e;
+        barc[n] = true;
+        bd2[n] = 1.0;
+        bnx[n] = nx;
+        bny[n] = ny;
+        bdelta[n] = delta;
+        bcx[n] = cx;
+        bcy[n] = cy;
         bvx[n] = vx;
         bvy[n] = vy;
         if (++n == Batch)
@@ -388,11 +422,9 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
         for (int e = mediaLast; e < last; e++) {
             const int j = entries[e].j;
             const Particle& pj = P[j];
-            const double sx = pi.x - pj.x, sy = pi.y - pj.y;
-            if (sx * sx + sy * sy >= cutoff2)
+            const double ux = pi.x - pj.x, uy = pi.y - pj.y;
+            if (ux * ux + uy * uy >= cutoff2)
                 continue;
-            // Sphere centre c_j = P_j - R_j n_j and its velocity v_j - R_j omega_j (z x n_j).
-            const double rj = pj.r;
             double nbx = boundaryNormalX[j], nby = boundaryNormalY[j];
             const int slot = boundarySlot[j];
             if (slot >= 0) {
@@ -401,11 +433,13 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
                 nbx = x;
                 nby = y;
             }
-            const double dx = pi.x - (pj.x - rj * nbx), dy = pi.y - (pj.y - rj * nby);
-            const double d2 = dx * dx + dy * dy, rsum = pi.r + rj;
-            if (d2 >= rsum * rsum || d2 == 0.0)
+            double delta, nx, ny;
+            if (!demArcContact(ux, uy, nbx, nby, boundaryCurvature[j], boundaryHalfLength[j], pi.r, &delta, &nx, &ny))
                 continue;
-            append(i, j, e, dx, dy, d2, rsum, pj.vx + rj * pj.w * nby, pj.vy - rj * pj.w * nbx);
+            // the contact point x_i - a_i N relative to P_j, and the body's velocity there
+            const double ai = pi.r - 0.5 * delta;
+            const double cx = ux - ai * nx, cy = uy - ai * ny;
+            appendArc(i, j, e, nx, ny, delta, cx, cy, pj.vx - pj.w * cy, pj.vy + pj.w * cx);
         }
     }
     flush();

@@ -135,41 +135,54 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     mixed4 pj = (swapped ? p1 : p2), vj = (swapped ? v1 : v2);
     const int typei = (swapped ? info2 : info1) & 0xFFFF, typej = (swapped ? info1 : info2) & 0xFFFF;
     const int sortedJ = (swapped ? atom1 : atom2);
-    mixed invMassJ = vj.w;
+    mixed nx, ny, delta, fraction, ai, aj, rstar, mstar, cx = 0, cy = 0;
     if (boundary) {
-        // Sphere centre c_j = P_j - R_j n_j and its velocity v_j - R_j omega_j (z x n_j).
-        mixed4 par = particleParams[sortedJ];
+        // the arc of j: particleParams (half-length, body-frame n, curvature); its normal rotated
+        // with the body, the contact point (cx, cy) relative to P_j and the body's velocity there
+        const mixed4 par = particleParams[sortedJ];
         mixed nbx = par.y, nby = par.z;
-        int slot = particleInfo[sortedJ].z;
+        const int slot = particleInfo[sortedJ].z;
         if (slot >= 0) {
-            mixed2 cs = rotations[slot];
-            mixed x = cs.x*nbx-cs.y*nby, y = cs.y*nbx+cs.x*nby;
+            const mixed2 cs = rotations[slot];
+            const mixed x = cs.x*nbx-cs.y*nby, y = cs.y*nbx+cs.x*nby;
             nbx = x;
             nby = y;
         }
-        pj.x -= pj.z*nbx;
-        pj.y -= pj.z*nby;
-        vj.x += pj.z*vj.z*nby;
-        vj.y -= pj.z*vj.z*nbx;
-        invMassJ = 0;
+        const mixed ux = pi.x-pj.x, uy = pi.y-pj.y;
+        if (!demArcContact(ux, uy, nbx, nby, par.w, par.x, pi.z, &delta, &nx, &ny))
+            return;
+        fraction = delta/pi.z;
+        ai = pi.z-0.5f*delta;
+        aj = 0;
+        cx = ux-ai*nx;
+        cy = uy-ai*ny;
+        vj.x -= vj.z*cy;
+        vj.y += vj.z*cx;
+        rstar = demArcRadius(pi.z, par.w);
+        mstar = (vi.w > 0 ? 1/vi.w : (mixed) 0);
     }
-    const mixed dx = pi.x-pj.x, dy = pi.y-pj.y;
-    const mixed d2 = dx*dx+dy*dy, rsum = pi.z+pj.z;
-    if (d2 >= rsum*rsum || d2 == 0)
-        return;
-    const mixed d = sqrt(d2);
-    const mixed nx = dx/d, ny = dy/d, tx = -ny, ty = nx;
-    const mixed delta = rsum-d;
-    const mixed fraction = delta/(pi.z < pj.z ? pi.z : pj.z);
+    else {
+        const mixed dx = pi.x-pj.x, dy = pi.y-pj.y;
+        const mixed d2 = dx*dx+dy*dy, rsum = pi.z+pj.z;
+        if (d2 >= rsum*rsum || d2 == 0)
+            return;
+        const mixed d = sqrt(d2);
+        nx = dx/d;
+        ny = dy/d;
+        delta = rsum-d;
+        fraction = delta/(pi.z < pj.z ? pi.z : pj.z);
+        ai = pi.z-0.5f*delta;
+        aj = pj.z-0.5f*delta;
+        rstar = pi.z*pj.z/rsum;
+        const mixed invm = vi.w+vj.w;
+        mstar = (invm > 0 ? 1/invm : (mixed) 0);
+    }
+    const mixed tx = -ny, ty = nx;
     if (fraction > *worst)
         *worst = fraction;
-    const mixed ai = pi.z-0.5f*delta, aj = pj.z-0.5f*delta;
     const mixed spin = ai*vi.z+aj*vj.z;
     const mixed ux = vi.x-vj.x-spin*tx, uy = vi.y-vj.y-spin*ty;
     const mixed un = ux*nx+uy*ny, ut = ux*tx+uy*ty;
-    const mixed rstar = pi.z*pj.z/rsum;
-    const mixed invm = vi.w+invMassJ;
-    const mixed mstar = (invm > 0 ? 1/invm : (mixed) 0);
     GLOBAL const mixed* par = pairParams+(typei*NUM_TYPES+typej)*PAIR_FIELDS;
     const mixed eStar = par[0], damping = par[1], kn = par[2], mu = par[3], gammaT = par[4], muR = par[5];
     // the laws of DEMContactLaws.h, compiled in front of this file
@@ -192,7 +205,8 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
         *energy += pairEnergy;
 #endif
     const mixed fx = fnApplied*nx+ft*tx, fy = fnApplied*ny+ft*ty;
-    mixed mi = -ai*ft, mj = -aj*ft;
+    // torque on j: about its centre, or for an arc the moment about P_j of the force at the contact point
+    mixed mi = -ai*ft, mj = (boundary ? -(cx*fy-cy*fx) : -aj*ft);
     if (rollingLaw == DEM_ROLLING_CONSTANT && vi.z != vj.z) {
         const mixed mr = demRollingTorque(rollingLaw, muR*rstar, fn, vi.z, vj.z);
         mi += mr;

@@ -59,11 +59,11 @@ def settled_bed(n_media, n_boundary, seed=1):
         else:
             points.append((right, u - height - width))
             normals.append((-1.0, 0.0))
-    boundary_radius = max(2.0 * RADIUS, s * s / (8.0 * 0.005 * RADIUS) - RADIUS)
     pos = np.vstack([media, points]) + np.vstack([rng.normal(0, 1e-5, media.shape),
                                                   np.zeros((n_boundary, 2))])
     n = n_media + n_boundary
-    radius = np.concatenate([np.full(n_media, RADIUS), np.full(n_boundary, boundary_radius)])
+    # flat arcs: a boundary row's radius is its reach, half the segment length (docs/model.md 2a)
+    radius = np.concatenate([np.full(n_media, RADIUS), np.full(n_boundary, 0.5 * s)])
     mass = np.concatenate([np.full(n_media, 4.0 / 3.0 * np.pi * RADIUS ** 3 * DENSITY),
                            np.ones(n_boundary)])
     is_boundary = np.arange(n) >= n_media
@@ -118,7 +118,8 @@ def main():
     parser.add_argument("--output", default="benchmarks/plugin_cpu.json")
     args = parser.parse_args()
     pos, radius, mass, is_boundary, normal, s = settled_bed(args.media, args.boundary)
-    cutoff = max(2.0 * RADIUS, np.sqrt(RADIUS ** 2 + 0.25 * s ** 2)) * 1.05
+    cutoff = max(2.0 * RADIUS, RADIUS + 0.5 * s) * 1.05
+    half = np.where(is_boundary, 0.5 * s, 0.0)
     n = args.media
     from scipy.spatial import cKDTree
     contacts = len(cKDTree(pos[:n]).query_pairs(2.0 * RADIUS))
@@ -127,8 +128,10 @@ def main():
     cpu = {"Threads": str(args.threads)}
     cases = {
         "cnb_elastic": lambda: [elastic_cnb(radius, n)],
-        "plugin_fused": lambda: [contact_force(radius, is_boundary, normal, cutoff, True)],
-        "plugin_split_plus_cnb": lambda: [contact_force(radius, is_boundary, normal, cutoff, False),
+        "plugin_fused": lambda: [contact_force(radius, is_boundary, normal, cutoff, True,
+                                               half_length=half)],
+        "plugin_split_plus_cnb": lambda: [contact_force(radius, is_boundary, normal, cutoff, False,
+                                                        half_length=half),
                                           elastic_cnb(radius, n)],
     }
     for platform, properties, evaluations in (("CPU", cpu, args.evaluations),

@@ -5,7 +5,7 @@ The system is the rib-sized bed of the issue: by default 10,000 media (3 mm stee
 1.35-1.65 mm) in a dense random packing, settled in a box under a stepwise "gravity" and relaxed
 (overlaps of a few 1e-2 R remain; discs closer than 5e-3 R are made to touch: about 2.5 contacts
 per ball), the box's floor and side walls, up to the fill height, cut into 1,800 boundary
-pseudo-particles (docs/model.md 2a: R_b = s^2 / (8 * 0.005 R) - R, at least 2 R).
+pseudo-particles (flat arcs of the segment length, docs/model.md 2a).
 
 Cases, each timed per force evaluation (one evaluation per step of a CustomIntegrator that moves
 the media by a negligible step, so the contact network stays):
@@ -78,7 +78,7 @@ def settled_bed(n_media, n_boundary, seed=1):
     -------
     dict
         pos (N+M, 2), radius, mass, is_boundary, normal (body-frame normals), segment length s,
-        boundary radius R_b, number of media contacts.
+        number of media contacts.
     """
     rng = np.random.default_rng(seed)
     radius = rng.uniform(R_MEAN - R_SPREAD, R_MEAN + R_SPREAD, n_media)
@@ -106,18 +106,18 @@ def settled_bed(n_media, n_boundary, seed=1):
     normals[floor] = (0.0, 1.0)
     points[right] = np.column_stack([np.full(right.sum(), width), u[right] - fill - width])
     normals[right] = (-1.0, 0.0)
-    boundary_radius = max(2.0 * R_MEAN, s * s / (8.0 * 0.005 * R_MEAN) - R_MEAN)
     # Centre the section on the origin (docs/design.md section 6, precision).
     all_pos = np.vstack([pos, points]) - [0.5 * width, 0.5 * fill]
     n = n_media + n_boundary
     contacts = cKDTree(pos).query_pairs(2.0 * radius.max(), output_type="ndarray")
     touching = np.linalg.norm(pos[contacts[:, 0]] - pos[contacts[:, 1]], axis=1) < \
         radius[contacts[:, 0]] + radius[contacts[:, 1]]
-    return dict(pos=all_pos, radius=np.concatenate([radius, np.full(n_boundary, boundary_radius)]),
+    # a flat arc's radius is its reach, half its length (docs/model.md 2a)
+    return dict(pos=all_pos, radius=np.concatenate([radius, np.full(n_boundary, 0.5 * s)]),
                 mass=np.concatenate([4.0 / 3.0 * np.pi * radius ** 3 * DENSITY, np.ones(n_boundary)]),
                 is_boundary=np.arange(n) >= n_media,
                 normal=np.vstack([np.zeros((n_media, 2)), normals]), s=s,
-                boundary_radius=boundary_radius, media_contacts=int(touching.sum()),
+                media_contacts=int(touching.sum()),
                 max_overlap_mm=worst + CONTACT_GAP * R_MEAN)
 
 
@@ -193,9 +193,10 @@ def main():
     bed = settled_bed(args.media, args.boundary)
     r_max = bed["radius"][:args.media].max()
     cnb_cutoff = 2.0 * r_max * 1.05
-    dem_cutoff = max(cnb_cutoff, np.sqrt(r_max ** 2 + 0.25 * bed["s"] ** 2) * 1.05)
-    print(f"{args.media} media, {args.boundary} boundary pseudo-particles (s = {bed['s']:.3f} mm, "
-          f"R_b = {bed['boundary_radius']:.2f} mm), {bed['media_contacts']} media contacts "
+    dem_cutoff = max(cnb_cutoff, (r_max + 0.5 * bed["s"]) * 1.05)  # R + the arcs' reach
+    half = np.where(bed["is_boundary"], 0.5 * bed["s"], 0.0)
+    print(f"{args.media} media, {args.boundary} boundary pseudo-particles (s = {bed['s']:.3f} mm), "
+          f"{bed['media_contacts']} media contacts "
           f"(largest overlap {bed['max_overlap_mm']:.3f} mm); "
           f"cutoffs CNB {cnb_cutoff:.3f} mm, DEM {dem_cutoff:.3f} mm")
     properties = {}
@@ -206,9 +207,9 @@ def main():
     split_cnb.setForceGroup(1)
     cases = {
         "cnb_elastic": ([elastic_cnb(bed, cnb_cutoff)], False),
-        "plugin_fused": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, True)], True),
-        "plugin_fused_no_sampling": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, True)], False),
-        "plugin_split_plus_cnb": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, False), split_cnb], True),
+        "plugin_fused": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, True, half_length=half)], True),
+        "plugin_fused_no_sampling": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, True, half_length=half)], False),
+        "plugin_split_plus_cnb": ([contact_force(bed["radius"], bed["is_boundary"], bed["normal"], dem_cutoff, False, half_length=half), split_cnb], True),
     }
     results, device = {}, None
     for name, (forces, sample) in cases.items():
@@ -226,7 +227,7 @@ def main():
         "platform": device, "precision": args.precision, "media": args.media,
         "boundary": args.boundary, "media_contacts": bed["media_contacts"],
         "max_overlap_mm": bed["max_overlap_mm"],
-        "segment_length_mm": bed["s"], "boundary_radius_mm": bed["boundary_radius"],
+        "segment_length_mm": bed["s"],
         "cutoff_cnb_mm": cnb_cutoff, "cutoff_dem_mm": dem_cutoff,
         "cpu": host.processor() or host.machine(), "cores": os.cpu_count(),
         "openmm": openmm.__version__, "seconds_per_evaluation": results,

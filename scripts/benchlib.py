@@ -205,8 +205,10 @@ def contact_force(radius, is_boundary, normal, cutoff, include_elastic, *, half_
     """The force-evaluation benchmarks' DEMContactForce: one steel type, Kuwabara-Kono (A = 2e-5
     ms), Coulomb mu = 0.3 with gamma_t = 1000 /ms, rolling mu_r = 0.01; boundary arcs on body 0
     with their own segment ids, body-frame normals ``normal`` (N, 2), half-lengths ``half_length``
-    (N,) mm and curvatures ``curvature`` (N,) 1/mm (default 0: flat; docs/model.md 2a); a boundary
-    row's ``radius`` is its arc's reach (:class:`vibro_openmm.system.DEMSystem`); cutoff in mm."""
+    (N,) mm and curvatures ``curvature`` (N,) 1/mm (default 0: flat), each an arc of its own circle
+    (:func:`vibro_openmm.geometry.arcs.arc_lines`; docs/model.md 2a); a boundary row's ``radius``
+    is its arc's reach (:class:`vibro_openmm.system.DEMSystem`); cutoff in mm."""
+    from vibro_openmm.geometry.arcs import arc_lines
     from vibro_openmm.plugin import DEMContactForce
     force = DEMContactForce(1)
     force.setNormalLaw(DEMContactForce.HertzKuwabaraKono)
@@ -215,10 +217,12 @@ def contact_force(radius, is_boundary, normal, cutoff, include_elastic, *, half_
     force.setIncludeElastic(include_elastic)
     force.setCutoffDistance(cutoff)
     force.setPairParameters(0, 0, STEEL_E_STAR, 2.0e-5, 0.0, 0.3, 1000.0, 0.01)
-    curvature = np.zeros(len(radius)) if curvature is None else curvature
+    curvature = np.zeros(len(radius)) if curvature is None else np.asarray(curvature, float)
+    start, end = arc_lines(curvature, half_length)
     for k in range(len(radius)):
         role = DEMContactForce.Boundary if is_boundary[k] else DEMContactForce.Medium
         force.addParticle(float(radius[k]), 0, role, 0 if is_boundary[k] else -1,
-                          k if is_boundary[k] else -1, *normal[k], float(curvature[k]),
-                          float(half_length[k]))
+                          k if is_boundary[k] else -1, *normal[k])
+        if is_boundary[k]:
+            force.setBoundaryArc(k, float(curvature[k]), *map(float, start[k]), *map(float, end[k]))
     return force

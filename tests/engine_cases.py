@@ -8,7 +8,7 @@ import numpy as np
 
 from vibro_openmm.contact import (MATERIALS, ContactModel, Material, PairProperties,
                                   build_pair_table, sphere_mass)
-from vibro_openmm.geometry.arcs import VERTEX_RADIUS_FRACTION
+from vibro_openmm.geometry.arcs import VERTEX_RADIUS_FRACTION, arc_lines
 from vibro_openmm.motion import Harmonic, MotionLaw, RotationHarmonic
 from vibro_openmm.system import DEMSystem
 
@@ -37,6 +37,14 @@ def media_system(positions, velocities, table, material, omega=None, radius=RADI
                      body=-np.ones(n, int), segment=-np.ones(n, int), body_frame=np.zeros((n, 2)),
                      normal_body=np.zeros((n, 2)), motions=[], table=table, gravity=gravity,
                      drag_linear=drag[0], drag_angular=drag[1])
+
+
+def arc_fields(curvature, half_length):
+    """The DEMSystem fields (``curvature``, ``arc_start``, ``arc_end``) of rows that are arcs of
+    their own circles (:func:`vibro_openmm.geometry.arcs.arc_lines`; media rows: zeros)."""
+    curvature = np.asarray(curvature, float)
+    start, end = arc_lines(curvature, half_length)
+    return dict(curvature=curvature, arc_start=start, arc_end=end)
 
 
 def box_walls(width, height, spacing):
@@ -143,8 +151,8 @@ def vibrating_box(n_media, material, model, restitution=1.0, friction=0.0, rolli
                      segment=np.where(np.arange(n_all) >= n_media, np.arange(n_all) - n_media, -1),
                      body_frame=body_frame, normal_body=normal_body,
                      motions=[motion, MotionLaw()] if part else [motion], table=table,
-                     gravity=gravity, curvature=np.concatenate([np.zeros(n_media), kappa]),
-                     half_length=np.concatenate([np.zeros(n_media), half]))
+                     gravity=gravity, **arc_fields(np.concatenate([np.zeros(n_media), kappa]),
+                                                   np.concatenate([np.zeros(n_media), half])))
 
 
 FRICTION_MODEL = ContactModel("hertz_kuwabara_kono", "coulomb", "none")

@@ -12,7 +12,7 @@ import numpy as np
 import openmm
 
 from vibro_openmm.contact import ContactModel, PairTable, arc_pair_forces, pair_forces
-from vibro_openmm.geometry.arcs import arc_reach
+from vibro_openmm.geometry.arcs import arc_lines, arc_reach
 from vibro_openmm.plugin import DEMContactForce, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS
 
 #: Media density, g/mm^3 (steel).
@@ -47,8 +47,9 @@ def make_table(normal, tangential="coulomb", rolling="none", n_types=2, seed=7):
 
 def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2, shuffle=True):
     """Media on a jittered grid (overlapping neighbours), a floor (body 0, convex arcs) and a
-    tilted, rotating wall (body :data:`ROTATING_BODY`, concave arcs) of boundary arcs 2 mm long;
-    random velocities (m/s) and spins (rad/ms).
+    tilted, rotating wall (body :data:`ROTATING_BODY`, concave arcs) of boundary arcs 2 mm long,
+    each an arc of its own circle (scene keys ``curvature`` and ``half_length``,
+    :func:`vibro_openmm.geometry.arcs.arc_lines`); random velocities (m/s) and spins (rad/ms).
 
     equal: one radius and one type for all media, so that OpenMM may reorder them.
     shuffle: media in a random order rather than row by row.
@@ -75,7 +76,8 @@ def random_scene(nx, ny, seed, boundaries=True, equal=False, n_types=2, shuffle=
         curvature = np.concatenate([curvature, np.full(len(floor_x), FLOOR_CURVATURE),
                                     np.full(len(wall_y), WALL_CURVATURE)])
         half_length = np.concatenate([half_length, np.ones(m)])
-        radius = np.concatenate([radius, arc_reach(half_length[n:], curvature[n:], radius.max())])
+        radius = np.concatenate([radius, arc_reach(*arc_lines(curvature[n:], half_length[n:]),
+                                                   curvature[n:], radius.max())])
         types = np.concatenate([types, rng.integers(0, n_types, m)])
         body = np.concatenate([body, np.zeros(len(floor_x), int),
                                np.full(len(wall_y), ROTATING_BODY)])
@@ -124,9 +126,10 @@ def numpy_forces(scene, table, media_elastic=True):
                      scene["type"][mj])
     bi, bj = i[~media], j[~media]
     u = pos[bi] - pos[bj]
+    start, end = arc_lines(scene["curvature"][bj], scene["half_length"][bj])
     pb = arc_pair_forces(table, u[:, 0], u[:, 1], vel[bi], w[bi], vel[bj], w[bj],
-                         world_normals(scene)[bj], scene["curvature"][bj], scene["half_length"][bj],
-                         rad[bi], inv_m[bi], scene["type"][bi], scene["type"][bj])
+                         world_normals(scene)[bj], scene["curvature"][bj], start, end, rad[bi],
+                         inv_m[bi], scene["type"][bi], scene["type"][bj])
     fields = ("fx", "fy", "torque_i", "torque_j", "fn", "ft", "nx", "ny", "delta", "u_n", "u_t",
               "energy")
     tm, tb = pm.delta > 0, pb.delta > 0
@@ -174,8 +177,10 @@ def make_force(scene, table, cutoff, include_elastic=True):
     for k in range(len(scene["radius"])):
         role = DEMContactForce.Boundary if scene["is_boundary"][k] else DEMContactForce.Medium
         force.addParticle(float(scene["radius"][k]), int(scene["type"][k]), role,
-                          int(scene["body"][k]), int(scene["segment"][k]), *scene["normal"][k],
-                          float(scene["curvature"][k]), float(scene["half_length"][k]))
+                          int(scene["body"][k]), int(scene["segment"][k]), *scene["normal"][k])
+        if scene["is_boundary"][k]:
+            start, end = arc_lines(scene["curvature"][k], scene["half_length"][k])
+            force.setBoundaryArc(k, float(scene["curvature"][k]), *map(float, start), *map(float, end))
     force.setBodyRotates(ROTATING_BODY, True)
     return force
 

@@ -352,7 +352,7 @@ def test_a_section_without_walls_is_refused():
     from dataclasses import replace
     bare = replace(s, **{name: getattr(s, name)[:n] for name in (
         "positions", "velocities", "omega", "radius", "mass", "type", "is_boundary", "body",
-        "segment", "body_frame", "normal_body", "curvature", "half_length")})
+        "segment", "body_frame", "normal_body", "curvature", "arc_start", "arc_end")})
     with pytest.raises(UserError, match=r"sections\[1\]: no boundary"):
         pack_sections([systems[0], bare])
 

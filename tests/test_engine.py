@@ -9,8 +9,8 @@ import openmm
 import pytest
 from scipy.integrate import solve_ivp
 
-from engine_cases import (ELASTIC_MODEL, FRICTION_MODEL, RADIUS, SOFT, STEEL, media_system,
-                          pair_table, sphere_mass, vibrating_box)
+from engine_cases import (ELASTIC_MODEL, FRICTION_MODEL, RADIUS, SOFT, STEEL, arc_fields,
+                          media_system, pair_table, sphere_mass, vibrating_box)
 from vibro_openmm.contact import hertz_stiffness
 from vibro_openmm.engine import (GuardError, OpenMMEngine, build_system, choose_platform,
                                  load_checkpoint, save_checkpoint)
@@ -183,7 +183,7 @@ def ball_on_wall(lift=1.5):
                        omega=np.zeros(2), radius=[RADIUS, 0.0], mass=[m, m], type=[0, 0],
                        is_boundary=[False, True], body=[-1, 0], segment=[-1, 0],
                        body_frame=np.zeros((2, 2)), normal_body=[(0, 0), (0, 1)],
-                       curvature=[0.0, 0.0], half_length=[0.0, 5 * RADIUS],
+                       **arc_fields([0.0, 0.0], [0.0, 5 * RADIUS]),
                        motions=[MotionLaw()], table=table, gravity=(0, -G_STRONG))
     period = 2 * np.pi / np.sqrt(1.5 * k1 * static ** 0.5 / m)
     accel = lambda y: k1 * max(RADIUS - y, 0.0) ** 1.5 / m - G_STRONG  # noqa: E731

@@ -18,7 +18,7 @@ from vibro_openmm.system import DEMSystem
 from vibro_openmm.technology.segments import SegmentTable
 from vibro_openmm.technology.stats import SegmentStatistics
 
-from engine_cases import RADIUS, SOFT
+from engine_cases import RADIUS, SOFT, arc_fields
 
 G = 9.80665e-3          # mm/ms^2
 DROP = 0.05             # mm, gap under the falling ball
@@ -43,7 +43,7 @@ def resting_and_falling():
         body=[-1, -1, 0, 0], segment=[-1, -1, REST_SEG, DROP_SEG],
         body_frame=[[0.0, 0.0], [0.0, 0.0], [-5.0, 0.0], [5.0, 0.0]],
         normal_body=[[0.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 1.0]],
-        curvature=np.zeros(4), half_length=[0.0, 0.0, 5.0, 5.0],
+        **arc_fields(np.zeros(4), [0.0, 0.0, 5.0, 5.0]),
         motions=[MotionLaw()], table=table, gravity=[0.0, -G])
     return system, m, v_ref, table.contact_time[0, 0]
 

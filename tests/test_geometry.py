@@ -13,7 +13,7 @@ from vibro_openmm.errors import UserError
 from vibro_openmm.geometry import Body, Contour, Curve, check_layout, cut, read_contours
 from vibro_openmm.geometry import segment_body, segment_bodies, shapes
 from vibro_openmm.geometry.arcs import (VERTEX_RADIUS_FRACTION, arc_contact, arc_geometry,
-                                        arc_radius, arc_reach)
+                                        arc_lines, arc_radius, arc_reach)
 from vibro_openmm.geometry.segments import ARC_DEVIATION, MIN_SEGMENT_FRACTION
 from vibro_openmm.geometry.stl import section_mesh, section_stl
 
@@ -222,13 +222,16 @@ def test_arc_geometry_against_circles():
     gap = np.where(rho < 1e-3, np.abs(gap) + 0.01 * R, gap)
     x, cn = circle_frame(point, normal, curvature, sigma, gap)
     u = x - point
-    g, owned, cnx, cny = arc_geometry(u[:, 0], u[:, 1], normal[:, 0], normal[:, 1], curvature, half)
+    start, end = arc_lines(curvature, half)  # arcs of their own circles
+    g, owned, cnx, cny = arc_geometry(u[:, 0], u[:, 1], normal[:, 0], normal[:, 1], curvature,
+                                      start, end)
     np.testing.assert_allclose(g, gap, rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.column_stack([cnx, cny]), cn, rtol=0, atol=1e-9)
     clear = np.minimum(np.abs(sigma - half), np.abs(sigma + half)) > 1e-9
     np.testing.assert_array_equal(owned[clear], ((sigma >= -half) & (sigma < half))[clear])
     assert owned.sum() > 1000 and (~owned).sum() > 1000
-    touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normal[:, 0], normal[:, 1], curvature, half,
+    touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normal[:, 0], normal[:, 1], curvature,
+                                     start, end,
                                      R)
     np.testing.assert_array_equal(touch[clear], (owned & (gap > 0) & (gap < R))[clear])
     np.testing.assert_allclose(delta, R - gap, rtol=0, atol=1e-9)
@@ -260,7 +263,8 @@ def test_reach_bounds_every_touching_ball():
         x, _ = circle_frame(np.tile(point[j], (s.size, 1)), np.tile(normal[j], (s.size, 1)), k,
                             half[j] * s.ravel(), R * g.ravel())
         far = np.linalg.norm(x - point[j], axis=1).max() - R
-        assert far <= arc_reach(half[j], curvature[j], R) * (1 + 1e-12) + 1e-12, j
+        assert far <= arc_reach(*arc_lines(curvature[j], half[j]), curvature[j], R) * (1 + 1e-12) \
+            + 1e-12, j
 
 
 def distance_to_contours(points, body):
@@ -296,24 +300,25 @@ def test_segment_arcs_follow_the_contour(scene_segments):
 
 def scene_arcs(segs):
     """Every pseudo-particle of the bodies' segments as rows: point (mm), normal, curvature (1/mm),
-    half-length (mm), body index and row within the body."""
+    joint lines (start, end), body index and row within the body."""
     parts = [s.pseudo_particles for s in segs]
     body = np.concatenate([np.full(len(p[2]), b) for b, p in enumerate(parts)])
     row = np.concatenate([np.arange(len(p[2])) for p in parts])
-    return (*(np.concatenate(x) for x in list(zip(*parts))[:4]), body, row)
+    return (*(np.concatenate(x) for x in list(zip(*parts))[:5]), body, row)
 
 
 def touching(x, radius, arcs):
     """Pairs (ball, arc row of ``arcs``) that touch, with the overlap (mm), by brute force over the
-    arcs whose P_j lies within R + a_j of the ball (a touching ball is within R of its foot point,
-    the foot within the arc length a_j of P_j)."""
-    point, normal, curvature, half = arcs[:4]
-    near = cKDTree(point).query_ball_point(x, radius + half.max())
+    arcs whose P_j lies within 2 R + the farthest joint of the ball (a touching ball is within R of
+    its foot point, the foot near the arc between its joints)."""
+    point, normal, curvature, start, end = arcs[:5]
+    b = np.maximum(np.hypot(start[:, 0], start[:, 1]), np.hypot(end[:, 0], end[:, 1]))
+    near = cKDTree(point).query_ball_point(x, 2.0 * radius + b.max())
     ball = np.repeat(np.arange(len(x)), [len(n) for n in near])
     arc = np.concatenate([np.asarray(n, int) for n in near])
     u = x[ball] - point[arc]
     touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normal[arc, 0], normal[arc, 1],
-                                     curvature[arc], half[arc], radius)
+                                     curvature[arc], start[arc], end[arc], radius)
     return ball[touch], arc[touch], delta[touch]
 
 
@@ -396,10 +401,10 @@ def test_vertex_arcs_of_corners_and_open_ends():
     forward = np.column_stack([seg.normal[owner, 1], -seg.normal[owner, 0]])    # n = z x t
     ends = seg.midpoint[owner] + 0.5 * seg.length[owner, None] * forward
     np.testing.assert_allclose(ends, seg.vertex_point, atol=1e-9)
-    point, normal, curvature, half, ids = seg.pseudo_particles
+    point, normal, curvature, start, end, ids = seg.pseudo_particles
     np.testing.assert_array_equal(ids[seg.count:], seg.segment[owner])
     np.testing.assert_allclose(curvature[seg.count:], -1.0 / (VERTEX_RADIUS_FRACTION * R))
-    arcs = (point, normal, curvature, half)
+    arcs = (point, normal, curvature, start, end)
     d = 0.01 * R
     for turn in (0.0, np.radians(30.0), -np.radians(40.0)):      # within the corner's quadrant
         e = np.array([np.cos(turn) - np.sin(turn), np.sin(turn) + np.cos(turn)]) / np.sqrt(2)

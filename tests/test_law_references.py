@@ -34,7 +34,7 @@ from vibro_openmm.engine import OpenMMEngine
 from vibro_openmm.engine.builder import (OVERLAP_BOUNDS, OVERLAP_SAFETY, design_overlap,
                                          design_speed)
 from vibro_openmm.engine.runner import OVERLAP_LIMIT, GuardError
-from vibro_openmm.geometry.arcs import VERTEX_RADIUS_FRACTION, arc_reach
+from vibro_openmm.geometry.arcs import VERTEX_RADIUS_FRACTION, arc_lines, arc_reach
 from vibro_openmm.motion import Harmonic, MotionLaw
 from vibro_openmm.serial import SerialEngine
 from vibro_openmm.validation import FLAT_WALL_HALF_LENGTH, make_system, run_impact
@@ -310,7 +310,8 @@ def random_pairs(seed):
             omega[j] = rng.normal() * magnitude(1)[0]
         pairs.append((i, j))
     # a boundary row's radius: its arc's reach (docs/model.md 2a), as DEMSystem sets it
-    radius[n_media:] = arc_reach(half_length[n_media:], curvature[n_media:], radius[:n_media].max())
+    radius[n_media:] = arc_reach(*arc_lines(curvature[n_media:], half_length[n_media:]),
+                                 curvature[n_media:], radius[:n_media].max())
     density = np.array([m.density for m in MATERIALS])
     mass = np.where(is_boundary, 1.0, 4.0 / 3.0 * np.pi * radius ** 3 * density[types])
     scene = dict(pos=f32(pos), vel=f32(vel), omega=f32(omega), radius=radius, type=types,
@@ -393,8 +394,9 @@ def numpy_law(scene, table, pairs):
                              inv_m[mj], typ[mi], typ[mj])
     u = pos[bi] - pos[bj]
     pb = contact.arc_pair_forces(table, *u.T, vel[bi], w[bi], vel[bj], w[bj], scene["normal"][bj],
-                                 scene["curvature"][bj], scene["half_length"][bj], rad[bi],
-                                 inv_m[bi], typ[bi], typ[bj])
+                                 scene["curvature"][bj],
+                                 *arc_lines(scene["curvature"][bj], scene["half_length"][bj]),
+                                 rad[bi], inv_m[bi], typ[bi], typ[bj])
     forces, torques = np.zeros((len(rad), 2)), np.zeros(len(rad))
     energy = 0.0
     for p, pi, pj in ((pm, mi, mj), (pb, bi, bj)):

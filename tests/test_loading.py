@@ -37,9 +37,11 @@ def _no_arc_overlap(pos, rad, segs, samples=65):
     """Every medium at least its radius from every boundary arc (docs/model.md 2a), brute force
     over ``samples`` points along each arc (spaced at most 3 mm / 64: their distances exceed the
     arc's by under 1e-3 mm)."""
-    point, normal, curvature, half = (np.concatenate(x) for x in
-                                      list(zip(*[s.pseudo_particles for s in segs]))[:4])
-    sigma = np.outer(half, np.linspace(-1.0, 1.0, samples)).ravel()
+    point, normal, curvature, start, end = (np.concatenate(x) for x in
+                                            list(zip(*[s.pseudo_particles for s in segs]))[:5])
+    # from joint to joint (the foot points' arc length is their t to within the arc's deviation)
+    f = np.linspace(0.0, 1.0, samples)
+    sigma = (start[:, 0, None] + (end[:, 0] - start[:, 0])[:, None] * f[None, :]).ravel()
     arc_points, _ = circle_frame(np.repeat(point, samples, axis=0),
                                  np.repeat(normal, samples, axis=0),
                                  np.repeat(curvature, samples), sigma, np.zeros(len(sigma)))
@@ -126,17 +128,21 @@ def test_build_system_layout(scene):
     system = loading.build_system(bodies, segs, p, [steel, alu], PairProperties(0.7, 0.2),
                                   motions=[circular, MotionLaw()], body_types=[0, 1])
     arcs = [s.pseudo_particles for s in segs]          # segment arcs, then vertex arcs, per body
-    point, normal, curvature, half, ids = (np.concatenate(x) for x in zip(*arcs))
-    n, m = 200, len(half)
+    point, normal, curvature, start, end, ids = (np.concatenate(x) for x in zip(*arcs))
+    n, m = 200, len(curvature)
     assert m == sum(s.count for s in segs) + 2         # the trough's open ends
     assert system.n_media == n and system.n_boundary == m
     np.testing.assert_allclose(system.body_frame[n:], point)
     np.testing.assert_allclose(system.normal_body[n:], normal)
     np.testing.assert_allclose(system.curvature[n:], curvature)
-    np.testing.assert_allclose(system.half_length[n:], half)
+    np.testing.assert_allclose(system.arc_start[n:], start)
+    np.testing.assert_allclose(system.arc_end[n:], end)
     np.testing.assert_array_equal(system.curvature[:n], 0.0)
-    # radius of a boundary row: the arc's reach a sqrt(1 + R |kappa|) (docs/model.md 2a)
-    np.testing.assert_allclose(system.radius[n:], half * np.sqrt(1.0 + R * np.abs(curvature)))
+    # radius of a boundary row: at least the arc's reach b sqrt(1 + R |kappa|), b the farther
+    # joint's distance from P_j (docs/model.md 2a)
+    b = np.maximum(np.hypot(start[:, 0], start[:, 1]), np.hypot(end[:, 0], end[:, 1]))
+    assert np.all(system.radius[n:] >= b * np.sqrt(1.0 + R * np.abs(curvature)))
+    assert np.all(system.radius[n:] <= 1.01 * b * np.sqrt(1.0 + R * np.abs(curvature)) + 1e-3 * R)
     np.testing.assert_array_equal(system.segment[n:], ids)
     np.testing.assert_array_equal(system.body[n:], np.repeat([0, 1], [len(a[2]) for a in arcs]))
     # trough at t = 0 at its body-frame place (d(t) - d(0)), moving at (2 pi f A, 0)

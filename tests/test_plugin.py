@@ -14,6 +14,7 @@ from vibro_openmm.contact import kuwabara_kono_a
 from vibro_openmm.events import EVENT_FIELDS
 from vibro_openmm.plugin import DEMContactForce, drain_events
 
+from engine_cases import arc_fields
 from plugin_cases import (DENSITY, LAW_PARAMETERS, ROTATING_BODY, contact_cutoff, evaluate,
                           make_force, make_table, numpy_forces, random_scene, relative_error,
                           set_state)
@@ -143,8 +144,8 @@ def test_update_parameters_in_context():
             force.setPairParameters(a, c, table.e_star[a, c], table.damping[a, c], table.k_n[a, c],
                                     table.mu[a, c], table.gamma_t[a, c], table.mu_r[a, c])
     scene["radius"][3] *= 1.1
-    radius, t, role, body, seg, nx, ny, kappa, half = force.getParticleParameters(3)
-    force.setParticleParameters(3, scene["radius"][3], t, role, body, seg, nx, ny, kappa, half)
+    radius, t, role, body, seg, nx, ny = force.getParticleParameters(3)
+    force.setParticleParameters(3, scene["radius"][3], t, role, body, seg, nx, ny)
     forces, torques, energy, pairs = numpy_forces(scene, table)
     force.setCutoffDistance(contact_cutoff(scene, pairs))  # the larger ball reaches farther
     force.updateParametersInContext(context)
@@ -362,12 +363,12 @@ def test_build_contact_force_from_dem_system():
                        radius=radius, mass=mass, type=np.zeros(19 + nb, int), is_boundary=body >= 0,
                        body=body, segment=np.where(body >= 0, np.arange(19 + nb), -1), body_frame=frame,
                        normal_body=normal, motions=motions, table=table, gravity=(0.0, 0.0),
-                       curvature=np.zeros(19 + nb), half_length=np.where(body >= 0, 0.5 * s, 0.0))
+                       **arc_fields(np.zeros(19 + nb), np.where(body >= 0, 0.5 * s, 0.0)))
     bpos, bvel, bomega, _ = system.boundary_state(t)
     system.positions[19:], system.velocities[19:], system.omega[19:] = bpos, bvel, bomega
     scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega,
                  radius=system.radius, type=system.type, body=body, segment=system.segment,
-                 normal=normal, curvature=system.curvature, half_length=system.half_length,
+                 normal=normal, curvature=system.curvature, half_length=np.where(body >= 0, 0.5 * s, 0.0),
                  is_boundary=system.is_boundary, mass=mass, angle=motions[1].angle(t), n_media=19)
     forces, torques, energy, (i, j, _) = numpy_forces(scene, table)
     assert set(body[j]) == {-1, 0, 1}  # media, floor and wall contacts
@@ -431,12 +432,13 @@ def test_ball_on_a_pin_of_arcs_is_hertz_on_a_cylinder():
         body_frame=np.vstack([np.zeros((n, 2)), points]),
         normal_body=np.vstack([np.zeros((n, 2)), np.tile(normal, (n, 1))]), motions=[MotionLaw()],
         table=table, gravity=(0.0, 0.0),
-        curvature=np.concatenate([np.zeros(n), np.full(n * m, -1.0 / rho)]),
-        half_length=np.concatenate([np.zeros(n), np.full(n * m, np.pi * rho / m)]))
+        **arc_fields(np.concatenate([np.zeros(n), np.full(n * m, -1.0 / rho)]),
+                     np.concatenate([np.zeros(n), np.full(n * m, np.pi * rho / m)])))
     scene = dict(pos=system.positions, vel=system.velocities, omega=system.omega,
                  radius=system.radius, type=system.type, body=body, segment=system.segment,
                  normal=system.normal_body, curvature=system.curvature,
-                 half_length=system.half_length, mass=system.mass, is_boundary=system.is_boundary,
+                 half_length=np.concatenate([np.zeros(n), np.full(n * m, np.pi * rho / m)]),
+                 mass=system.mass, is_boundary=system.is_boundary,
                  angle=0.0, n_media=n)
     context = make_context(scene, build_contact_force(system), "Reference")
     f, _, _ = evaluate(context)

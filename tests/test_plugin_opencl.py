@@ -18,7 +18,7 @@ import pytest
 
 from vibro_openmm.contact import arc_pair_forces
 from vibro_openmm.events import EVENT_FIELDS
-from vibro_openmm.geometry.arcs import arc_reach
+from vibro_openmm.geometry.arcs import arc_lines, arc_reach
 from vibro_openmm.plugin import DEMContactForce, KERNEL_LIBRARIES, LOAD_FAILURES, drain_events
 
 from plugin_cases import (DENSITY, atom_order, contact_cutoff, evaluate, listing_force,
@@ -298,7 +298,8 @@ def impact_scene(normal_angle=0.0):
     """One ball above one convex floor arc (curvature -1/49 per mm, 4 mm long; body 0), normal
     (sin a, cos a)."""
     return dict(pos=np.array([[0.2, 1.5], [0.0, 0.0]]), vel=np.zeros((2, 2)), omega=np.zeros(2),
-                radius=np.array([1.0, arc_reach(2.0, -1.0 / 49.0, 1.0)]), type=np.array([0, 0]),
+                radius=np.array([1.0, arc_reach(*arc_lines(-1.0 / 49.0, 2.0), -1.0 / 49.0, 1.0)]),
+                type=np.array([0, 0]),
                 body=np.array([-1, 0]), segment=np.array([-1, 7]),
                 normal=np.array([[0.0, 0.0], [np.sin(normal_angle), np.cos(normal_angle)]]),
                 curvature=np.array([0.0, -1.0 / 49.0]), half_length=np.array([0.0, 2.0]),
@@ -325,7 +326,8 @@ def numpy_events(scene, table, states, times):
     for (pos, vel, omega), time in zip(states, times):
         d = pos[0] - pos[1]
         p = arc_pair_forces(table, [d[0]], [d[1]], vel[:1], [omega[0]], vel[1:], [omega[1]],
-                            scene["normal"][1:], scene["curvature"][1:], scene["half_length"][1:],
+                            scene["normal"][1:], scene["curvature"][1:],
+                            *arc_lines(scene["curvature"][1:], scene["half_length"][1:]),
                             [1.0], [1.0 / scene["mass"][0]], [0], [0])
         dt = 0.0 if last is None else time - last
         last = time

@@ -51,7 +51,7 @@ def test_section_counts_ids_and_placement():
     np.testing.assert_array_equal(ids, np.arange(sum(seg.count for seg in s.segments)))
     # the segment arcs in order, then the vertex arcs of convex corners and open ends, each under
     # the id of a segment of its body
-    arcs = np.concatenate([seg.pseudo_particles[4] for seg in s.segments])
+    arcs = np.concatenate([seg.pseudo_particles[5] for seg in s.segments])
     np.testing.assert_array_equal(sys.segment[sys.n_media:], arcs)
     assert set(arcs) == set(ids) and sys.n_boundary == len(ids) + sum(
         len(seg.vertex_turn) for seg in s.segments)

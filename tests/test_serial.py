@@ -78,7 +78,8 @@ def brute_force(system, t):
             tt = np.array([-nn[1], nn[0]])
             h, s = (x[i] - p) @ nn, (x[i] - p) @ tt
             r = system.radius[i]
-            if not (0.0 < h < r and -system.half_length[j] <= s < system.half_length[j]):
+            half = system.arc_end[j, 0]  # a straight segment: its joints at -a and a
+            if not (0.0 < h < r and -half <= s < half):
                 continue
             delta = r - h
             ai = r - delta / 2

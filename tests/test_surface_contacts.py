@@ -23,7 +23,7 @@ from vibro_openmm.contact import ContactModel, PairProperties, build_pair_table,
 from vibro_openmm.motion import Harmonic, MotionLaw
 from vibro_openmm.system import DEMSystem
 
-from engine_cases import RADIUS, SOFT
+from engine_cases import RADIUS, SOFT, arc_fields
 from test_engine import platform_marks
 
 G = 9.80665e-3          # mm/ms^2
@@ -50,8 +50,9 @@ def _system(ball, velocity, omega, points, normals, curvature, half_length, tabl
         mass=np.r_[mass, np.ones(m_count)], type=np.zeros(m_count + 1, int),
         is_boundary=np.r_[False, np.ones(m_count, bool)], body=np.r_[-1, np.zeros(m_count, int)],
         segment=np.r_[-1, np.arange(m_count)], body_frame=np.vstack([[0.0, 0.0], points]),
-        normal_body=np.vstack([[0.0, 0.0], normals]), curvature=np.r_[0.0, curvature],
-        half_length=np.r_[0.0, half_length], motions=[motion or MotionLaw()], table=table,
+        normal_body=np.vstack([[0.0, 0.0], normals]),
+        **arc_fields(np.r_[0.0, curvature], np.r_[0.0, half_length]), motions=[motion or MotionLaw()],
+        table=table,
         gravity=[0.0, -G])
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from engine_cases import arc_fields
 
 from vibro_openmm.events import EVENT_DTYPE
 from vibro_openmm.technology.segments import SegmentTable
@@ -560,7 +561,7 @@ def test_bouncing_ball_on_vibrating_plate():
         positions=[[0.0, y0], [0.0, 0.0]], velocities=[[0.0, v0], [0.0, amp * w]],
         omega=[0.0, 0.0], radius=[r, 0.0], mass=[m, 1.0], type=[0, 0], is_boundary=[False, True],
         body=[-1, 0], segment=[-1, 7], body_frame=[[0.0, 0.0], [0.0, 0.0]],
-        normal_body=[[0.0, 0.0], [0.0, 1.0]], curvature=[0.0, 0.0], half_length=[0.0, 10.0 * r],
+        normal_body=[[0.0, 0.0], [0.0, 1.0]], **arc_fields([0.0, 0.0], [0.0, 10.0 * r]),
         motions=[MotionLaw(translation=(Harmonic(f, (0.0, amp)),))], table=table,
         gravity=[0.0, -g])
     engine = serial.SerialEngine(system, "abm4_pece", dt=table.contact_time[0, 0] / 25)

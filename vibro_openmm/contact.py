@@ -537,7 +537,7 @@ def pair_forces(table, dx, dy, dvx, dvy, omega_i, omega_j, r_i, r_j, inv_m_i, in
 
 
 def arc_pair_forces(table, ux, uy, v_i, omega_i, v_j, omega_j, normal_j, curvature_j,
-                    half_length_j, r_i, inv_m_i, type_i, type_j):
+                    start_j, end_j, r_i, inv_m_i, type_i, type_j):
     """Contact forces and torques of media i on boundary arcs j: docs/model.md 2a and 2-5.
 
     Parameters
@@ -555,8 +555,10 @@ def arc_pair_forces(table, ux, uy, v_i, omega_i, v_j, omega_j, normal_j, curvatu
         The body's angular velocity, rad/ms.
     normal_j : array_like (K, 2)
         n_j at the time of the state.
-    curvature_j, half_length_j : array_like
-        kappa_j (1/mm) and a_j (mm).
+    curvature_j : array_like
+        kappa_j, 1/mm.
+    start_j, end_j : array_like (K, 4)
+        The arcs' joint lines (:mod:`~vibro_openmm.geometry.arcs`).
     r_i, inv_m_i : array_like
         Ball radius (mm) and inverse mass (1/g).
     type_i, type_j : array_like of int
@@ -571,7 +573,7 @@ def arc_pair_forces(table, ux, uy, v_i, omega_i, v_j, omega_j, normal_j, curvatu
     r_i = np.asarray(r_i, float)
     normal_j, v_i, v_j = (np.reshape(np.asarray(x, float), (-1, 2)) for x in (normal_j, v_i, v_j))
     touch, delta, nx, ny = arc_contact(ux, uy, normal_j[:, 0], normal_j[:, 1], curvature_j,
-                                       half_length_j, r_i)
+                                       start_j, end_j, r_i)
     delta = np.where(touch, delta, -1.0)
     a_i = r_i - 0.5 * np.where(touch, delta, 0.0)
     # the contact point x_i - a_i N relative to P_j, and the body's velocity there

@@ -79,7 +79,9 @@ def free_mask(bodies, points):
 
 def arc_clearance(points, radius, segments, chunk=2048):
     """Smallest gap g - r from each point's ball to the boundary arcs that own it, mm (inf where
-    none does; docs/model.md 2a).
+    none does; docs/model.md 2a). A centre behind an arc's circle by less than r counts (g < 0:
+    on or just across the contour); one farther behind is in front of another face (the far side
+    of a flange) and does not.
 
     Parameters
     ----------
@@ -88,13 +90,14 @@ def arc_clearance(points, radius, segments, chunk=2048):
         Media radii, mm.
     segments : sequence of Segments
     """
-    P, N, K, A = (np.concatenate(x) for x in zip(*[s.pseudo_particles[:4] for s in segments]))
+    P, N, K, S, E = (np.concatenate(x) for x in zip(*[s.pseudo_particles[:5] for s in segments]))
     r = np.broadcast_to(np.asarray(radius, float), (len(points),))
     out = np.empty(len(points))
     for k in range(0, len(points), chunk):
         u = points[k:k + chunk, None, :] - P[None, :, :]
-        gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], N[:, 0], N[:, 1], K, A)
-        out[k:k + chunk] = np.where(owned & (gap > 0.0), gap, np.inf).min(axis=1) - r[k:k + chunk]
+        gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], N[:, 0], N[:, 1], K, S, E)
+        rk = r[k:k + chunk]
+        out[k:k + chunk] = np.where(owned & (gap > -rk[:, None]), gap, np.inf).min(axis=1) - rk
     return out
 
 
@@ -116,20 +119,22 @@ class _ArcIndex:
     """
 
     def __init__(self, segments, k=48):
-        self.point, self.normal, self.curvature, self.half_length = (
-            np.concatenate(x) for x in zip(*[s.pseudo_particles[:4] for s in segments]))
+        self.point, self.normal, self.curvature, self.start, self.end = (
+            np.concatenate(x) for x in zip(*[s.pseudo_particles[:5] for s in segments]))
         self.tree = cKDTree(self.point)
         self.k = min(k, len(self.point))
 
     def clearance(self, points, r):
-        """Smallest g - r over the k arcs nearest by P_j that own the point, per point, mm."""
+        """Smallest g - r over the k arcs nearest by P_j that own the point, per point, mm (as
+        :func:`arc_clearance`)."""
         _, idx = self.tree.query(points, k=self.k)
         idx = idx.reshape(len(points), -1)
         u = points[:, None, :] - self.point[idx]
         gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], self.normal[idx, 0],
                                         self.normal[idx, 1], self.curvature[idx],
-                                        self.half_length[idx])
-        return np.where(owned & (gap > 0.0), gap, np.inf).min(axis=1) - r
+                                        self.start[idx], self.end[idx])
+        r = np.broadcast_to(np.asarray(r, float), (len(points),))
+        return np.where(owned & (gap > -r[:, None]), gap, np.inf).min(axis=1) - r
 
 
 def _candidates_ok(points, r, bodies, index, gap):
@@ -367,9 +372,10 @@ def build_system(bodies, segments, media, materials, pair_properties=None, *, mo
         speed_ref = peak if peak > 0 else 0.1
     table = build_pair_table(materials, pair_properties, model, m_ref, r_ref, speed_ref)
     arcs = [s.pseudo_particles for s in segments]
-    P, nb, kappa, half, seg_ids = ((np.concatenate(x) for x in zip(*arcs)) if arcs else
-                                   (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
-                                    np.zeros(0, int)))
+    P, nb, kappa, start, end, seg_ids = (
+        (np.concatenate(x) for x in zip(*arcs)) if arcs else
+        (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4)),
+         np.zeros(0, int)))
     M = len(kappa)
     body = np.concatenate([np.full(len(a[2]), s.body) for s, a in zip(segments, arcs)]) if arcs \
         else np.zeros(0, int)
@@ -394,7 +400,7 @@ def build_system(bodies, segments, media, materials, pair_properties=None, *, mo
         segment=np.concatenate([np.full(n, -1), seg_ids]).astype(int),
         body_frame=np.vstack([zeros, P]), normal_body=np.vstack([zeros, nb]),
         curvature=np.concatenate([np.zeros(n), kappa]),
-        half_length=np.concatenate([np.zeros(n), half]),
+        arc_start=np.vstack([np.zeros((n, 4)), start]), arc_end=np.vstack([np.zeros((n, 4)), end]),
         motions=motions, table=table, gravity=np.asarray(gravity, float),
         drag_linear=float(drag_linear), drag_angular=float(drag_angular))
 

@@ -130,8 +130,11 @@ def build_contact_force(system, include_elastic=True, cutoff=None):
     for i in range(system.n_particles):
         force.addParticle(float(system.radius[i]), int(system.type[i]), int(role[i]),
                           int(system.body[i]), int(system.segment[i]),
-                          float(system.normal_body[i, 0]), float(system.normal_body[i, 1]),
-                          float(system.curvature[i]), float(system.half_length[i]))
+                          float(system.normal_body[i, 0]), float(system.normal_body[i, 1]))
+        if system.is_boundary[i]:
+            force.setBoundaryArc(i, float(system.curvature[i]),
+                                 *(float(v) for v in system.arc_start[i]),
+                                 *(float(v) for v in system.arc_end[i]))
     for body, law in enumerate(system.motions):
         if law.rotates:
             force.setBodyRotates(body, True)

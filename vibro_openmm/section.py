@@ -400,9 +400,11 @@ def initial_overlaps(system, limit=0.0):
                 u = pos[k] - bpos[js]
                 gap, owned, _, _ = arc_geometry(u[:, 0], u[:, 1], normals[js, 0],
                                                 normals[js, 1], system.curvature[n + js],
-                                                system.half_length[n + js])
+                                                system.arc_start[n + js], system.arc_end[n + js])
+                # a centre on or just behind an arc's circle (by less than r) overlaps it by more
+                # than r; farther behind it lies in front of another face
                 found += [(k, n + int(j), float(r[k] - g)) for j, g, o in zip(js, gap, owned)
-                          if o and g > 0.0 and r[k] - g > limit]
+                          if o and g > -r[k] and r[k] - g > limit]
     return sorted(found, key=lambda x: -x[2])
 
 

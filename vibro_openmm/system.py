@@ -27,9 +27,9 @@ class DEMSystem:
     omega : ndarray (N+M,)
         Angular velocities, rad/ms (boundary: the body's theta').
     radius : ndarray (N+M,)
-        Media radius, mm; boundary rows: the arc's reach a_j sqrt(1 + R_max |kappa_j|) (every ball
-        touching arc j has its centre within R + reach of P_j; set from ``curvature`` and
-        ``half_length``, whatever is given).
+        Media radius, mm; boundary rows: the arc's reach (every ball touching arc j has its centre
+        within R + reach of P_j; set from the arc by :func:`~vibro_openmm.geometry.arcs.arc_reach`,
+        whatever is given).
     mass : ndarray (N+M,)
         g; for boundary pseudo-particles a nominal finite value, infinite in every contact.
     type : ndarray of int (N+M,)
@@ -39,9 +39,11 @@ class DEMSystem:
         Body id and global segment id of boundary particles, -1 for media.
     body_frame, normal_body : ndarray (N+M, 2)
         Body-frame P_j and unit normal n_j (into the free space) of boundary particles; zeros for media.
-    curvature, half_length : ndarray (N+M,)
-        Boundary arcs' kappa_j (1/mm, > 0 concave) and a_j (mm); zeros for media (see
-        :mod:`~vibro_openmm.geometry.arcs`).
+    curvature : ndarray (N+M,)
+        Boundary arcs' kappa_j, 1/mm (> 0 concave); zeros for media.
+    arc_start, arc_end : ndarray (N+M, 4)
+        Boundary arcs' joint lines (t_J, h_J, c_J, s_J) in each arc's frame (mm, mm, unit tangent;
+        :mod:`~vibro_openmm.geometry.arcs`); zeros for media.
     motions : list of MotionLaw
         Indexed by body id.
     table : PairTable
@@ -71,27 +73,29 @@ class DEMSystem:
     drag_angular: float = 0.0
     time: float = 0.0
     curvature: np.ndarray = None
-    half_length: np.ndarray = None
+    arc_start: np.ndarray = None
+    arc_end: np.ndarray = None
 
     def __post_init__(self):
         n = len(self.radius)
         for name in ("positions", "velocities", "body_frame", "normal_body"):
             setattr(self, name, np.array(getattr(self, name), dtype=float).reshape(n, 2))
         boundary = np.array(self.is_boundary, dtype=bool).reshape(n)
-        for name in ("curvature", "half_length"):
+        for name, shape in (("curvature", (n,)), ("arc_start", (n, 4)), ("arc_end", (n, 4))):
             if getattr(self, name) is None:
                 if boundary.any():
                     raise ValueError(f"boundary pseudo-particles need their arcs' {name}")
-                setattr(self, name, np.zeros(n))
-        for name in ("omega", "radius", "mass", "curvature", "half_length"):
+                setattr(self, name, np.zeros(shape))
+            setattr(self, name, np.array(getattr(self, name), dtype=float).reshape(shape))
+        for name in ("omega", "radius", "mass"):
             setattr(self, name, np.array(getattr(self, name), dtype=float).reshape(n))
         for name in ("type", "body", "segment"):
             setattr(self, name, np.array(getattr(self, name), dtype=np.int64).reshape(n))
         self.is_boundary = np.array(self.is_boundary, dtype=bool).reshape(n)
         self.gravity = np.asarray(self.gravity, dtype=float).reshape(2)
         if boundary.any() and (~boundary).any():
-            self.radius[boundary] = arc_reach(self.half_length[boundary], self.curvature[boundary],
-                                              self.radius[~boundary].max())
+            self.radius[boundary] = arc_reach(self.arc_start[boundary], self.arc_end[boundary],
+                                              self.curvature[boundary], self.radius[~boundary].max())
         boundary = np.flatnonzero(self.is_boundary)
         if boundary.size and boundary[0] != n - boundary.size:
             raise ValueError("media particles must come before boundary pseudo-particles")
@@ -100,7 +104,8 @@ class DEMSystem:
             raise ValueError("every boundary particle needs a body id with a motion law")
 
     _ARRAYS = ("positions", "velocities", "omega", "radius", "mass", "type", "is_boundary", "body",
-               "segment", "body_frame", "normal_body", "gravity", "curvature", "half_length")
+               "segment", "body_frame", "normal_body", "gravity", "curvature", "arc_start",
+               "arc_end")
 
     def state(self):
         """The system as plain data (checkpoints): its arrays (copies), the motion laws' and the

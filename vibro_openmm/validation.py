@@ -42,7 +42,7 @@ import numpy as np
 from .contact import (DEFAULT_DT_FRACTION, MATERIALS, ContactModel, PairProperties,
                       build_pair_table, default_time_step, sphere_mass)
 from .errors import UserError
-from .geometry.arcs import arc_contact, arc_radius
+from .geometry.arcs import arc_contact, arc_lines, arc_radius
 from .motion import Harmonic, MotionLaw
 from .serial import INTEGRATORS, SerialEngine
 from .serial.forces import ForceField
@@ -139,8 +139,8 @@ def make_system(positions, velocities, radius, *, omega=None, walls=None, motion
     walls : dict, optional
         Boundary pseudo-particles: ``points`` (M, 2) contour points P_j, ``normals`` (M, 2) unit
         normals into the free space, ``half_length`` (a_j, mm, scalar or (M,)), ``curvature``
-        (kappa_j, 1/mm, scalar or (M,), default 0: flat), ``body`` (scalar or (M,), default 0); see
-        docs/model.md 2a.
+        (kappa_j, 1/mm, scalar or (M,), default 0: flat), ``body`` (scalar or (M,), default 0): arcs
+        of their own circles (:func:`~vibro_openmm.geometry.arcs.arc_lines`); see docs/model.md 2a.
     motions : sequence of MotionLaw
         Motion law per body id.
     properties : PairProperties
@@ -163,6 +163,7 @@ def make_system(positions, velocities, radius, *, omega=None, walls=None, motion
     m_w = len(points)
     half = np.broadcast_to(np.asarray(walls["half_length"], dtype=float), (m_w,))
     kappa = np.broadcast_to(np.asarray(walls.get("curvature", 0.0), dtype=float), (m_w,))
+    start, end = arc_lines(kappa, half)
     body = np.broadcast_to(np.asarray(walls.get("body", 0), dtype=np.int64), (m_w,))
     mass = sphere_mass(radius, material.density)
     r_ref, m_ref = float(np.mean(radius)), float(np.mean(mass))
@@ -192,7 +193,7 @@ def make_system(positions, velocities, radius, *, omega=None, walls=None, motion
         segment=np.concatenate([np.full(n, -1), np.arange(m_w)]),
         body_frame=body_frame, normal_body=normal_body, motions=list(motions), table=table,
         gravity=gravity, curvature=np.concatenate([np.zeros(n), kappa]),
-        half_length=np.concatenate([np.zeros(n), half]))
+        arc_start=np.vstack([np.zeros((n, 4)), start]), arc_end=np.vstack([np.zeros((n, 4)), end]))
     if m_w:
         p, v, w, _ = system.boundary_state(0.0)
         system.positions[n:], system.velocities[n:], system.omega[n:] = p, v, w
@@ -266,7 +267,7 @@ def _overlap(engine, i, j):
         nrm = s.boundary_state(engine.time)[3][j - s.n_media]
         u = x[i] - x[j]
         _, delta, nx, ny = arc_contact(u[0], u[1], nrm[0], nrm[1], s.curvature[j],
-                                       s.half_length[j], s.radius[i])
+                                       s.arc_start[j], s.arc_end[j], s.radius[i])
         return float(delta), float(np.dot(v[i] - v[j], (nx, ny)))
     d = x[i] - x[j]
     dist = np.hypot(*d)

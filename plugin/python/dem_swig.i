@@ -62,7 +62,7 @@ static bool isNumpyAvailable() {
     }
 }
 
-%apply double& OUTPUT {double& radius, double& nx, double& ny, double& curvature, double& halfLength};
+%apply double& OUTPUT {double& radius, double& nx, double& ny, double& curvature, double& startT, double& startH, double& startC, double& startS, double& endT, double& endH, double& endC, double& endS};
 %apply int& OUTPUT {int& type, int& role, int& body, int& segment};
 %apply double& OUTPUT {double& eStar, double& damping, double& kn, double& mu, double& gammaT, double& muR};
 
@@ -98,7 +98,7 @@ static bool isNumpyAvailable() {
 %}
 }
 
-%clear double& radius, double& nx, double& ny, double& curvature, double& halfLength;
+%clear double& radius, double& nx, double& ny, double& curvature, double& startT, double& startH, double& startC, double& startS, double& endT, double& endH, double& endC, double& endS;
 %clear int& type, int& role, int& body, int& segment;
 %clear double& eStar, double& damping, double& kn, double& mu, double& gammaT, double& muR;
 

@@ -42,7 +42,8 @@ def worst_overlaps(engine):
     i, j = found["i"], found["j"]
     u = x[i] - x[m + j]
     touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normals[j, 0], normals[j, 1],
-                                     s.curvature[m + j], s.half_length[m + j], r[i])
+                                     s.curvature[m + j], s.arc_start[m + j], s.arc_end[m + j],
+                                     r[i])
     db = np.where(touch, delta, 0.0)
     kb = int(np.argmax(db))
     return (d[k] / r[pairs[k, 0]], x[pairs[k, 0], 1]), (db[kb] / r[i[kb]], x[i[kb], 1])

@@ -122,7 +122,8 @@ def pack_sections(systems, *, dt=None, scheme=None, names=None):
             ("type", lambda slot: slot.type_offset, lambda slot: slot.type_offset),
             ("is_boundary", None, None), ("body", None, lambda slot: slot.body_offset),
             ("segment", None, lambda slot: slot.segment_offset), ("body_frame", None, offset),
-            ("normal_body", None, None), ("curvature", None, None), ("half_length", None, None)):
+            ("normal_body", None, None), ("curvature", None, None), ("arc_start", None, None),
+            ("arc_end", None, None)):
         arrays[name] = np.concatenate([stack("media", column(name, shift_media)),
                                        stack("boundary", column(name, shift_boundary))])
     motions = [dataclasses.replace(law, centre=tuple(np.asarray(law.centre, float) + slot.offset))

@@ -271,7 +271,8 @@ class OpenMMEngine:
                 i, jb = found["i"], found["j"]
                 u = x[i] - x[n + jb]
                 touch, delta, _, _ = arc_contact(u[:, 0], u[:, 1], normals[jb, 0], normals[jb, 1],
-                                                 s.curvature[n + jb], s.half_length[n + jb], r[i])
+                                                 s.curvature[n + jb], s.arc_start[n + jb],
+                                                 s.arc_end[n + jb], r[i])
                 if touch.any():
                     worst = max(worst, float(np.max(delta[touch] / r[i[touch]])))
         return worst

@@ -11,6 +11,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..contact import PairForces, arc_pair_forces, pair_forces
+from ..geometry.arcs import arc_contact
 from .neighbours import NeighbourList
 
 #: Default skin of the neighbour list as a fraction of the smallest media radius.
@@ -124,8 +125,13 @@ class ForceField:
                          im_i[mm], im_j[mm], t_i[mm], t_j[mm])
         s, n = self.system, self.n_media
         jb = j[mb]
+        # the law only for the arcs that touch their ball
+        touch = arc_contact(d[mb, 0], d[mb, 1], self.normals[jb - n, 0], self.normals[jb - n, 1],
+                            s.curvature[jb], s.arc_start[jb], s.arc_end[jb], r_i[mb])[0]
+        mb, jb = mb[touch], jb[touch]
         pb = arc_pair_forces(s.table, d[mb, 0], d[mb, 1], v[i[mb]], w[i[mb]], v[jb], w[jb],
-                             self.normals[jb - n], s.curvature[jb], s.half_length[jb], r_i[mb],
+                             self.normals[jb - n], s.curvature[jb], s.arc_start[jb], s.arc_end[jb],
+                             r_i[mb],
                              im_i[mb], t_i[mb], t_j[mb])
         keep_m, keep_b = pm.delta > 0.0, pb.delta > 0.0
         rows = np.concatenate([mm[keep_m], mb[keep_b]])

@@ -26,8 +26,9 @@ namespace VibroOpenMM {
  *
  * Per particle: radius (mm), type (material index, 0..numTypes-1), role (Medium or Boundary), and for
  * boundary pseudo-particles the body id, the global segment id, the body-frame unit normal (nx, ny)
- * of the contour, pointing into the free space, the curvature kappa (1/mm, > 0 where the contour
- * bends toward the free side) and the half-length a (mm) of the particle's arc (docs/model.md 2a).
+ * of the contour, pointing into the free space, and its arc (setBoundaryArc: the curvature kappa,
+ * 1/mm, > 0 where the contour bends toward the free side, and the two joint lines that bound it;
+ * docs/model.md 2a).
  * A boundary particle's position is the contour point P_j, its velocity the body's velocity there and
  * its z velocity the body's angular velocity; its normal is n_j = Rot(theta_body) (nx, ny), with
  * theta_body 0 unless setBodyRotates(body, true), in which case it is read from the global context
@@ -116,19 +117,37 @@ public:
      * @param segment   global segment id (Boundary; -1 for media)
      * @param nx        x component of the body-frame unit normal (Boundary)
      * @param ny        y component of the body-frame unit normal (Boundary)
-     * @param curvature curvature kappa of the arc, 1/mm (Boundary; > 0 concave)
-     * @param halfLength half-length a of the arc, mm (Boundary; > 0)
      * @return the index of the particle
      */
     int addParticle(double radius, int type, int role = Medium, int body = -1, int segment = -1,
-                    double nx = 0.0, double ny = 0.0, double curvature = 0.0, double halfLength = 0.0);
+                    double nx = 0.0, double ny = 0.0);
     /** Get the parameters of a particle (see addParticle). */
     void getParticleParameters(int index, double& radius, int& type, int& role, int& body,
-                               int& segment, double& nx, double& ny, double& curvature,
-                               double& halfLength) const;
+                               int& segment, double& nx, double& ny) const;
     /** Set the parameters of a particle (see addParticle). */
     void setParticleParameters(int index, double radius, int type, int role, int body, int segment,
-                               double nx, double ny, double curvature, double halfLength);
+                               double nx, double ny);
+    /**
+     * Set the arc of a boundary particle (docs/model.md 2a). In the particle's frame, a point is
+     * (t, h) = ((x - P) . tau, (x - P) . n) with tau = (-n_y, n_x); the arc owns the points with
+     * (t - startT) startC + (h - startH) startS >= 0 and (t - endT) endC + (h - endH) endS < 0.
+     *
+     * @param index     the particle (role Boundary)
+     * @param curvature curvature kappa, 1/mm (> 0 where the contour bends toward the free side)
+     * @param startT    t of the start joint point, mm
+     * @param startH    h of the start joint point, mm
+     * @param startC    tau component of the unit tangent at the start joint
+     * @param startS    n component of the unit tangent at the start joint
+     * @param endT      t of the end joint point, mm
+     * @param endH      h of the end joint point, mm
+     * @param endC      tau component of the unit tangent at the end joint
+     * @param endS      n component of the unit tangent at the end joint
+     */
+    void setBoundaryArc(int index, double curvature, double startT, double startH, double startC,
+                        double startS, double endT, double endH, double endC, double endS);
+    /** Get the arc of a boundary particle (see setBoundaryArc). */
+    void getBoundaryArc(int index, double& curvature, double& startT, double& startH, double& startC,
+                        double& startS, double& endT, double& endH, double& endC, double& endS) const;
     /**
      * Set the parameters of a type pair (symmetric: sets (type1, type2) and (type2, type1)).
      *
@@ -235,8 +254,9 @@ protected:
     OpenMM::ForceImpl* createImpl() const;
 private:
     struct ParticleInfo {
-        double radius, nx, ny, curvature, halfLength;
+        double radius, nx, ny;
         int type, role, body, segment;
+        double arc[9]; // curvature, start (t, h, c, s), end (t, h, c, s); NaN until set
     };
     struct PairInfo {
         double eStar, damping, kn, mu, gammaT, muR;

@@ -4,6 +4,7 @@
 #include "openmm/internal/AssertionUtilities.h"
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 using namespace VibroOpenMM;
 using namespace OpenMM;
@@ -24,7 +25,7 @@ void DEMContactForce::checkType(int type, const char* name) const {
                               " (raise numTypes in the constructor)");
 }
 
-static void checkParticle(double radius, int role, double nx, double ny, double curvature, double halfLength) {
+static void checkParticle(double radius, int role, double nx, double ny) {
     if (!(radius > 0.0))
         throw OpenMMException("DEMContactForce: particle radius = " + to_string(radius) + " mm; it must be > 0");
     if (role != DEMContactForce::Medium && role != DEMContactForce::Boundary)
@@ -33,23 +34,21 @@ static void checkParticle(double radius, int role, double nx, double ny, double 
     if (role == DEMContactForce::Boundary && fabs(sqrt(nx * nx + ny * ny) - 1.0) > 1e-6)
         throw OpenMMException("DEMContactForce: boundary normal (" + to_string(nx) + ", " + to_string(ny) +
                               ") is not a unit vector; normalise it");
-    if (role == DEMContactForce::Boundary && !(halfLength > 0.0 && std::isfinite(curvature)))
-        throw OpenMMException("DEMContactForce: boundary arc half-length = " + to_string(halfLength) +
-                              " mm, curvature = " + to_string(curvature) +
-                              " 1/mm; give a half-length > 0 and a finite curvature");
 }
 
-int DEMContactForce::addParticle(double radius, int type, int role, int body, int segment, double nx, double ny,
-                                 double curvature, double halfLength) {
+static const double UnsetArc = std::numeric_limits<double>::quiet_NaN();
+
+int DEMContactForce::addParticle(double radius, int type, int role, int body, int segment, double nx, double ny) {
     checkType(type, "particle type");
-    checkParticle(radius, role, nx, ny, curvature, halfLength);
-    particles.push_back(ParticleInfo{radius, nx, ny, curvature, halfLength, type, role, body, segment});
+    checkParticle(radius, role, nx, ny);
+    particles.push_back(ParticleInfo{radius, nx, ny, type, role, body, segment,
+                                     {UnsetArc, UnsetArc, UnsetArc, UnsetArc, UnsetArc, UnsetArc, UnsetArc,
+                                      UnsetArc, UnsetArc}});
     return (int) particles.size() - 1;
 }
 
 void DEMContactForce::getParticleParameters(int index, double& radius, int& type, int& role, int& body,
-                                            int& segment, double& nx, double& ny, double& curvature,
-                                            double& halfLength) const {
+                                            int& segment, double& nx, double& ny) const {
     ASSERT_VALID_INDEX(index, particles);
     const ParticleInfo& p = particles[index];
     radius = p.radius;
@@ -59,16 +58,50 @@ void DEMContactForce::getParticleParameters(int index, double& radius, int& type
     segment = p.segment;
     nx = p.nx;
     ny = p.ny;
-    curvature = p.curvature;
-    halfLength = p.halfLength;
 }
 
 void DEMContactForce::setParticleParameters(int index, double radius, int type, int role, int body, int segment,
-                                            double nx, double ny, double curvature, double halfLength) {
+                                            double nx, double ny) {
     ASSERT_VALID_INDEX(index, particles);
     checkType(type, "particle type");
-    checkParticle(radius, role, nx, ny, curvature, halfLength);
-    particles[index] = ParticleInfo{radius, nx, ny, curvature, halfLength, type, role, body, segment};
+    checkParticle(radius, role, nx, ny);
+    ParticleInfo& p = particles[index];
+    p.radius = radius;
+    p.nx = nx;
+    p.ny = ny;
+    p.type = type;
+    p.role = role;
+    p.body = body;
+    p.segment = segment;
+}
+
+void DEMContactForce::setBoundaryArc(int index, double curvature, double startT, double startH, double startC,
+                                     double startS, double endT, double endH, double endC, double endS) {
+    ASSERT_VALID_INDEX(index, particles);
+    const double arc[9] = {curvature, startT, startH, startC, startS, endT, endH, endC, endS};
+    for (double v : arc)
+        if (!std::isfinite(v))
+            throw OpenMMException("DEMContactForce: the arc of particle " + to_string(index) +
+                                  " has a value that is not finite; give a finite curvature and joint lines");
+    if (fabs(sqrt(startC * startC + startS * startS) - 1.0) > 1e-6 || fabs(sqrt(endC * endC + endS * endS) - 1.0) > 1e-6)
+        throw OpenMMException("DEMContactForce: the joint tangents of particle " + to_string(index) +
+                              " are not unit vectors; normalise them");
+    copy(arc, arc + 9, particles[index].arc);
+}
+
+void DEMContactForce::getBoundaryArc(int index, double& curvature, double& startT, double& startH, double& startC,
+                                     double& startS, double& endT, double& endH, double& endC, double& endS) const {
+    ASSERT_VALID_INDEX(index, particles);
+    const double* a = particles[index].arc;
+    curvature = a[0];
+    startT = a[1];
+    startH = a[2];
+    startC = a[3];
+    startS = a[4];
+    endT = a[5];
+    endH = a[6];
+    endC = a[7];
+    endS = a[8];
 }
 
 void DEMContactForce::setPairParameters(int type1, int type2, double eStar, double damping, double kn, double mu,

@@ -3,6 +3,7 @@
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include <algorithm>
+#include <cmath>
 
 using namespace VibroOpenMM;
 using namespace OpenMM;
@@ -75,19 +76,24 @@ double DEMContactForceImpl::getMaxOverlapFraction(ContextImpl& context) {
 
 void DEMContactForceImpl::getParticleArrays(const DEMContactForce& force, vector<double>& radius, vector<int>& type,
                                             vector<int>& role, vector<int>& body, vector<int>& segment,
-                                            vector<double>& normalX, vector<double>& normalY, vector<double>& curvature,
-                                            vector<double>& halfLength, vector<int>& rotationSlot) {
+                                            vector<double>& normalX, vector<double>& normalY, vector<double>& arcs,
+                                            vector<int>& rotationSlot) {
     const int n = force.getNumParticles();
     const vector<int> rotatingBodies = force.getRotatingBodies();
-    for (vector<double>* v : {&radius, &normalX, &normalY, &curvature, &halfLength})
+    for (vector<double>* v : {&radius, &normalX, &normalY})
         v->resize(n);
+    arcs.assign(9 * (size_t) n, 0.0);
     for (vector<int>* v : {&type, &role, &body, &segment, &rotationSlot})
         v->resize(n);
     for (int i = 0; i < n; i++) {
-        force.getParticleParameters(i, radius[i], type[i], role[i], body[i], segment[i], normalX[i], normalY[i],
-                                    curvature[i], halfLength[i]);
+        force.getParticleParameters(i, radius[i], type[i], role[i], body[i], segment[i], normalX[i], normalY[i]);
         rotationSlot[i] = -1;
         if (role[i] == DEMContactForce::Boundary) {
+            double* a = &arcs[9 * (size_t) i];
+            force.getBoundaryArc(i, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8]);
+            if (!isfinite(a[0]))
+                throw OpenMMException("DEMContactForce: boundary particle " + to_string(i) +
+                                      " has no arc; call setBoundaryArc for every boundary particle");
             auto it = lower_bound(rotatingBodies.begin(), rotatingBodies.end(), body[i]);
             if (it != rotatingBodies.end() && *it == body[i])
                 rotationSlot[i] = (int) (it - rotatingBodies.begin());

@@ -11,6 +11,9 @@ using namespace OpenMM;
 using namespace std;
 
 static const int proxyVersion = 2;
+// the arc of a boundary particle (DEMContactForce::setBoundaryArc), in its argument order
+static const char* const ArcFields[9] = {"curvature", "startT", "startH", "startC", "startS",
+                                         "endT", "endH", "endC", "endS"};
 
 DEMContactForceProxy::DEMContactForceProxy() : SerializationProxy("DEMContactForce") {
 }
@@ -41,13 +44,19 @@ void DEMContactForceProxy::serialize(const void* object, SerializationNode& node
         }
     SerializationNode& particles = node.createChildNode("Particles");
     for (int i = 0; i < force.getNumParticles(); i++) {
-        double radius, nx, ny, curvature, halfLength;
+        double radius, nx, ny;
         int type, role, body, segment;
-        force.getParticleParameters(i, radius, type, role, body, segment, nx, ny, curvature, halfLength);
-        particles.createChildNode("Particle").setDoubleProperty("r", radius).setIntProperty("type", type)
-            .setIntProperty("role", role).setIntProperty("body", body).setIntProperty("segment", segment)
-            .setDoubleProperty("nx", nx).setDoubleProperty("ny", ny).setDoubleProperty("curvature", curvature)
-            .setDoubleProperty("halfLength", halfLength);
+        force.getParticleParameters(i, radius, type, role, body, segment, nx, ny);
+        SerializationNode& particle = particles.createChildNode("Particle");
+        particle.setDoubleProperty("r", radius).setIntProperty("type", type).setIntProperty("role", role).setIntProperty("body", body).setIntProperty("segment", segment)
+            .setDoubleProperty("nx", nx).setDoubleProperty("ny", ny);
+        if (role == DEMContactForce::Boundary) {
+            double a[9];
+            force.getBoundaryArc(i, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8]);
+            SerializationNode& arc = particle.createChildNode("Arc");
+            for (int k = 0; k < 9; k++)
+                arc.setDoubleProperty(ArcFields[k], a[k]);
+        }
     }
 }
 
@@ -70,10 +79,18 @@ void* DEMContactForceProxy::deserialize(const SerializationNode& node) const {
         force->setPairParameters(p.getIntProperty("t1"), p.getIntProperty("t2"), p.getDoubleProperty("eStar"),
                                  p.getDoubleProperty("damping"), p.getDoubleProperty("kn"), p.getDoubleProperty("mu"),
                                  p.getDoubleProperty("gammaT"), p.getDoubleProperty("muR"));
-    for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
-        force->addParticle(p.getDoubleProperty("r"), p.getIntProperty("type"), p.getIntProperty("role"),
-                           p.getIntProperty("body"), p.getIntProperty("segment"), p.getDoubleProperty("nx"),
-                           p.getDoubleProperty("ny"), p.getDoubleProperty("curvature"),
-                           p.getDoubleProperty("halfLength"));
+    for (const SerializationNode& p : node.getChildNode("Particles").getChildren()) {
+        const int index = force->addParticle(p.getDoubleProperty("r"), p.getIntProperty("type"),
+                                             p.getIntProperty("role"), p.getIntProperty("body"),
+                                             p.getIntProperty("segment"), p.getDoubleProperty("nx"),
+                                             p.getDoubleProperty("ny"));
+        if (p.getIntProperty("role") == DEMContactForce::Boundary) {
+            const SerializationNode& arc = p.getChildNode("Arc");
+            double a[9];
+            for (int k = 0; k < 9; k++)
+                a[k] = arc.getDoubleProperty(ArcFields[k]);
+            force->setBoundaryArc(index, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8]);
+        }
+    }
     return force.release();
 }

@@ -35,14 +35,15 @@ public:
     /**
      * The particle parameters of a force as plain arrays in System order, for the kernels of every
      * platform (each resized to the force's particle count): radius (mm), type, role, body, segment,
-     * body-frame normal (nx, ny), and rotationSlot: for a boundary particle of a rotating body the
-     * index of its body in getRotatingBodies() (sorted), else -1.
+     * body-frame normal (nx, ny), arcs (9 per particle, see DEMContactForce::setBoundaryArc: curvature,
+     * start line t, h, c, s, end line t, h, c, s; zeros for media; every boundary particle must have
+     * its arc), and rotationSlot: for a boundary particle of a rotating body the index of its body in
+     * getRotatingBodies() (sorted), else -1.
      */
     static void getParticleArrays(const DEMContactForce& force, std::vector<double>& radius, std::vector<int>& type,
                                   std::vector<int>& role, std::vector<int>& body, std::vector<int>& segment,
                                   std::vector<double>& normalX, std::vector<double>& normalY,
-                                  std::vector<double>& curvature, std::vector<double>& halfLength,
-                                  std::vector<int>& rotationSlot);
+                                  std::vector<double>& arcs, std::vector<int>& rotationSlot);
 private:
     const DEMContactForce& owner;
     OpenMM::Kernel kernel;

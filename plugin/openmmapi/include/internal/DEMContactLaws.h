@@ -43,22 +43,24 @@ typedef double dem_real;
 /**
  * Contact of a ball of radius R (mm) with a boundary arc (docs/model.md 2a): (ux, uy) = x - P_j (mm),
  * (nx, ny) the arc's unit normal at P_j into the free space, kappa its curvature (1/mm, > 0 where
- * the contour bends toward the free side), halfLength a_j (mm). With h = u . n, t = u . tau
- * (tau = (-n_y, n_x)), c = 1 - kappa h, s = kappa t, q = sqrt(c^2 + s^2): the gap to the circle
- * g = (2 h - kappa (h^2 + t^2)) / (1 + q) and the foot point's arc length sigma = atan2(s, c) / kappa
- * (t for kappa = 0). True when the arc owns the ball (-a_j <= sigma < a_j) and 0 < g < R; then
- * *delta = R - g (mm) and (*cnx, *cny) = (c n - s tau) / q, the unit normal toward the ball.
+ * the contour bends toward the free side), start and end its joint lines (t, h, c, s) in the arc's
+ * frame (DEMContactForce::setBoundaryArc). With h = u . n, t = u . tau (tau = (-n_y, n_x)),
+ * c = 1 - kappa h, s = kappa t, q = sqrt(c^2 + s^2), the gap to the circle is
+ * g = (2 h - kappa (h^2 + t^2)) / (1 + q). True when the ball lies on or after the start line and
+ * before the end line and 0 < g < R; then *delta = R - g (mm) and (*cnx, *cny) = (c n - s tau) / q,
+ * the unit normal toward the ball.
  */
 DEM_LAW bool demArcContact(dem_real ux, dem_real uy, dem_real nx, dem_real ny, dem_real kappa,
-        dem_real halfLength, dem_real radius, dem_real* delta, dem_real* cnx, dem_real* cny) {
+        dem_real startT, dem_real startH, dem_real startC, dem_real startS, dem_real endT,
+        dem_real endH, dem_real endC, dem_real endS, dem_real radius, dem_real* delta, dem_real* cnx,
+        dem_real* cny) {
     const dem_real h = ux*nx+uy*ny, t = uy*nx-ux*ny;
     const dem_real c = 1-kappa*h, s = kappa*t;
     const dem_real q = sqrt(c*c+s*s);
     const dem_real gap = (2*h-kappa*(h*h+t*t))/(1+q);
     if (!(gap > 0 && gap < radius))
         return false;
-    const dem_real sigma = (kappa == 0 ? t : atan2(s, c)/kappa);
-    if (sigma < -halfLength || sigma >= halfLength)
+    if (!((t-startT)*startC+(h-startH)*startS >= 0 && (t-endT)*endC+(h-endH)*endS < 0))
         return false;
     *delta = radius-gap;
     *cnx = (c*nx+s*ny)/q;

@@ -74,7 +74,7 @@ private:
     // of a cell of the cell list (both mm, from readParameters)
     double cutoff, candidateReach, cellSize;
     // Per particle, System order.
-    std::vector<double> radius, normalX, normalY, curvature, halfLength;
+    std::vector<double> radius, normalX, normalY, arcs; // arcs: 9 per particle (setBoundaryArc)
     std::vector<int> type, role, body, segment, rotationSlot;
     std::vector<int> rotatingBodies;
     std::vector<double> angles;
@@ -84,7 +84,7 @@ private:
     double lastSampleTime;
     bool hasSampled;
     int samples;
-    OpenMM::ComputeArray particleParams, particleInfo, radiusRole, rotations, pairParams;
+    OpenMM::ComputeArray particleParams, arcStart, arcEnd, particleInfo, radiusRole, rotations, pairParams;
     OpenMM::ComputeArray boundaryBody; // body of each System particle (-1 for media)
     OpenMM::ComputeArray slotPartner, slotSeen, slotA, slotB, slotClose; // open contacts with body surfaces
     OpenMM::ComputeArray touchCount, touchPartner, touchA, touchB, lostCount; // the boundary pairs of a sample

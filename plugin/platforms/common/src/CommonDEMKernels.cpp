@@ -106,8 +106,8 @@ void CommonCalcDEMContactForceKernel::readParameters(const DEMContactForce& forc
     tangentialLaw = force.getTangentialLaw();
     rollingLaw = force.getRollingLaw();
     cutoff = force.getCutoffDistance();
-    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, curvature,
-                                           halfLength, rotationSlot);
+    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, arcs,
+                                           rotationSlot);
     // The quick test's reach of a boundary pair: the cutoff with a margin for single-precision
     // positions; that of a medium pair is 1.001 (R_i + R_j). A cell is 1% wider than the larger,
     // so that the floor of x / side cannot put two particles in range two cells apart.
@@ -120,24 +120,31 @@ void CommonCalcDEMContactForceKernel::readParameters(const DEMContactForce& forc
 }
 
 void CommonCalcDEMContactForceKernel::uploadParticles() {
-    // particleParams (media: radius, 0, 0, 0; boundary arcs: half-length, body-frame nx, ny,
-    // curvature) and particleInfo (type, role, rotation slot, 0), in the context's atom order; padding
+    // particleParams (media: radius, 0, 0, 0; boundary arcs: 0, body-frame nx, ny, curvature), arcStart
+    // and arcEnd (boundary arcs: their joint lines t, h, c, s) and particleInfo (type, role, rotation
+    // slot, 0), in the context's atom order; padding
     // atoms are media of radius 0 (they never interact); radiusRole holds (radius, role) for the
     // quick test.
     const int padded = cc.getPaddedNumAtoms();
     const vector<int>& order = cc.getAtomIndex();
-    vector<double> params(4 * padded, 0.0);
+    vector<double> params(4 * padded, 0.0), start(4 * padded, 0.0), end(4 * padded, 0.0);
     vector<mm_int4> info(padded, mm_int4(0, 0, -1, 0));
     for (int s = 0; s < numParticles; s++) {
         const int i = order[s];
         const bool arc = (role[i] == DEMContactForce::Boundary);
-        params[4 * s] = (arc ? halfLength[i] : radius[i]);
+        params[4 * s] = (arc ? 0.0 : radius[i]);
         params[4 * s + 1] = normalX[i];
         params[4 * s + 2] = normalY[i];
-        params[4 * s + 3] = (arc ? curvature[i] : 0.0);
+        params[4 * s + 3] = arcs[9 * (size_t) i];
+        for (int k = 0; k < 4; k++) {
+            start[4 * s + k] = arcs[9 * (size_t) i + 1 + k];
+            end[4 * s + k] = arcs[9 * (size_t) i + 5 + k];
+        }
         info[s] = mm_int4(type[i], role[i], rotationSlot[i], 0);
     }
     uploadMixed(particleParams, params);
+    uploadMixed(arcStart, start);
+    uploadMixed(arcEnd, end);
     particleInfo.upload(info);
     vector<double> quick(2 * padded, 0.0);
     for (int s = 0; s < numParticles; s++) {
@@ -166,6 +173,8 @@ void CommonCalcDEMContactForceKernel::initialize(const System& system, const DEM
     const int slots = max(1, numParticles) * SlotsPerParticle;
     eventCapacity = max(4096, 2 * numParticles);
     particleParams.initialize(cc, padded, 4 * mixedSize, "demParticleParams");
+    arcStart.initialize(cc, padded, 4 * mixedSize, "demArcStart");
+    arcEnd.initialize(cc, padded, 4 * mixedSize, "demArcEnd");
     particleInfo.initialize<mm_int4>(cc, padded, "demParticleInfo");
     radiusRole.initialize(cc, padded, 2 * (cc.getUseDoublePrecision() ? sizeof(double) : sizeof(float)),
                           "demRadiusRole");
@@ -366,6 +375,8 @@ void CommonCalcDEMContactForceKernel::createKernels(ContextImpl& context) {
     pairKernel->addArg(maxOverlap);
     pairKernel->addArg(split);
     pairKernel->addArg(nextChunk);
+    pairKernel->addArg(arcStart);
+    pairKernel->addArg(arcEnd);
 
     for (int i = 0; i < 4; i++)
         closeKernel->addArg(); // 0-3: mode, serial, sampleTime, sampleDt

@@ -88,7 +88,7 @@ private:
     int normalLaw, tangentialLaw, rollingLaw;
     bool includeElastic;
     double cutoff;
-    std::vector<double> radius, invMass, normalX, normalY, curvature, halfLength;
+    std::vector<double> radius, invMass, normalX, normalY, arcs; // arcs: 9 per particle (setBoundaryArc)
     std::vector<int> type, role, body, segment, rotationSlot;
     std::vector<int> rotatingBodies;
     std::vector<Pair> pairs;
@@ -103,7 +103,7 @@ private:
     std::vector<Entry> entries;
     std::vector<PairConstants> constants;
     std::vector<char> boundaryOf;             // cell order: 1 for boundary pseudo-particles
-    std::vector<double> boundaryNormalX, boundaryNormalY, boundaryCurvature, boundaryHalfLength;
+    std::vector<double> boundaryNormalX, boundaryNormalY, boundaryArc; // boundaryArc: 9 per particle
     std::vector<int> boundarySlot;
     std::vector<Range> ranges;
     // per-range outputs

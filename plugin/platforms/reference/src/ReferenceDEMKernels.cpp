@@ -49,8 +49,8 @@ void ReferenceCalcDEMContactForceKernel::readParameters(const DEMContactForce& f
     rollingLaw = force.getRollingLaw();
     cutoff = force.getCutoffDistance();
     skin = SkinFraction * cutoff;
-    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, curvature,
-                                           halfLength, rotationSlot);
+    DEMContactForceImpl::getParticleArrays(force, radius, type, role, body, segment, normalX, normalY, arcs,
+                                           rotationSlot);
     pairs.resize(numTypes * numTypes);
     for (int a = 0; a < numTypes; a++)
         for (int b = 0; b < numTypes; b++) {
@@ -147,8 +147,7 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
     boundaryOf.resize(numParticles);
     boundaryNormalX.resize(numParticles);
     boundaryNormalY.resize(numParticles);
-    boundaryCurvature.resize(numParticles);
-    boundaryHalfLength.resize(numParticles);
+    boundaryArc.resize(9 * (size_t) numParticles);
     boundarySlot.resize(numParticles);
     for (int s = 0; s < numParticles; s++) {
         const int p = order[s];
@@ -158,8 +157,7 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
         boundaryOf[s] = (role[p] == DEMContactForce::Boundary);
         boundaryNormalX[s] = normalX[p];
         boundaryNormalY[s] = normalY[p];
-        boundaryCurvature[s] = curvature[p];
-        boundaryHalfLength[s] = halfLength[p];
+        copy(&arcs[9 * (size_t) p], &arcs[9 * (size_t) p + 9], &boundaryArc[9 * (size_t) s]);
         boundarySlot[s] = rotationSlot[p];
     }
     // Pairs closer than the list cutoff (half shell of cells: the own cell, later particles only, and
@@ -215,7 +213,7 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
         const int i = order[s], j = order[t];
         const double ri = radius[i], rj = radius[j];
         const bool arc = (role[j] == DEMContactForce::Boundary);
-        const double rstar = (arc ? demArcRadius(ri, curvature[j]) : ri * rj / (ri + rj));
+        const double rstar = (arc ? demArcRadius(ri, arcs[9 * (size_t) j]) : ri * rj / (ri + rj));
         const double invm = invMass[i] + invMass[j];
         const double mstar = (invm > 0.0 ? 1.0 / invm : 0.0);
         const int types = type[i] * numTypes + type[j];
@@ -434,7 +432,9 @@ void ReferenceCalcDEMContactForceKernel::computeRows(int thread) {
                 nby = y;
             }
             double delta, nx, ny;
-            if (!demArcContact(ux, uy, nbx, nby, boundaryCurvature[j], boundaryHalfLength[j], pi.r, &delta, &nx, &ny))
+            const double* a = &boundaryArc[9 * (size_t) j];
+            if (!demArcContact(ux, uy, nbx, nby, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], pi.r,
+                               &delta, &nx, &ny))
                 continue;
             // the contact point x_i - a_i N relative to P_j, and the body's velocity there
             const double ai = pi.r - 0.5 * delta;

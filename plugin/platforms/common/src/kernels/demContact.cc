@@ -114,8 +114,8 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
         mm_long* f1x, mm_long* f1y, mm_long* f1z, GLOBAL mm_ulong* RESTRICT forceBuffers, mixed* energy,
-        GLOBAL const mixed4* RESTRICT particleParams,
-        GLOBAL const int4* RESTRICT particleInfo,
+        GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const mixed4* RESTRICT arcStart,
+        GLOBAL const mixed4* RESTRICT arcEnd, GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
         int doSample, GLOBAL int* RESTRICT touchCount, GLOBAL int* RESTRICT touchPartner,
@@ -137,8 +137,9 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     const int sortedJ = (swapped ? atom1 : atom2);
     mixed nx, ny, delta, fraction, ai, aj, rstar, mstar, cx = 0, cy = 0;
     if (boundary) {
-        // the arc of j: particleParams (half-length, body-frame n, curvature); its normal rotated
-        // with the body, the contact point (cx, cy) relative to P_j and the body's velocity there
+        // the arc of j: particleParams (0, body-frame n, curvature), its joint lines arcStart and
+        // arcEnd; its normal rotated with the body, the contact point (cx, cy) relative to P_j and
+        // the body's velocity there
         const mixed4 par = particleParams[sortedJ];
         mixed nbx = par.y, nby = par.z;
         const int slot = particleInfo[sortedJ].z;
@@ -149,7 +150,9 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
             nby = y;
         }
         const mixed ux = pi.x-pj.x, uy = pi.y-pj.y;
-        if (!demArcContact(ux, uy, nbx, nby, par.w, par.x, pi.z, &delta, &nx, &ny))
+        const mixed4 s0 = arcStart[sortedJ], s1 = arcEnd[sortedJ];
+        if (!demArcContact(ux, uy, nbx, nby, par.w, s0.x, s0.y, s0.z, s0.w, s1.x, s1.y, s1.z, s1.w, pi.z,
+                           &delta, &nx, &ny))
             return;
         fraction = delta/pi.z;
         ai = pi.z-0.5f*delta;
@@ -312,7 +315,7 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL mixed4* RESTRICT touchA, GLOBAL mixed4* RESTRICT touchB, GLOBAL int* RESTRICT lostCount,
         GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
         GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT maxOverlap, int split,
-        GLOBAL int* RESTRICT nextChunk) {
+        GLOBAL int* RESTRICT nextChunk, GLOBAL const mixed4* RESTRICT arcStart, GLOBAL const mixed4* RESTRICT arcEnd) {
     const int numChunks = (NUM_ATOMS*split+LOCAL_SIZE-1)/LOCAL_SIZE;
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
@@ -343,9 +346,9 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
                     int info2;
                     demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
                     demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, forceBuffers, &energy,
-                            particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                            cutoffSquared, atomIndex, doSample, touchCount, touchPartner, touchA, touchB, lostCount,
-                            &worst);
+                            particleParams, arcStart, arcEnd, particleInfo, rotations, pairParams, normalLaw,
+                            tangentialLaw, rollingLaw, cutoffSquared, atomIndex, doSample, touchCount, touchPartner,
+                            touchA, touchB, lostCount, &worst);
                 }
             }
             if (fx != 0 || fy != 0 || fz != 0) {

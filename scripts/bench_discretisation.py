@@ -3,8 +3,9 @@
 A vibrating bed of 134 soft balls (radii 0.9-1.1 R, R = 1.5 mm; E = 30 MPa, restitution 0.6,
 friction 0.3, Hertz-Tsuji with Coulomb) in a box (flat floor and walls, body 0) around a fixed round
 part (body 1, radius 10 mm), the box vibrating elliptically (0.3 x 0.7 mm at 30 Hz), run on the
-OpenMM CPU platform for 12 s with the boundary cut into segments of R (the reference), R/2 and 2R,
-the pseudo-particle radii sized as docs/model.md section 2a sizes them (a bump of 0.5% of R).
+OpenMM CPU platform for 12 s with the boundary cut into segments of 2R (one diameter, the default
+length: the reference), R and 4R (half and double), each segment an arc of the contour
+(docs/model.md section 2a: straight on the box, of the part's circle on the part).
 The trajectories differ (the bed is chaotic), so the runs are independent samples of one process.
 Per body: the impact rate per mm of contour, the mean normal impact speed, the mean contact
 duration and the mean peak force of the impacts (contacts from 200 ms on with v_n >= 0.02 m/s),
@@ -16,8 +17,8 @@ the 95% half-widths of the ratio); benchmarks/README.md holds the current result
     python3 scripts/bench_discretisation.py [--out benchmarks] [--duration-ms 12200] [--single-only]
 
 First, as ``single`` in the JSON: one ball dropped at 0.1 m/s onto the flat wall of each cut, from
-over a sphere's top to over a joint (:func:`single_impacts`): the contact law's own dependence on
-the cut and on where the ball lands.
+over a segment's middle to over a joint (:func:`single_impacts`): the contact law's own dependence
+on the cut and on where the ball lands.
 
 About 6 minutes on 2 cores.
 """
@@ -35,7 +36,7 @@ from vibro_openmm import __version__
 from vibro_openmm.contact import ContactModel, Material, PairProperties, build_pair_table, \
     sphere_mass
 from vibro_openmm.engine.runner import OpenMMEngine
-from vibro_openmm.geometry.segments import flat_radius, sphere_radius
+from vibro_openmm.geometry.arcs import arc_lines
 from vibro_openmm.motion import Harmonic, MotionLaw
 from vibro_openmm.system import DEMSystem
 from vibro_openmm.technology.batchmeans import batch_estimates
@@ -48,6 +49,7 @@ PART, PART_Y = 10.0, -8.0           # round part: radius and centre height, mm
 FREQUENCY = 0.03                    # 1/ms: 30 Hz, a period of 33.3 ms
 SETTLE = 200.0                      # ms: impacts from SETTLE on are counted
 MIN_SPEED = 0.02                    # m/s: slower contacts are not impacts
+CUTS = (2.0, 1.0, 4.0)              # segment lengths in R: the reference (one diameter), half, double
 
 
 def bed(spacing):
@@ -58,15 +60,17 @@ def bed(spacing):
     (DEMSystem, contour lengths of body 0 and body 1 in mm, time step in ms)
     """
     r = RADIUS
-    walls = box_walls(WIDTH, HEIGHT, spacing, 0.0)
+    walls = box_walls(WIDTH, HEIGHT, spacing)
     box, box_n = walls["points"] - [WIDTH / 2, HEIGHT / 2], walls["normals"]
     k = int(round(2 * np.pi * PART / spacing))
     angle = (np.arange(k) + 0.5) * 2 * np.pi / k
     part_n = np.column_stack([np.cos(angle), np.sin(angle)])
     part = np.array([0.0, PART_Y]) + PART * part_n
-    rb_box = float(flat_radius(spacing, r))
-    rb_part = float(sphere_radius(2 * np.pi * PART / k, r, -1.0 / PART, cap=100 * r,
-                                  bump_fraction=0.005))
+    # straight arcs on the box, arcs of the part's circle on the part: their joint lines are the
+    # circle's radii, shared by neighbours
+    curvature = np.concatenate([np.zeros(len(box)), np.full(k, -1.0 / PART)])
+    start, end = arc_lines(curvature, np.concatenate([walls["half_length"],
+                                                      np.full(k, np.pi * PART / k)]))
     pitch = 2.2 * r
     sites = np.array([(x, y) for y in np.arange(-27, 25, pitch)
                       for x in np.arange(-17, 17.1, pitch)])
@@ -83,7 +87,7 @@ def bed(spacing):
         positions=np.concatenate([sites, boundary]),
         velocities=np.concatenate([rng.normal(0.0, 0.1, (n, 2)), np.zeros((m_count, 2))]),
         omega=np.zeros(n + m_count),
-        radius=np.concatenate([radius, np.full(len(box), rb_box), np.full(len(part), rb_part)]),
+        radius=np.concatenate([radius, np.zeros(m_count)]),
         mass=np.concatenate([sphere_mass(radius, GEL.density), np.full(m_count, mass)]),
         type=np.zeros(n + m_count, int),
         is_boundary=np.arange(n + m_count) >= n,
@@ -93,7 +97,8 @@ def bed(spacing):
         normal_body=np.concatenate([np.zeros((n, 2)), box_n, part_n]),
         motions=[MotionLaw(translation=(Harmonic(FREQUENCY, (0.3, 0.7), (np.pi / 2, 0.0)),)),
                  MotionLaw()],
-        table=table, gravity=(0.0, -9.80665e-3))
+        table=table, gravity=(0.0, -9.80665e-3), curvature=np.concatenate([np.zeros(n), curvature]),
+        arc_start=np.vstack([np.zeros((n, 4)), start]), arc_end=np.vstack([np.zeros((n, 4)), end]))
     return system, (2 * (WIDTH + HEIGHT), 2 * np.pi * PART), float(table.contact_time[0, 0]) / 40
 
 
@@ -130,31 +135,33 @@ def statistics(ev, length, duration):
 
 def single_impacts(speed=0.1, offsets=6):
     """One ball of radius R dropped normally at ``speed`` (m/s) onto a flat wall of segments of
-    R/2, R and 2R (spheres sized as above), no gravity, at lateral offsets from a sphere's top
-    (u = 0) to a joint (u = 1), OpenMM Reference: per cut and offset, the contact's duration (ms)
-    and peak force (N)."""
+    R, 2R and 4R (straight arcs), no gravity, at lateral offsets from a segment's middle (u = 0)
+    to a joint (u = 1), OpenMM Reference: per cut and offset, the contact's duration (ms) and peak
+    force (N)."""
     r = RADIUS
     mass = float(sphere_mass(r, GEL.density))
     table = build_pair_table([GEL], lambda i, j: PairProperties(0.6, 0.3),
                              ContactModel("hertz_tsuji", "coulomb"), mass / 2, r / 2, 0.3)
     dt = float(table.contact_time[0, 0]) / 200
     out = {}
-    for cut in (0.5, 1.0, 2.0):
+    for cut in CUTS:
         s = cut * r
         wall = np.column_stack([np.arange(-10, 11) * s, np.zeros(21)])
         m = len(wall)
+        start, end = arc_lines(np.zeros(m + 1), np.r_[0.0, np.full(m, 0.5 * s)])
         rows = []
         for u in np.linspace(0.0, 1.0, offsets):
             pos = np.vstack([[u * s / 2, r + 0.01], wall])
             system = DEMSystem(
                 positions=pos, velocities=np.vstack([[0.0, -speed], np.zeros((m, 2))]),
-                omega=np.zeros(m + 1), radius=np.concatenate([[r], np.full(m, flat_radius(s, r))]),
+                omega=np.zeros(m + 1), radius=np.concatenate([[r], np.zeros(m)]),
                 mass=np.full(m + 1, mass), type=np.zeros(m + 1, int),
                 is_boundary=np.arange(m + 1) >= 1, body=np.concatenate([[-1], np.zeros(m, int)]),
                 segment=np.concatenate([[-1], np.arange(m)]),
                 body_frame=np.vstack([[0.0, 0.0], wall]),
                 normal_body=np.vstack([[0.0, 0.0], np.tile([0.0, 1.0], (m, 1))]),
-                motions=[MotionLaw()], table=table, gravity=(0.0, 0.0))
+                motions=[MotionLaw()], table=table, gravity=(0.0, 0.0),
+                curvature=np.zeros(m + 1), arc_start=start, arc_end=end)
             engine = OpenMMEngine(system, "abm4_pece", dt, platform="Reference")
             engine.run(1.5)
             [event] = engine.drain_events()
@@ -171,11 +178,11 @@ def chart(rows, path):
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     quantities = ("rate", "v_n", "duration", "f_max")
     for b, ax in enumerate(axes):
-        for k, cut in enumerate((0.5, 2.0)):
+        for k, cut in enumerate(CUTS[1:]):
             x = np.arange(len(quantities)) + (k - 0.5) * 0.35
             sel = [r for q in quantities for r in rows
                    if r["body"] == b and r["quantity"] == q and r["cut_R"] == cut]
-            ref = {r["quantity"]: r for r in rows if r["body"] == b and r["cut_R"] == 1.0}
+            ref = {r["quantity"]: r for r in rows if r["body"] == b and r["cut_R"] == CUTS[0]}
             ratio = np.array([r["ratio_to_reference"] for r in sel])
             err = ratio * np.hypot([r["half_width_95"] / r["value"] for r in sel],
                                    [ref[r["quantity"]]["half_width_95"] / ref[r["quantity"]]["value"]
@@ -188,7 +195,7 @@ def chart(rows, path):
                                                    "mean\npeak force"])
         ax.set_title(("box (flat walls)", "round part")[b])
         ax.set_ylim(0.85, 1.15)
-    axes[0].set_ylabel("ratio to segments of R")
+    axes[0].set_ylabel(f"ratio to segments of {CUTS[0]:g} R")
     axes[0].legend(fontsize=8, loc="upper left")
     benchlib.save_figure(fig, path)
 
@@ -212,7 +219,7 @@ def main():
                             os.path.join(args.out, "discretisation_single.json"))
         return
     runs = {}
-    for cut in (1.0, 0.5, 2.0):
+    for cut in CUTS:
         ev, lengths, wall = impacts(cut * RADIUS, args.duration_ms)
         runs[cut] = {"wall_s": wall, "bodies": {b: statistics(ev[ev["body"] == b], lengths[b],
                                                               args.duration_ms) for b in (0, 1)}}
@@ -221,8 +228,8 @@ def main():
     rows = []
     for b in (0, 1):
         for q in ("rate", "v_n", "duration", "f_max"):
-            ref = runs[1.0]["bodies"][b][q][0]
-            for cut in (1.0, 0.5, 2.0):
+            ref = runs[CUTS[0]]["bodies"][b][q][0]
+            for cut in CUTS:
                 value, hw = runs[cut]["bodies"][b][q]
                 rows.append({"body": b, "quantity": q, "cut_R": cut, "value": value,
                              "half_width_95": hw, "ratio_to_reference": value / ref})

@@ -1,8 +1,8 @@
 """Draw docs/contact_merge.png: what one contact of a medium with a body surface is.
 
 Left: a ball on the joint of two flat boundary arcs of one body (docs/model.md 2a) touches one arc,
-the one that owns its foot point (arc j owns the foot points at arc lengths [-a_j, a_j) from P_j):
-one pair, one normal force. Right: a ball in a concave corner of one body touches an arc of each
+the one that owns it (the arcs are bounded by the contour's normal lines at their joints): one
+pair, one normal force. Right: a ball in a concave corner of one body touches an arc of each
 face: two pairs, merged into one contact whose force F is the vector sum of the two pair normal
 forces (docs/model.md section 7). Run:
 

@@ -256,6 +256,12 @@ def test_discretisation_compares_the_cuts(tmp_path):
     rec = run_script("bench_discretisation", tmp_path, "--duration-ms", "400")
     rows = rec["rows"]
     assert len(rows) == 2 * 4 * 3
-    assert all(r["ratio_to_reference"] == 1.0 for r in rows if r["cut_R"] == 1.0)
+    assert all(r["ratio_to_reference"] == 1.0 for r in rows if r["cut_R"] == 2.0)
+    # a flat wall of arcs is flat: a ball dropped over a segment's middle or over a joint, on any
+    # cut, has one contact of one duration and one peak force (to rounding)
+    single = [r for rows_ in rec["single"].values() for r in rows_]
+    assert len(single) == 3 * 6
+    assert np.ptp([r["duration"] for r in single]) == 0.0
+    assert np.ptp([r["f_max"] for r in single]) <= 1e-9 * single[0]["f_max"]
     assert all(np.isfinite(r["value"]) and r["value"] > 0 and np.isfinite(r["half_width_95"])
                for r in rows)

@@ -149,17 +149,20 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
     boundaryNormalY.resize(numParticles);
     boundaryArc.resize(9 * (size_t) numParticles);
     boundarySlot.resize(numParticles);
-    for (int s = 0; s < numParticles; s++) {
-        const int p = order[s];
-        particles[s] = Particle{pos[p][0], pos[p][1], vel[p][0], vel[p][1], vel[p][2], radius[p]};
-        buildX[s] = pos[p][0];
-        buildY[s] = pos[p][1];
-        boundaryOf[s] = (role[p] == DEMContactForce::Boundary);
-        boundaryNormalX[s] = normalX[p];
-        boundaryNormalY[s] = normalY[p];
-        copy(&arcs[9 * (size_t) p], &arcs[9 * (size_t) p + 9], &boundaryArc[9 * (size_t) s]);
-        boundarySlot[s] = rotationSlot[p];
-    }
+    auto fillParticles = [&]() {
+        for (int s = 0; s < numParticles; s++) {
+            const int p = order[s];
+            particles[s] = Particle{pos[p][0], pos[p][1], vel[p][0], vel[p][1], vel[p][2], radius[p]};
+            buildX[s] = pos[p][0];
+            buildY[s] = pos[p][1];
+            boundaryOf[s] = (role[p] == DEMContactForce::Boundary);
+            boundaryNormalX[s] = normalX[p];
+            boundaryNormalY[s] = normalY[p];
+            copy(&arcs[9 * (size_t) p], &arcs[9 * (size_t) p + 9], &boundaryArc[9 * (size_t) s]);
+            boundarySlot[s] = rotationSlot[p];
+        }
+    };
+    fillParticles();
     // Pairs closer than the list cutoff (half shell of cells: the own cell, later particles only, and
     // four forward cells), as (medium, other): media partners and boundary partners apart.
     const double listCutoff2 = listCutoff * listCutoff;
@@ -195,6 +198,20 @@ void ReferenceCalcDEMContactForceKernel::buildList(const vector<Vec3>& pos, cons
                     mediaPairs.push_back(make_pair(s, t));
             }
         }
+    }
+    if (!team) {
+        // The Reference platform: rows and entries in System order, so that the order of every
+        // particle's force sum, and the result to the last bit, do not depend on where the list
+        // was built (a restored Context builds it elsewhere than the run it continues did).
+        for (auto& q : mediaPairs)
+            q = make_pair(min(order[q.first], order[q.second]), max(order[q.first], order[q.second]));
+        for (auto& q : boundaryPairs)
+            q = make_pair(order[q.first], order[q.second]);
+        sort(mediaPairs.begin(), mediaPairs.end());
+        sort(boundaryPairs.begin(), boundaryPairs.end());
+        for (int i = 0; i < numParticles; i++)
+            order[i] = i;
+        fillParticles();
     }
     // Rows (counting sort by the medium), media entries first, and the pair constants of each entry.
     rowStart.assign(numParticles + 1, 0);

@@ -80,21 +80,20 @@ def overlap_error(worst, step, time, limit, dt, contact_time, searched=None):
     dt, contact_time : float
         Time step and shortest contact time, ms (:func:`time_step_note`).
     searched : tuple of (float, float), optional
-        On the OpenMM engine with the plugin force: the depth its contact search covers, as a
-        fraction of the largest media radius, and the design speed (m/s) it is sized for
+        On the OpenMM engine with the plugin force: the scene's design depth, as a fraction of the
+        largest media radius, and the design speed (m/s) it is sized for
         (:func:`~vibro_openmm.engine.builder.design_overlap`); the limit is never above that depth.
     """
     note = time_step_note(dt, contact_time)
     if time_step_too_long(dt, contact_time):
         cause = note
     elif searched is not None and limit >= searched[0]:
-        cause = (f"{note}; the limit is the depth the plugin force's contact search covers, 4 "
-                 f"times the overlap of a head-on impact at the design speed {searched[1]:g} m/s "
-                 "(docs/engine.md): the media press deeper than the scene's motions and start "
-                 "speeds make impacts, and contacts beyond that depth may go unseen")
+        cause = (f"{note}; the limit is the scene's design depth, 4 times the overlap of a "
+                 f"head-on impact at the design speed {searched[1]:g} m/s (docs/engine.md): the "
+                 "media press deeper than the scene's motions and start speeds make impacts")
     else:
         deepest = "" if searched is None else \
-            f" up to {searched[0]:.3g}, the depth the plugin force's contact search covers"
+            f" up to {searched[0]:.3g}, the scene's design depth"
         cause = (f"{note}: the media press this deep (soft media, fast impacts), beyond the small "
                  "overlaps the contact laws assume; use stiffer media or a gentler motion, or "
                  f"allow deeper overlaps (run.overlap_limit{deepest})")

@@ -100,8 +100,6 @@ BODY_KEYS = {
     "angle_deg": Key("float", 0.0, "rotation of the body frame in the scene, degrees"),
     "segment_length_mm": Key("float", None, "boundary segment length, mm (default: the media "
                                             "diameter)", **POSITIVE),
-    "pseudo_radius_mm": Key("float", None, "pseudo-particle sphere radius R_b, mm (default: the "
-                                           "bump-height rule of docs/model.md 2a)", **POSITIVE),
     "motion": Table(MOTION_KEYS, "the body's motion law (docs/design.md section 5); none: at rest"),
     "section_origin_mm": Key("list", None, "the part's section plane (role = \"part\", a shape "
                              "other than an STL cut, which has its own): the point of the part's "
@@ -305,8 +303,7 @@ SCENE_SCHEMA = {
                              "evaluations press deeper, whatever the output intervals (the "
                              "contact laws assume small overlaps: steel balls at 1 m/s overlap "
                              "about 0.002, a soft test material about 0.06); the OpenMM engine "
-                             "lowers it to the depth its contact search covers (docs/engine.md, "
-                             "guards)",
+                             "lowers it to the scene's design depth (docs/engine.md, guards)",
                              check=lambda v: 0 < v <= 0.5, allowed="a number in (0, 0.5]"),
         "settle": Key("bool", True, "let placed media settle under gravity with the bodies at "
                       "rest before the vibration starts, until they are at rest "

@@ -25,19 +25,22 @@ namespace VibroOpenMM {
  * pseudo-particles (one per contour segment of a body, docs/model.md section 2a).
  *
  * Per particle: radius (mm), type (material index, 0..numTypes-1), role (Medium or Boundary), and for
- * boundary pseudo-particles the body id, the global segment id and the body-frame unit normal
- * (nx, ny) of the contour, pointing into the free space. A boundary particle's position is the contour
- * point P_j; the contact formulas use its sphere centre c_j = P_j - R_j n_j with
- * n_j = Rot(theta_body) (nx, ny), and the centre velocity v_c = v_j - R_j omega_j (z x n_j), where
- * omega_j is the particle's z velocity. theta_body is 0 unless setBodyRotates(body, true), in which
- * case it is read from the global context parameter bodyAngleParameter(body) (rad).
+ * boundary pseudo-particles the body id, the global segment id, the body-frame unit normal (nx, ny)
+ * of the contour, pointing into the free space, and its arc (setBoundaryArc: the curvature kappa,
+ * 1/mm, > 0 where the contour bends toward the free side, and the two joint lines that bound it;
+ * docs/model.md 2a).
+ * A boundary particle's position is the contour point P_j, its velocity the body's velocity there and
+ * its z velocity the body's angular velocity; its normal is n_j = Rot(theta_body) (nx, ny), with
+ * theta_body 0 unless setBodyRotates(body, true), in which case it is read from the global context
+ * parameter bodyAngleParameter(body) (rad). A boundary particle's radius is the reach of its arc:
+ * every ball touching it has its centre within R + radius of P_j.
  *
  * Masses come from the System; boundary particles (and particles of mass 0) have infinite mass in the
- * formulas. Medium-medium pairs are the pairs with d < R_i + R_j; medium-boundary pairs those with
- * |r_i - c_j| < R_i + R_j. Only pairs whose stored positions are closer than the cutoff distance are
- * examined: the cutoff must exceed 2 R_max for media and the largest distance between a ball centre
- * and the contour point P_j of a boundary sphere it touches (vibro_openmm.plugin.default_cutoff
- * computes it; docs/plugin.md). Boundary-boundary pairs never interact.
+ * formulas. Medium-medium pairs are the pairs with d < R_i + R_j; a medium touches a boundary arc
+ * that owns it with 0 < gap < R_i (demArcContact in internal/DEMContactLaws.h). Only pairs whose
+ * stored positions are closer than the cutoff distance are examined: the cutoff must exceed 2 R_max
+ * for media and R_max plus the largest boundary radius (vibro_openmm.plugin.default_cutoff computes
+ * it; docs/plugin.md). Boundary-boundary pairs never interact.
  *
  * Normal law (force on i along +n, F_n = max(0, elastic + damping)), tangential law and rolling law
  * as in docs/model.md sections 3-5. Per type pair: eStar (MPa), damping (A in ms for
@@ -109,7 +112,7 @@ public:
     /**
      * Add a particle. Call once for every particle of the System, in order.
      *
-     * @param radius    radius, mm (> 0)
+     * @param radius    radius, mm (> 0); Boundary: the reach of the arc
      * @param type      type (material) index, 0..numTypes-1
      * @param role      Medium or Boundary
      * @param body      body id (Boundary; -1 for media)
@@ -126,6 +129,27 @@ public:
     /** Set the parameters of a particle (see addParticle). */
     void setParticleParameters(int index, double radius, int type, int role, int body, int segment,
                                double nx, double ny);
+    /**
+     * Set the arc of a boundary particle (docs/model.md 2a). In the particle's frame, a point is
+     * (t, h) = ((x - P) . tau, (x - P) . n) with tau = (-n_y, n_x); the arc owns the points with
+     * (t - startT) startC + (h - startH) startS >= 0 and (t - endT) endC + (h - endH) endS < 0.
+     *
+     * @param index     the particle (role Boundary)
+     * @param curvature curvature kappa, 1/mm (> 0 where the contour bends toward the free side)
+     * @param startT    t of the start joint point, mm
+     * @param startH    h of the start joint point, mm
+     * @param startC    tau component of the unit tangent at the start joint
+     * @param startS    n component of the unit tangent at the start joint
+     * @param endT      t of the end joint point, mm
+     * @param endH      h of the end joint point, mm
+     * @param endC      tau component of the unit tangent at the end joint
+     * @param endS      n component of the unit tangent at the end joint
+     */
+    void setBoundaryArc(int index, double curvature, double startT, double startH, double startC,
+                        double startS, double endT, double endH, double endC, double endS);
+    /** Get the arc of a boundary particle (see setBoundaryArc). */
+    void getBoundaryArc(int index, double& curvature, double& startT, double& startH, double& startC,
+                        double& startS, double& endT, double& endH, double& endC, double& endS) const;
     /**
      * Set the parameters of a type pair (symmetric: sets (type1, type2) and (type2, type1)).
      *
@@ -247,6 +271,7 @@ private:
     struct ParticleInfo {
         double radius, nx, ny;
         int type, role, body, segment;
+        double arc[9]; // curvature, start (t, h, c, s), end (t, h, c, s); NaN until set
     };
     struct PairInfo {
         double eStar, damping, kn, mu, gammaT, muR;

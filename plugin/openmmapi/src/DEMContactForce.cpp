@@ -4,6 +4,7 @@
 #include "openmm/internal/AssertionUtilities.h"
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 using namespace VibroOpenMM;
 using namespace OpenMM;
@@ -35,10 +36,14 @@ static void checkParticle(double radius, int role, double nx, double ny) {
                               ") is not a unit vector; normalise it");
 }
 
+static const double UnsetArc = std::numeric_limits<double>::quiet_NaN();
+
 int DEMContactForce::addParticle(double radius, int type, int role, int body, int segment, double nx, double ny) {
     checkType(type, "particle type");
     checkParticle(radius, role, nx, ny);
-    particles.push_back(ParticleInfo{radius, nx, ny, type, role, body, segment});
+    particles.push_back(ParticleInfo{radius, nx, ny, type, role, body, segment,
+                                     {UnsetArc, UnsetArc, UnsetArc, UnsetArc, UnsetArc, UnsetArc, UnsetArc,
+                                      UnsetArc, UnsetArc}});
     return (int) particles.size() - 1;
 }
 
@@ -60,7 +65,43 @@ void DEMContactForce::setParticleParameters(int index, double radius, int type, 
     ASSERT_VALID_INDEX(index, particles);
     checkType(type, "particle type");
     checkParticle(radius, role, nx, ny);
-    particles[index] = ParticleInfo{radius, nx, ny, type, role, body, segment};
+    ParticleInfo& p = particles[index];
+    p.radius = radius;
+    p.nx = nx;
+    p.ny = ny;
+    p.type = type;
+    p.role = role;
+    p.body = body;
+    p.segment = segment;
+}
+
+void DEMContactForce::setBoundaryArc(int index, double curvature, double startT, double startH, double startC,
+                                     double startS, double endT, double endH, double endC, double endS) {
+    ASSERT_VALID_INDEX(index, particles);
+    const double arc[9] = {curvature, startT, startH, startC, startS, endT, endH, endC, endS};
+    for (double v : arc)
+        if (!std::isfinite(v))
+            throw OpenMMException("DEMContactForce: the arc of particle " + to_string(index) +
+                                  " has a value that is not finite; give a finite curvature and joint lines");
+    if (fabs(sqrt(startC * startC + startS * startS) - 1.0) > 1e-6 || fabs(sqrt(endC * endC + endS * endS) - 1.0) > 1e-6)
+        throw OpenMMException("DEMContactForce: the joint tangents of particle " + to_string(index) +
+                              " are not unit vectors; normalise them");
+    copy(arc, arc + 9, particles[index].arc);
+}
+
+void DEMContactForce::getBoundaryArc(int index, double& curvature, double& startT, double& startH, double& startC,
+                                     double& startS, double& endT, double& endH, double& endC, double& endS) const {
+    ASSERT_VALID_INDEX(index, particles);
+    const double* a = particles[index].arc;
+    curvature = a[0];
+    startT = a[1];
+    startH = a[2];
+    startC = a[3];
+    startS = a[4];
+    endT = a[5];
+    endH = a[6];
+    endC = a[7];
+    endS = a[8];
 }
 
 void DEMContactForce::setPairParameters(int type1, int type2, double eStar, double damping, double kn, double mu,

@@ -114,8 +114,8 @@ inline DEVICE bool demAppendEvent(GLOBAL int* RESTRICT eventCount, int eventCapa
  */
 DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1, mixed4 p2, mixed4 v2, int info2,
         mm_long* f1x, mm_long* f1y, mm_long* f1z, GLOBAL mm_ulong* RESTRICT forceBuffers, mixed* energy,
-        GLOBAL const mixed4* RESTRICT particleParams,
-        GLOBAL const int4* RESTRICT particleInfo,
+        GLOBAL const mixed4* RESTRICT particleParams, GLOBAL const mixed4* RESTRICT arcStart,
+        GLOBAL const mixed4* RESTRICT arcEnd, GLOBAL const int4* RESTRICT particleInfo,
         GLOBAL const mixed2* RESTRICT rotations, GLOBAL const mixed* RESTRICT pairParams,
         int normalLaw, int tangentialLaw, int rollingLaw, mixed cutoffSquared, GLOBAL const int* RESTRICT atomIndex,
         int doSample, GLOBAL int* RESTRICT touchCount, GLOBAL int* RESTRICT touchPartner,
@@ -135,41 +135,57 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
     mixed4 pj = (swapped ? p1 : p2), vj = (swapped ? v1 : v2);
     const int typei = (swapped ? info2 : info1) & 0xFFFF, typej = (swapped ? info1 : info2) & 0xFFFF;
     const int sortedJ = (swapped ? atom1 : atom2);
-    mixed invMassJ = vj.w;
+    mixed nx, ny, delta, fraction, ai, aj, rstar, mstar, cx = 0, cy = 0;
     if (boundary) {
-        // Sphere centre c_j = P_j - R_j n_j and its velocity v_j - R_j omega_j (z x n_j).
-        mixed4 par = particleParams[sortedJ];
+        // the arc of j: particleParams (0, body-frame n, curvature), its joint lines arcStart and
+        // arcEnd; its normal rotated with the body, the contact point (cx, cy) relative to P_j and
+        // the body's velocity there
+        const mixed4 par = particleParams[sortedJ];
         mixed nbx = par.y, nby = par.z;
-        int slot = particleInfo[sortedJ].z;
+        const int slot = particleInfo[sortedJ].z;
         if (slot >= 0) {
-            mixed2 cs = rotations[slot];
-            mixed x = cs.x*nbx-cs.y*nby, y = cs.y*nbx+cs.x*nby;
+            const mixed2 cs = rotations[slot];
+            const mixed x = cs.x*nbx-cs.y*nby, y = cs.y*nbx+cs.x*nby;
             nbx = x;
             nby = y;
         }
-        pj.x -= pj.z*nbx;
-        pj.y -= pj.z*nby;
-        vj.x += pj.z*vj.z*nby;
-        vj.y -= pj.z*vj.z*nbx;
-        invMassJ = 0;
+        const mixed ux = pi.x-pj.x, uy = pi.y-pj.y;
+        const mixed4 s0 = arcStart[sortedJ], s1 = arcEnd[sortedJ];
+        if (!demArcContact(ux, uy, nbx, nby, par.w, s0.x, s0.y, s0.z, s0.w, s1.x, s1.y, s1.z, s1.w, pi.z,
+                           &delta, &nx, &ny))
+            return;
+        fraction = delta/pi.z;
+        ai = pi.z-0.5f*delta;
+        aj = 0;
+        cx = ux-ai*nx;
+        cy = uy-ai*ny;
+        vj.x -= vj.z*cy;
+        vj.y += vj.z*cx;
+        rstar = demArcRadius(pi.z, par.w);
+        mstar = (vi.w > 0 ? 1/vi.w : (mixed) 0);
     }
-    const mixed dx = pi.x-pj.x, dy = pi.y-pj.y;
-    const mixed d2 = dx*dx+dy*dy, rsum = pi.z+pj.z;
-    if (d2 >= rsum*rsum || d2 == 0)
-        return;
-    const mixed d = sqrt(d2);
-    const mixed nx = dx/d, ny = dy/d, tx = -ny, ty = nx;
-    const mixed delta = rsum-d;
-    const mixed fraction = delta/(pi.z < pj.z ? pi.z : pj.z);
+    else {
+        const mixed dx = pi.x-pj.x, dy = pi.y-pj.y;
+        const mixed d2 = dx*dx+dy*dy, rsum = pi.z+pj.z;
+        if (d2 >= rsum*rsum || d2 == 0)
+            return;
+        const mixed d = sqrt(d2);
+        nx = dx/d;
+        ny = dy/d;
+        delta = rsum-d;
+        fraction = delta/(pi.z < pj.z ? pi.z : pj.z);
+        ai = pi.z-0.5f*delta;
+        aj = pj.z-0.5f*delta;
+        rstar = pi.z*pj.z/rsum;
+        const mixed invm = vi.w+vj.w;
+        mstar = (invm > 0 ? 1/invm : (mixed) 0);
+    }
+    const mixed tx = -ny, ty = nx;
     if (fraction > *worst)
         *worst = fraction;
-    const mixed ai = pi.z-0.5f*delta, aj = pj.z-0.5f*delta;
     const mixed spin = ai*vi.z+aj*vj.z;
     const mixed ux = vi.x-vj.x-spin*tx, uy = vi.y-vj.y-spin*ty;
     const mixed un = ux*nx+uy*ny, ut = ux*tx+uy*ty;
-    const mixed rstar = pi.z*pj.z/rsum;
-    const mixed invm = vi.w+invMassJ;
-    const mixed mstar = (invm > 0 ? 1/invm : (mixed) 0);
     GLOBAL const mixed* par = pairParams+(typei*NUM_TYPES+typej)*PAIR_FIELDS;
     const mixed eStar = par[0], damping = par[1], kn = par[2], mu = par[3], gammaT = par[4], muR = par[5];
     // the laws of DEMContactLaws.h, compiled in front of this file
@@ -192,7 +208,8 @@ DEVICE void demProcessPair(int atom1, int atom2, mixed4 p1, mixed4 v1, int info1
         *energy += pairEnergy;
 #endif
     const mixed fx = fnApplied*nx+ft*tx, fy = fnApplied*ny+ft*ty;
-    mixed mi = -ai*ft, mj = -aj*ft;
+    // torque on j: about its centre, or for an arc the moment about P_j of the force at the contact point
+    mixed mi = -ai*ft, mj = (boundary ? -(cx*fy-cy*fx) : -aj*ft);
     if (rollingLaw == DEM_ROLLING_CONSTANT && vi.z != vj.z) {
         const mixed mr = demRollingTorque(rollingLaw, muR*rstar, fn, vi.z, vj.z);
         mi += mr;
@@ -298,7 +315,8 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
         GLOBAL mixed4* RESTRICT touchA, GLOBAL mixed4* RESTRICT touchB, GLOBAL int* RESTRICT lostCount,
         GLOBAL const int* RESTRICT cellHead, GLOBAL const int* RESTRICT cellNext, mixed invCellSize,
         GLOBAL const real2* RESTRICT radiusRole, real checkSquared, GLOBAL int* RESTRICT stepOverlap,
-        int overlapStep, int split, GLOBAL int* RESTRICT nextChunk) {
+        int overlapStep, int split, GLOBAL int* RESTRICT nextChunk, GLOBAL const mixed4* RESTRICT arcStart,
+        GLOBAL const mixed4* RESTRICT arcEnd) {
     const int numChunks = (NUM_ATOMS*split+LOCAL_SIZE-1)/LOCAL_SIZE;
     mixed energy = 0, worst = 0;
     LOCAL float localWorst[WORK_GROUP_SIZE];
@@ -329,9 +347,9 @@ KERNEL void computeDEMContacts(GLOBAL mm_ulong* RESTRICT forceBuffers, GLOBAL mi
                     int info2;
                     demLoadAtom(atom2, posq, posqCorrection, velm, particleParams, particleInfo, &p2, &v2, &info2);
                     demProcessPair(atom1, atom2, p1, v1, info1, p2, v2, info2, &fx, &fy, &fz, forceBuffers, &energy,
-                            particleParams, particleInfo, rotations, pairParams, normalLaw, tangentialLaw, rollingLaw,
-                            cutoffSquared, atomIndex, doSample, touchCount, touchPartner, touchA, touchB, lostCount,
-                            &worst);
+                            particleParams, arcStart, arcEnd, particleInfo, rotations, pairParams, normalLaw,
+                            tangentialLaw, rollingLaw, cutoffSquared, atomIndex, doSample, touchCount, touchPartner,
+                            touchA, touchB, lostCount, &worst);
                 }
             }
             if (fx != 0 || fy != 0 || fz != 0) {

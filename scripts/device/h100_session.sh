@@ -52,6 +52,10 @@
 #   bash scripts/device/h100_session.sh softening_demo    the CUDA tests of the plugin, the native
 #       integrator and the engine, then softened moduli on the demo: scales 1 and 0.1 for 400 ms
 #       each, two at a time.
+#   bash scripts/device/h100_session.sh arcs      after a change of the boundary contact: the CUDA
+#       tests of the plugin, the native integrator, the guard, the surface contacts, the ramp and
+#       the engine; then the demo on CUDA until its part-level answer converges (the rest of the
+#       call), its summary and provenance.
 #   bash scripts/device/h100_session.sh all       the most telling steps of both in one call, most
 #       important first (for when only one call can be had): the GPU-kernel tests, native against
 #       custom at 1e4, the engine tests, the demo, 20 sections batched, validation in double,
@@ -248,6 +252,19 @@ json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1
         /tmp/demo_conv/results.h5 "$OUT/demo_conv_provenance.json" 2>&1 | tail -3
     tar czf "$PACK" -C "$OUT" .
     ;;
+arcs)
+    tests_cuda 130
+    step 100 test_arcs_cuda python3 -m pytest -q -p no:cacheprovider tests/test_guard.py \
+        tests/test_surface_contacts.py tests/test_ramp.py tests/test_engine.py -k "CUDA or cuda"
+    step $((575 - SECONDS)) demo_converged python3 -m vibro_openmm.cli demo --platform CUDA \
+        --progress jsonl --out /tmp/demo_conv
+    cp /tmp/demo_conv/summary.md "$OUT/demo_conv_summary.md" 2>/dev/null
+    python3 -c 'import json, sys; from vibro_openmm.results import read_results
+json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1,
+          default=lambda v: v.item() if hasattr(v, "item") else str(v))' \
+        /tmp/demo_conv/results.h5 "$OUT/demo_conv_provenance.json" 2>&1 | tail -3
+    tar czf "$PACK" -C "$OUT" .
+    ;;
 softening_small)
     step $((575 - SECONDS)) softening_small python3 scripts/bench_softening.py --platform CUDA \
         --jobs 5 --duration-ms 1200 --out "$OUT" --tag _small_cuda
@@ -271,5 +288,5 @@ all)
     native_cuda_1m 120
     ;;
 *)
-    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sort|sweep|statistics|softening_small|softening_demo|all"; exit 2 ;;
+    echo "usage: bash scripts/device/h100_session.sh correct|speed|probe|records|final|issues|short|check|cases|sort|sweep|statistics|arcs|softening_small|softening_demo|all"; exit 2 ;;
 esac

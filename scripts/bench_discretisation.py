@@ -7,7 +7,9 @@ OpenMM CPU platform for 12 s with the boundary cut into segments of 2R (one diam
 length: the reference), R and 4R (half and double), each segment an arc of the contour
 (docs/model.md section 2a: straight on the box, of the part's circle on the part).
 The trajectories differ (the bed is chaotic), so the runs are independent samples of one process.
-Per body: the impact rate per mm of contour, the mean normal impact speed, the mean contact
+The reference cut is run again from another start (other radii and velocities drawn): the scatter
+between two runs of one geometry, against which the cuts' differences are judged. Per body: the
+impact rate per mm of contour, the mean normal impact speed, the mean contact
 duration and the mean peak force of the impacts (contacts from 200 ms on with v_n >= 0.02 m/s),
 each with its 95% half-width by batch means over the vibration periods
 (`vibro_openmm.technology.batchmeans.batch_estimates`), and the ratio of each cut's value to the
@@ -20,7 +22,7 @@ First, as ``single`` in the JSON: one ball dropped at 0.1 m/s onto the flat wall
 over a segment's middle to over a joint (:func:`single_impacts`): the contact law's own dependence
 on the cut and on where the ball lands.
 
-About 6 minutes on 2 cores.
+About 12 minutes on 2 cores at the default 12.2 s, four times that at 48.2 s.
 """
 
 import argparse
@@ -50,10 +52,12 @@ FREQUENCY = 0.03                    # 1/ms: 30 Hz, a period of 33.3 ms
 SETTLE = 200.0                      # ms: impacts from SETTLE on are counted
 MIN_SPEED = 0.02                    # m/s: slower contacts are not impacts
 CUTS = (2.0, 1.0, 4.0)              # segment lengths in R: the reference (one diameter), half, double
+REPLICA = -2.0                      # the reference cut from another start (rows with cut_R = -2)
 
 
-def bed(spacing):
-    """The bed with its boundary cut into segments of about ``spacing`` mm.
+def bed(spacing, seed=1):
+    """The bed with its boundary cut into segments of about ``spacing`` mm, its media radii and
+    start velocities drawn with ``seed``.
 
     Returns
     -------
@@ -76,7 +80,7 @@ def bed(spacing):
                       for x in np.arange(-17, 17.1, pitch)])
     sites = sites[np.hypot(sites[:, 0], sites[:, 1] - PART_Y) > PART + 1.5 * r][:150]
     n, m_count = len(sites), len(box) + len(part)
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     radius = rng.uniform(0.9 * r, 1.1 * r, n)          # spread radii: the bed does not crystallise
     mass = float(sphere_mass(r, GEL.density))
     props = PairProperties(0.6, 0.3)
@@ -102,10 +106,10 @@ def bed(spacing):
     return system, (2 * (WIDTH + HEIGHT), 2 * np.pi * PART), float(table.contact_time[0, 0]) / 40
 
 
-def impacts(spacing, duration):
-    """The impacts of the bed cut at ``spacing`` mm over ``duration`` ms, its contour lengths and
-    the wall time of the run (s)."""
-    system, lengths, dt = bed(spacing)
+def impacts(spacing, duration, seed=1):
+    """The impacts of the bed cut at ``spacing`` mm (start drawn with ``seed``) over ``duration``
+    ms, its contour lengths and the wall time of the run (s)."""
+    system, lengths, dt = bed(spacing, seed)
     engine = OpenMMEngine(system, "abm4_pece", dt, platform="CPU")
     events, start = [], time.perf_counter()
     while engine.time < duration:
@@ -178,8 +182,8 @@ def chart(rows, path):
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     quantities = ("rate", "v_n", "duration", "f_max")
     for b, ax in enumerate(axes):
-        for k, cut in enumerate(CUTS[1:]):
-            x = np.arange(len(quantities)) + (k - 0.5) * 0.35
+        for k, cut in enumerate(CUTS[1:] + (REPLICA,)):
+            x = np.arange(len(quantities)) + (k - 1.0) * 0.27
             sel = [r for q in quantities for r in rows
                    if r["body"] == b and r["quantity"] == q and r["cut_R"] == cut]
             ref = {r["quantity"]: r for r in rows if r["body"] == b and r["cut_R"] == CUTS[0]}
@@ -187,8 +191,9 @@ def chart(rows, path):
             err = ratio * np.hypot([r["half_width_95"] / r["value"] for r in sel],
                                    [ref[r["quantity"]]["half_width_95"] / ref[r["quantity"]]["value"]
                                     for r in sel])
-            ax.bar(x, ratio - 1.0, 0.35, bottom=1.0, yerr=err, capsize=3,
-                   label=f"segments of {cut:g} R")
+            ax.bar(x, ratio - 1.0, 0.27, bottom=1.0, yerr=err, capsize=3,
+                   label=f"segments of {cut:g} R" if cut > 0 else
+                   f"segments of {-cut:g} R, another start")
         ax.axhspan(0.97, 1.03, color="0.9", zorder=0, label="within 3%")
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_xticks(np.arange(len(quantities)), ["rate\nper mm", "mean\nv_n", "mean\nduration",
@@ -219,23 +224,27 @@ def main():
                             os.path.join(args.out, "discretisation_single.json"))
         return
     runs = {}
-    for cut in CUTS:
-        ev, lengths, wall = impacts(cut * RADIUS, args.duration_ms)
+    # the three cuts from one start, and the reference cut again from another start (REPLICA):
+    # the scatter between two runs of one geometry
+    for cut, seed in [(c, 1) for c in CUTS] + [(REPLICA, 2)]:
+        ev, lengths, wall = impacts(abs(cut) * RADIUS, args.duration_ms, seed)
         runs[cut] = {"wall_s": wall, "bodies": {b: statistics(ev[ev["body"] == b], lengths[b],
                                                               args.duration_ms) for b in (0, 1)}}
-        print(f"segments of {cut:g} R: {wall:.0f} s", flush=True)
+        print(f"segments of {abs(cut):g} R, seed {seed}: {wall:.0f} s", flush=True)
     print(f"{'body':>4s} {'quantity':>9s} {'cut':>5s} {'value':>11s} {'+-95%':>8s} {'/ ref':>7s}")
     rows = []
     for b in (0, 1):
         for q in ("rate", "v_n", "duration", "f_max"):
             ref = runs[CUTS[0]]["bodies"][b][q][0]
-            for cut in CUTS:
+            for cut in CUTS + (REPLICA,):
                 value, hw = runs[cut]["bodies"][b][q]
                 rows.append({"body": b, "quantity": q, "cut_R": cut, "value": value,
                              "half_width_95": hw, "ratio_to_reference": value / ref})
                 print(f"{b:4d} {q:>9s} {cut:5.1f} {value:11.5g} {100 * hw / value:7.2f}% "
                       f"{value / ref:7.4f}")
-    record = {"benchmark": "discretisation", "command": "python3 scripts/bench_discretisation.py",
+    command = "python3 scripts/bench_discretisation.py" + (
+        "" if args.duration_ms == 12200.0 else f" --duration-ms {args.duration_ms:g}")
+    record = {"benchmark": "discretisation", "command": command,
               "version": __version__, "host": platform.node(), "cpu": platform.processor(),
               "duration_ms": args.duration_ms, "units": {"rate": "1/(ms mm)", "v_n": "m/s",
                                                          "duration": "ms", "f_max": "N"},

@@ -255,7 +255,7 @@ def test_discretisation_compares_the_cuts(tmp_path):
     reference's ratio 1, finite values and half-widths, and the chart."""
     rec = run_script("bench_discretisation", tmp_path, "--duration-ms", "400")
     rows = rec["rows"]
-    assert len(rows) == 2 * 4 * 3
+    assert len(rows) == 2 * 4 * 4  # three cuts and the reference cut from another start
     assert all(r["ratio_to_reference"] == 1.0 for r in rows if r["cut_R"] == 2.0)
     # a flat wall of arcs is flat: a ball dropped over a segment's middle or over a joint, on any
     # cut, has one contact of one duration and one peak force (to rounding)

@@ -31,7 +31,8 @@ from vibro_openmm.serial import SerialEngine
 from vibro_openmm.validation import make_system
 
 RADIUS = 1.5
-FLOOR = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "radius": 1e4 * RADIUS}
+#: A flat floor: one straight arc 20 R long (R* = R, docs/model.md 2a).
+FLOOR = {"points": [[0.0, 0.0]], "normals": [[0.0, 1.0]], "half_length": 10.0 * RADIUS}
 #: The engines: "serial", or the OpenMM engine on a platform.
 ENGINES = [pytest.param(name, marks=platform_marks(name))
            for name in ("serial", "Reference", "CPU", "OpenCL")]
@@ -42,7 +43,7 @@ STEPS = 150
 def limit_speed():
     """v_lim, m/s: the head-on speed whose elastic Hertz overlap on the floor is OVERLAP_LIMIT R."""
     m = 4.0 / 3.0 * math.pi * RADIUS ** 3 * SOFT.density
-    r_star = RADIUS * FLOOR["radius"] / (RADIUS + FLOOR["radius"])
+    r_star = RADIUS
     e_star = 1.0 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus * 2)
     return math.sqrt((OVERLAP_LIMIT * RADIUS) ** 2.5 * 16.0 * e_star * math.sqrt(r_star)
                      / (15.0 * m))

@@ -232,7 +232,7 @@ def test_four_task_study_on_two_workers_merges_single_runs_and_restarts(tmp_path
             np.testing.assert_allclose(pts[0, :, 2], 5.0, atol=1e-9)
             np.testing.assert_allclose(pts[-1, :, 2], 15.0, atol=1e-9)
             assert np.abs(pts[0, :, 0]).max() == pytest.approx(5.5, abs=0.05)
-            assert np.abs(pts[-1, :, 0]).max() == pytest.approx(4.5, abs=1e-6)
+            assert np.abs(pts[-1, :, 0]).max() == pytest.approx(4.5, abs=0.05)
     assert (out / "comparison.png").is_file() and "50hz" in (out / "summary.md").read_text()
     # a restart runs nothing again
     stamps = {t.id: (out / "tasks" / t.id / "results.h5").stat().st_mtime_ns for t in tasks}

@@ -134,9 +134,11 @@ class SerialEngine:
     def _deriv(self, W, t, sample):
         ev = self._evaluate(W, t)
         if len(ev.i):
+            # over the smaller radius of a media pair, the ball's of a boundary pair (a boundary
+            # row's radius is its arc's reach)
             r = self.field.radius
-            self._step_overlap = max(self._step_overlap, float(np.max(
-                ev.pair.delta / np.minimum(r[ev.i], r[ev.j]))))
+            small = np.where(ev.j < self.field.n_media, np.minimum(r[ev.i], r[ev.j]), r[ev.i])
+            self._step_overlap = max(self._step_overlap, float(np.max(ev.pair.delta / small)))
         if sample:
             self.recorder.sample(t, ev)
         n = len(W)

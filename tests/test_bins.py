@@ -134,6 +134,37 @@ def test_batch_means_intervals_cover_the_true_rate_and_mean_speed():
     assert naive / seeds < 0.7
 
 
+def test_blocking_covers_a_rate_that_drifts_over_many_periods():
+    """Periods correlated with each other: the intensity of period p follows an AR(1) process,
+    log G_p = 0.7 log G_(p-1) + noise (a bed whose circulation drifts over a few periods). The
+    intervals, widened over the blocking levels, cover the true rate in at least 88% of 200 seeds
+    with P = 128; periods taken as independent (the first level alone) cover about 64%."""
+    table = _table([[2.0]], [False])
+    period, rate, periods, phi = 5.0, 3.0, 128, 0.7
+    covered = first_level = 0
+    seeds = 200
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        x = np.zeros(periods)
+        x[0] = rng.normal(0.0, 0.3 / np.sqrt(1 - phi ** 2))
+        for k in range(1, periods):
+            x[k] = phi * x[k - 1] + rng.normal(0.0, 0.3)
+        g = np.exp(x - 0.5 * 0.3 ** 2 / (1 - phi ** 2))   # mean 1
+        n = rng.poisson(rate * period * g)
+        p = np.repeat(np.arange(periods), n)
+        ev = _events(np.zeros(p.size, int), (p + rng.uniform(0, 1, p.size)) * period,
+                     np.full(p.size, 0.5))
+        acc = BinStatistics(SegmentStatistics(table, 0.1, 1.0), arc_bins(table, 2.0), period)
+        acc.update(ev, periods * period)
+        b = acc.body_table()
+        covered += abs(b["rate"][0] - rate) <= b["rate_hw"][0]
+        # the first level alone: the periods as independent batches
+        first = scipy_stats.t.ppf(0.975, periods - 1) * n.std(ddof=1) / np.sqrt(periods) / period
+        first_level += abs(b["rate"][0] - rate) <= first
+    assert covered / seeds >= 0.88
+    assert first_level / seeds < 0.75
+
+
 def test_fewer_than_two_batches_give_nan():
     table = _table([[2.0]], [False])
     acc = BinStatistics(SegmentStatistics(table, 0.1, 1.0), arc_bins(table, 2.0), 5.0)

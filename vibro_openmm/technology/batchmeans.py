@@ -2,15 +2,21 @@
 
 Impacts within one vibration period are correlated (a whole bed lifts and lands together), so the
 impacts are not independent samples. Each bin's impacts are tallied per period (a *batch*: count,
-sum of v_n, sum of impact energy); the batch totals of successive periods are treated as
-independent, identically distributed (the batch-means method: Law & Kelton, *Simulation Modeling
-and Analysis*, section 9.5.3; Flyvbjerg & Petersen, J. Chem. Phys. 91 (1989) 461). From P
-complete batches:
+sum of v_n, sum of impact energy), and the batch-means method takes means of batches as
+independent (Law & Kelton, *Simulation Modeling and Analysis*, section 9.5.3). Successive periods
+may still be correlated (a bed whose circulation drifts over many periods), so the periods are
+merged in blocks of 2, 4, 8, ... consecutive periods (the blocking of Flyvbjerg & Petersen, J.
+Chem. Phys. 91 (1989) 461) while the lag-1 correlation of the blocks' means exceeds
+``CORRELATION_Z`` / sqrt(m) (significant at 5%, Law & Kelton's test of batch independence) and at
+least ``MIN_BLOCKS`` blocks remain; each row takes the first level whose blocks do not correlate.
+From P complete batches, at the level of blocks of b periods (m = floor(P / b) blocks, the first
+m b periods; b = 1: the P periods):
 
-- rate r = mean(n_p) / T, half-width t_{0.975, P-1} s(n_p) / (sqrt(P) T);
-- energy flux = mean(e_p) / (T L), half-width likewise from s(e_p);
+- rate r = mean(n_p) / T, half-width t_{0.975, m-1} s(n_k) / (sqrt(m) T), n_k the blocks' means
+  per period;
+- energy flux = mean(e_p) / (T L), half-width likewise from the blocks of e_p;
 - mean v_n, the ratio estimator R = sum(v_p) / sum(n_p), half-width by the delta method,
-  t_{0.975, P-1} s(d_p) / (sqrt(P) mean(n_p)) with d_p = v_p - R n_p;
+  t_{0.975, m-1} s(d_k) / (sqrt(m) mean(n_p)) with d_p = v_p - R n_p;
 
 T the period (ms), L the bin length (mm), s the sample standard deviation. A row without any impact
 has no spread to measure: its rate interval is the exact Poisson one of a zero count, [0,
@@ -29,6 +35,19 @@ STILL_BATCH_MS = 10.0
 
 #: Confidence level of the intervals.
 CONFIDENCE = 0.95
+#: Fewest blocks a blocking level may have: coarser levels estimate the spread too noisily.
+MIN_BLOCKS = 8
+#: Blocks are merged further while the lag-1 correlation of their means exceeds this many standard
+#: errors 1/sqrt(m) of an uncorrelated sequence's (one-sided 5%).
+CORRELATION_Z = 1.645
+
+
+def lag_one_correlation(x):
+    """Lag-1 autocorrelation of each row of ``x`` (R, m); 0 for a row without spread."""
+    d = x - x.mean(axis=1, keepdims=True)
+    den = np.einsum("ij,ij->i", d, d)
+    num = np.einsum("ij,ij->i", d[:, 1:], d[:, :-1])
+    return np.divide(num, den, out=np.zeros(len(x)), where=den > 0)
 
 #: Columns of :meth:`BinStatistics.bin_table` and their units (``<name>_hw``: the half-width).
 BIN_UNITS = {"body": "", "contour": "", "closed": "", "s_lo": "mm", "s_hi": "mm", "length": "mm",
@@ -65,7 +84,8 @@ def batch_estimates(n, v, e, period, length):
     Returns
     -------
     dict of ndarray (R,)
-        rate, rate_density, mean_v_n, energy_flux and each one's ``_hw`` (NaN where P < 2).
+        rate, rate_density, mean_v_n, energy_flux and each one's ``_hw`` (NaN where P < 2; at the
+        blocking level the module's docstring describes).
     """
     n, v, e = (np.asarray(x, dtype=float) for x in (n, v, e))
     p = n.shape[1]
@@ -75,7 +95,21 @@ def batch_estimates(n, v, e, period, length):
     def half_width(x):
         if p < 2:
             return np.full(len(x), np.nan)
-        return quantile * x.std(axis=1, ddof=1) / np.sqrt(p)
+        out = quantile * x.std(axis=1, ddof=1) / np.sqrt(p)
+        blocks, b = x, 1
+        correlated = np.ones(len(x), dtype=bool)
+        # the blocking levels: blocks of 2b periods where those of b still correlate
+        while p // (2 * b) >= MIN_BLOCKS:
+            correlated &= lag_one_correlation(blocks) > CORRELATION_Z / np.sqrt(blocks.shape[1])
+            if not correlated.any():
+                break
+            b *= 2
+            m = p // b
+            blocks = x[:, :m * b].reshape(len(x), m, b).mean(axis=2)
+            level = (_scipy_stats.t.ppf(0.5 + 0.5 * CONFIDENCE, m - 1)
+                     * blocks.std(axis=1, ddof=1) / np.sqrt(m))
+            out = np.where(correlated, level, out)
+        return out
 
     with np.errstate(invalid="ignore", divide="ignore"):
         n_mean = n.mean(axis=1) if p else np.full(len(n), np.nan)

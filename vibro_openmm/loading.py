@@ -77,6 +77,16 @@ def free_mask(bodies, points):
     return ok
 
 
+def _owned_clearance(u, normal, curvature, start, end, r):
+    """Smallest g - r of balls (radius r, (Q,)) over the arcs that own them, mm (inf where none
+    does); u (Q, K, 2) = x - P_j and the arcs' normal (.., K, 2), curvature, start, end broadcast
+    against it. A centre behind an arc's circle by less than r counts (see
+    :func:`arc_clearance`)."""
+    gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], normal[..., 0], normal[..., 1],
+                                    curvature, start, end)
+    return np.where(owned & (gap > -r[:, None]), gap, np.inf).min(axis=1) - r
+
+
 def arc_clearance(points, radius, segments, chunk=2048):
     """Smallest gap g - r from each point's ball to the boundary arcs that own it, mm (inf where
     none does; docs/model.md 2a). A centre behind an arc's circle by less than r counts (g < 0:
@@ -94,10 +104,8 @@ def arc_clearance(points, radius, segments, chunk=2048):
     r = np.broadcast_to(np.asarray(radius, float), (len(points),))
     out = np.empty(len(points))
     for k in range(0, len(points), chunk):
-        u = points[k:k + chunk, None, :] - P[None, :, :]
-        gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], N[:, 0], N[:, 1], K, S, E)
-        rk = r[k:k + chunk]
-        out[k:k + chunk] = np.where(owned & (gap > -rk[:, None]), gap, np.inf).min(axis=1) - rk
+        out[k:k + chunk] = _owned_clearance(points[k:k + chunk, None, :] - P[None, :, :], N, K, S,
+                                            E, r[k:k + chunk])
     return out
 
 
@@ -129,12 +137,9 @@ class _ArcIndex:
         :func:`arc_clearance`)."""
         _, idx = self.tree.query(points, k=self.k)
         idx = idx.reshape(len(points), -1)
-        u = points[:, None, :] - self.point[idx]
-        gap, owned, _, _ = arc_geometry(u[..., 0], u[..., 1], self.normal[idx, 0],
-                                        self.normal[idx, 1], self.curvature[idx],
-                                        self.start[idx], self.end[idx])
-        r = np.broadcast_to(np.asarray(r, float), (len(points),))
-        return np.where(owned & (gap > -r[:, None]), gap, np.inf).min(axis=1) - r
+        return _owned_clearance(points[:, None, :] - self.point[idx], self.normal[idx],
+                                self.curvature[idx], self.start[idx], self.end[idx],
+                                np.broadcast_to(np.asarray(r, float), (len(points),)))
 
 
 def _candidates_ok(points, r, bodies, index, gap):

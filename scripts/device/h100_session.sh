@@ -80,6 +80,13 @@ step() {  # step LIMIT_S NAME command...: output to $OUT/NAME.txt, last lines sh
     tar czf "$PACK" -C "$OUT" .
 }
 # Steps that several stages run, each under the stage's limit (s):
+demo_records() {  # the summary and provenance of the demo run in /tmp/demo_conv
+    cp /tmp/demo_conv/summary.md "$OUT/demo_conv_summary.md" 2>/dev/null
+    python3 -c 'import json, sys; from vibro_openmm.results import read_results
+json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1,
+          default=lambda v: v.item() if hasattr(v, "item") else str(v))' \
+        /tmp/demo_conv/results.h5 "$OUT/demo_conv_provenance.json" 2>&1 | tail -3
+}
 tests_cuda() {  # the plugin's and the native integrator's tests on CUDA
     step "$1" tests_cuda env VIBRO_GPU_PLATFORM=CUDA python3 -m pytest -q -p no:cacheprovider \
         tests/test_plugin_opencl.py tests/test_native_opencl.py
@@ -245,11 +252,7 @@ statistics)
     # the rest of the call's 600 s (at least about 200 s where the steps above used their limits)
     step $((575 - SECONDS)) demo_converged python3 -m vibro_openmm.cli demo --platform CUDA \
         --until-converged --duration 300ms --progress jsonl --out /tmp/demo_conv
-    cp /tmp/demo_conv/summary.md "$OUT/demo_conv_summary.md" 2>/dev/null
-    python3 -c 'import json, sys; from vibro_openmm.results import read_results
-json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1,
-          default=lambda v: v.item() if hasattr(v, "item") else str(v))' \
-        /tmp/demo_conv/results.h5 "$OUT/demo_conv_provenance.json" 2>&1 | tail -3
+    demo_records
     tar czf "$PACK" -C "$OUT" .
     ;;
 arcs)
@@ -258,11 +261,7 @@ arcs)
         tests/test_surface_contacts.py tests/test_ramp.py tests/test_engine.py -k "CUDA or cuda"
     step $((575 - SECONDS)) demo_converged python3 -m vibro_openmm.cli demo --platform CUDA \
         --progress jsonl --out /tmp/demo_conv
-    cp /tmp/demo_conv/summary.md "$OUT/demo_conv_summary.md" 2>/dev/null
-    python3 -c 'import json, sys; from vibro_openmm.results import read_results
-json.dump(read_results(sys.argv[1]).provenance, open(sys.argv[2], "w"), indent=1,
-          default=lambda v: v.item() if hasattr(v, "item") else str(v))' \
-        /tmp/demo_conv/results.h5 "$OUT/demo_conv_provenance.json" 2>&1 | tail -3
+    demo_records
     tar czf "$PACK" -C "$OUT" .
     ;;
 softening_small)
